@@ -1,0 +1,284 @@
+"""Recorded scans: the ``regrind-scan/1`` folder format (``shared/spec/formats.md``).
+
+Reading is lazy: :func:`open_scan` parses and validates ``scan.json`` and the
+header of every frame (existence, PNG signature, size, bit depth, single
+channel) up front, so a broken scan is refused before any analysis starts,
+but pixels are decoded only when :meth:`Scan.frame` asks for them.
+
+Every refusal is a :class:`ScanFormatError` whose message is one line naming
+the file, the key and the problem.
+
+Project extension (optional, other tools need not write it): a top-level
+``"background": {"cam0": "cam0/background.png", ...}`` object names laser-off
+frames used for background subtraction.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+import cv2
+import numpy as np
+
+from scanner.calibration import CalibrationError, Camera, HeadCalibration, LaserPlane
+
+__all__ = ["FORMAT", "ScanFormatError", "Step", "Scan", "open_scan", "ScanWriter"]
+
+FORMAT = "regrind-scan/1"
+_PNG_SIG = b"\x89PNG\r\n\x1a\n"
+
+
+class ScanFormatError(ValueError):
+    """A recorded scan breaks the contract: ``file: key: problem``."""
+
+    def __init__(self, file: str | Path, key: str, problem: str):
+        self.file, self.key, self.problem = str(file), key, problem
+        super().__init__(f"{file}: {key}: {problem}")
+
+
+@dataclass(frozen=True)
+class Step:
+    """One axis position: the axis reading and the frame path per camera."""
+
+    index: int
+    theta_deg: float
+    frames: dict[str, str]  # camera name -> path relative to the scan folder
+
+
+@dataclass
+class Scan:
+    """An opened, validated recorded scan. Frames are decoded on demand."""
+
+    folder: Path
+    tool_id: str | None
+    calibration: HeadCalibration
+    steps: list[Step]
+    background: dict[str, str] = field(default_factory=dict)
+    raw: dict = field(default_factory=dict)  # the parsed scan.json, extra keys included
+
+    @property
+    def cameras(self) -> dict[str, Camera]:
+        return self.calibration.cameras
+
+    @property
+    def laser(self) -> LaserPlane:
+        return self.calibration.laser
+
+    def frame(self, step: int, camera: str) -> np.ndarray | None:
+        """The image (H, W) uint8 or uint16 of ``camera`` at step index ``step``; None if missing."""
+        rel = self.steps[step].frames.get(camera)
+        if rel is None:
+            return None
+        return self._read(rel, f"steps[{step}].frames.{camera}", camera)
+
+    def background_frame(self, camera: str) -> np.ndarray | None:
+        """The laser-off frame of ``camera`` if the scan has one."""
+        rel = self.background.get(camera)
+        return None if rel is None else self._read(rel, f"background.{camera}", camera)
+
+    def iter_frames(self) -> Iterator[tuple[Step, str, np.ndarray]]:
+        """(step, camera, image) in acquisition order, one image in memory at a time."""
+        for st in self.steps:
+            for cam in st.frames:
+                yield st, cam, self.frame(st.index, cam)
+
+    def _read(self, rel: str, key: str, camera: str) -> np.ndarray:
+        path = self.folder / rel
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise ScanFormatError(path, key, "frame cannot be decoded as PNG")
+        _check_image(img, self.cameras[camera].size_px, path, key)
+        return img
+
+
+def _check_image(img: np.ndarray, size_px: tuple[int, int], path: Path, key: str) -> None:
+    if img.ndim != 2:
+        raise ScanFormatError(path, key, f"frame must be single-channel, has {img.shape[2]} channels")
+    if img.dtype not in (np.uint8, np.uint16):
+        raise ScanFormatError(path, key, f"frame must be 8 or 16 bit, is {img.dtype}")
+    h, w = img.shape
+    if (w, h) != tuple(size_px):
+        raise ScanFormatError(path, key, f"frame is {w}x{h}, camera size is {size_px[0]}x{size_px[1]}")
+
+
+def _check_png_header(path: Path, key: str, size_px: tuple[int, int]) -> None:
+    """Validate a frame from its PNG IHDR only (33 bytes), without decoding pixels."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(33)
+    except FileNotFoundError:
+        raise ScanFormatError(path, key, "frame file missing") from None
+    except OSError as exc:
+        raise ScanFormatError(path, key, f"frame unreadable ({exc.strerror})") from None
+    if len(head) < 33 or head[:8] != _PNG_SIG or head[12:16] != b"IHDR":
+        raise ScanFormatError(path, key, "frame is not a PNG file")
+    w, h, depth, colour = struct.unpack(">IIBB", head[16:26])
+    if colour != 0:
+        raise ScanFormatError(path, key, "frame must be single-channel greyscale PNG")
+    if depth not in (8, 16):
+        raise ScanFormatError(path, key, f"frame must be 8 or 16 bit, is {depth} bit")
+    if (w, h) != tuple(size_px):
+        raise ScanFormatError(path, key, f"frame is {w}x{h}, camera size is {size_px[0]}x{size_px[1]}")
+
+
+def _finite_everywhere(obj: Any, key: str, file: Path) -> None:
+    """Reject NaN/Infinity anywhere in the document (Python's json accepts them)."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        raise ScanFormatError(file, key or "<top>", f"must be a finite number, got {obj}")
+    if isinstance(obj, Mapping):
+        for k, v in obj.items():
+            _finite_everywhere(v, f"{key}.{k}" if key else str(k), file)
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            _finite_everywhere(v, f"{key}[{i}]", file)
+
+
+def _relative_path(folder: Path, rel: Any, key: str, file: Path) -> str:
+    if not isinstance(rel, str) or not rel:
+        raise ScanFormatError(file, key, "frame path must be a non-empty string")
+    if os.path.isabs(rel) or ".." in Path(rel).parts:
+        raise ScanFormatError(file, key, f"frame path must be relative to the scan folder, got {rel!r}")
+    return rel
+
+
+def open_scan(folder: str | Path, check_frames: bool = True) -> Scan:
+    """Open and validate a ``regrind-scan/1`` folder (or its ``scan.json``)."""
+    folder = Path(folder)
+    if folder.name == "scan.json":
+        folder = folder.parent
+    file = folder / "scan.json"
+    try:
+        text = file.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScanFormatError(file, "<file>", "scan.json not found (is this a scan folder?)") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScanFormatError(file, "<file>", f"unreadable ({exc})") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ScanFormatError(file, "<json>", f"malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+    if not isinstance(doc, dict):
+        raise ScanFormatError(file, "<top>", "must be a JSON object")
+    _finite_everywhere(doc, "", file)
+    for k in ("format", "laser", "cameras", "steps"):
+        if k not in doc:
+            raise ScanFormatError(file, k, "missing")
+    if doc["format"] != FORMAT:
+        raise ScanFormatError(file, "format", f"must be {FORMAT!r}, got {doc['format']!r}")
+    tool_id = doc.get("tool_id")
+    if tool_id is not None and not isinstance(tool_id, str):
+        raise ScanFormatError(file, "tool_id", "must be a string")
+    try:
+        calib = HeadCalibration.from_dict(doc["laser"], doc["cameras"])
+    except CalibrationError as exc:
+        raise ScanFormatError(file, exc.key, exc.problem) from None
+
+    steps_doc = doc["steps"]
+    if not isinstance(steps_doc, list) or not steps_doc:
+        raise ScanFormatError(file, "steps", "must be a non-empty list")
+    steps: list[Step] = []
+    for i, st in enumerate(steps_doc):
+        key = f"steps[{i}]"
+        if not isinstance(st, dict):
+            raise ScanFormatError(file, key, "must be an object")
+        if "theta_deg" not in st:
+            raise ScanFormatError(file, f"{key}.theta_deg", "missing")
+        theta = st["theta_deg"]
+        if isinstance(theta, bool) or not isinstance(theta, (int, float)):
+            raise ScanFormatError(file, f"{key}.theta_deg", "must be a number")
+        if "frames" not in st:
+            raise ScanFormatError(file, f"{key}.frames", "missing")
+        frames = st["frames"]
+        if not isinstance(frames, dict):
+            raise ScanFormatError(file, f"{key}.frames", "must be an object camera -> path")
+        for cam, rel in frames.items():
+            if cam not in calib.cameras:
+                raise ScanFormatError(file, f"{key}.frames.{cam}", "names a camera not in 'cameras'")
+            _relative_path(folder, rel, f"{key}.frames.{cam}", file)
+        steps.append(Step(i, float(theta), dict(frames)))
+
+    background = doc.get("background", {})
+    if not isinstance(background, dict) or any(c not in calib.cameras for c in background):
+        raise ScanFormatError(file, "background", "must be an object camera -> path of known cameras")
+    for cam, rel in background.items():
+        _relative_path(folder, rel, f"background.{cam}", file)
+
+    if check_frames:
+        for st in steps:
+            for cam, rel in st.frames.items():
+                _check_png_header(folder / rel, f"steps[{st.index}].frames.{cam}", calib.cameras[cam].size_px)
+        for cam, rel in background.items():
+            _check_png_header(folder / rel, f"background.{cam}", calib.cameras[cam].size_px)
+    return Scan(folder, tool_id, calib, steps, dict(background), doc)
+
+
+class ScanWriter:
+    """Write a ``regrind-scan/1`` folder step by step; ``scan.json`` appears on :meth:`close`.
+
+    Frames go to disk as they arrive (nothing is held in memory); the JSON is
+    written to a temporary file and renamed, so a crash never leaves a
+    ``scan.json`` that names frames that were not written.
+    """
+
+    def __init__(self, folder: str | Path, calibration: HeadCalibration, tool_id: str | None = None,
+                 extra: Mapping[str, Any] | None = None, png_compression: int = 1):
+        self.folder = Path(folder)
+        self.calibration = calibration
+        self.tool_id = tool_id
+        self.extra = dict(extra or {})
+        self._steps: list[dict] = []
+        self._background: dict[str, str] = {}
+        self._png = [cv2.IMWRITE_PNG_COMPRESSION, png_compression]
+        self.folder.mkdir(parents=True, exist_ok=True)
+        for cam in calibration.cameras:
+            (self.folder / cam).mkdir(exist_ok=True)
+
+    def _write(self, rel: str, img: np.ndarray, camera: str) -> None:
+        _check_image(img, self.calibration.cameras[camera].size_px, self.folder / rel, camera)
+        if not cv2.imwrite(str(self.folder / rel), img, self._png):
+            raise OSError(f"{self.folder / rel}: cannot write frame")
+
+    def add_step(self, theta_deg: float, frames: Mapping[str, np.ndarray]) -> int:
+        """Write one step's frames (a camera may be absent: a missed trigger)."""
+        i = len(self._steps)
+        rels = {}
+        for cam, img in frames.items():
+            rel = f"{cam}/{i:05d}.png"
+            self._write(rel, img, cam)
+            rels[cam] = rel
+        self._steps.append({"theta_deg": float(theta_deg), "frames": rels})
+        return i
+
+    def set_background(self, frames: Mapping[str, np.ndarray]) -> None:
+        """Laser-off frames (project extension key ``background``)."""
+        for cam, img in frames.items():
+            rel = f"{cam}/background.png"
+            self._write(rel, img, cam)
+            self._background[cam] = rel
+
+    def close(self) -> Path:
+        doc: dict[str, Any] = {"format": FORMAT}
+        if self.tool_id is not None:
+            doc["tool_id"] = self.tool_id
+        doc.update(self.calibration.to_dict())
+        doc["steps"] = self._steps
+        if self._background:
+            doc["background"] = self._background
+        doc.update(self.extra)
+        path = self.folder / "scan.json"
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(doc, indent=1), encoding="utf-8")
+        os.replace(tmp, path)
+        return path
+
+    def __enter__(self) -> "ScanWriter":
+        return self
+
+    def __exit__(self, exc_type, *_: Any) -> None:
+        if exc_type is None:
+            self.close()
