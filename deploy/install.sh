@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Install scanhead on the industrial PC (Debian, run as root from a checkout).
+#   deploy/install.sh            install or upgrade in place; profiles in /etc are kept
+set -euo pipefail
+src=$(cd "$(dirname "$0")/.." && pwd)
+prefix=/opt/scanhead
+
+id scanhead >/dev/null 2>&1 || useradd --system --home /var/lib/scanhead --shell /usr/sbin/nologin scanhead
+install -d -o scanhead -g scanhead /var/lib/scanhead
+install -d "$prefix" /etc/scanhead
+
+rsync -a --delete --exclude .venv --exclude .git --exclude out "$src/" "$prefix/src/"
+[ -x "$prefix/.venv/bin/python" ] || python3.11 -m venv "$prefix/.venv"
+"$prefix/.venv/bin/pip" install --quiet --upgrade pip
+"$prefix/.venv/bin/pip" install --quiet "$prefix/src"
+
+# Profiles: first install copies the shipped ones; later installs never overwrite
+# what the service engineer changed on site.
+[ -d /etc/scanhead/profiles ] || cp -a "$prefix/src/profiles" /etc/scanhead/profiles
+
+install -m 0644 "$src/deploy/udev/90-scanhead.rules" /etc/udev/rules.d/
+udevadm control --reload-rules && udevadm trigger || true
+for unit in "$src"/deploy/systemd/*.service "$src"/deploy/can/*.service; do
+  [ -f "$unit" ] && install -m 0644 "$unit" /etc/systemd/system/
+done
+systemctl daemon-reload
+systemctl enable scanhead.service
+echo "installed; start with: systemctl start scanhead"
