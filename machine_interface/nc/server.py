@@ -111,9 +111,6 @@ class NcServer:
         except RuntimeError as exc:
             self._server = None
             raise NcLinkError(f"NC link cannot open {cfg.transport} {where}: {exc}") from None
-        if cfg.transport == "rtu" and not self._server.transport:
-            self._server = None
-            raise NcLinkError(f"NC link cannot open serial port {where}")
         self._alive_task = asyncio.create_task(self._alive(), name="nc-alive")
 
     async def stop(self) -> None:

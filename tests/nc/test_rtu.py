@@ -1,0 +1,50 @@
+"""NcServer over Modbus RTU through a pseudo-terminal pair, with pymodbus' serial client as the NC."""
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+
+import pytest
+from pymodbus.client import AsyncModbusSerialClient
+from pymodbus.framer import FramerType
+
+from machine_interface.nc import NcLinkError, NcServer, read_result, read_words
+
+
+def test_rtu_result_and_commands(tcp_config, register_map, sample_result, pty_pair):
+    server_end, client_end = pty_pair
+    cfg = dataclasses.replace(tcp_config, transport="rtu", serial_port=server_end, parity="N", unit_id=3)
+    m = register_map
+    seen = []
+
+    async def body():
+        async with NcServer(cfg, m, seen.append) as server:
+            client = AsyncModbusSerialClient(client_end, framer=FramerType.RTU, baudrate=cfg.baudrate,
+                                             parity="N", timeout=1, retries=0)
+            assert await client.connect()
+            try:
+                seq = await server.publish_result(sample_result)
+                got = await read_result(client, m, device_id=3)
+                assert got.seq == seq and got.values["tooth0.edge_distance_mm.int"] == pytest.approx(9.65)
+                assert got.values["keep_length.equalised_diameter_mm"] == pytest.approx(18.95, abs=1e-5)
+
+                await client.write_registers(m.by_name["cmd.command"].address,
+                                             [m.code("command", "start"), 5], device_id=3)
+                assert [(c.kind, c.profile_number) for c in seen] == [("start", 5)]
+                rr = await client.write_register(m.by_name["result.seq"].address, 0, device_id=3)
+                assert rr.isError() and rr.exception_code == 2
+                assert (await read_words(client, m.by_name["result.seq"].address, 1, device_id=3)) == [seq]
+            finally:
+                client.close()
+
+    asyncio.run(asyncio.wait_for(body(), 30))
+
+
+def test_rtu_missing_port_is_clear_error(tcp_config, register_map, tmp_path):
+    cfg = dataclasses.replace(tcp_config, transport="rtu", serial_port=str(tmp_path / "ttyNONE"))
+
+    async def body():
+        with pytest.raises(NcLinkError, match="ttyNONE"):
+            await NcServer(cfg, register_map, lambda c: None).start()
+
+    asyncio.run(asyncio.wait_for(body(), 10))
