@@ -1,0 +1,510 @@
+"""Emulated head firmware behind a pseudo-terminal.
+
+The emulator implements the firmware side of ``docs/head_protocol.md`` on the
+master end of an ``os.openpty()`` pair; the host opens the slave's device
+path with pyserial exactly like ``/dev/ttyACM0``. Its persistent state (A/B
+profile and firmware slots, boot record) lives in a file-backed
+:class:`~.flash.Flash`, so a power cut at any byte can be followed by a boot
+from what the file then holds.
+
+Faults are injected where they happen on a real head: on the wire (flipped,
+dropped and duplicated bytes/frames, disconnect), in the MCU (reset), in the
+supply (power cut at the n-th flash byte) and at the interlock.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import random
+import select
+import struct
+import threading
+import time
+import tty
+from dataclasses import dataclass
+from typing import Callable, Mapping
+
+from scanner.paths import profiles_dir
+
+from ..profiles.signing import SignatureError, TrustedKeys, load_public_keys, verify_profile
+from .flash import Flash, PowerCut
+from .protocol import (
+    Cmd, ErrorCode, Fault, Frame, FrameError, FrameType, Deframer, encode_frame, pack_str,
+)
+from .store import Kind, FlashStore, StoreError
+
+__all__ = ["HeadEmulator", "TriggerEvent"]
+
+log = logging.getLogger(__name__)
+
+#: Profile data carried by one PROFILE_WRITE / PROFILE_READ.
+MAX_CHUNK = 256
+
+
+@dataclass(frozen=True)
+class TriggerEvent:
+    """One camera trigger as the firmware fired it (what the cameras saw)."""
+
+    camera_mask: int
+    exposure_us: int
+    laser_on: bool
+    laser_power_pct: float
+    t_monotonic: float
+
+
+class HeadEmulator:
+    """The head MCU firmware, emulated.
+
+    ``seed`` drives the random faults: ``corrupt_rate``, ``drop_rate`` and
+    ``duplicate_rate`` are per-frame probabilities applied to both directions.
+    Deterministic faults: :meth:`inject`, :meth:`schedule_reset`,
+    :meth:`cut_power_after`, :meth:`disconnect`, :attr:`interlock_open`,
+    :attr:`temperature_c`.
+    """
+
+    def __init__(self, flash_path: str | os.PathLike, seed: int = 0, *,
+                 model: str = "SH-2 emulated", serial: str = "EMU-0001",
+                 hardware_id: str = "scanhead-r2", firmware_version: tuple[int, int, int] = (1, 0, 0),
+                 protocol_versions: tuple[int, int] = (1, 1), watchdog_s: float = 0.5,
+                 max_laser_on_s: float = 10.0, max_temperature_c: float = 60.0,
+                 trusted_keys: TrustedKeys | None = None,
+                 corrupt_rate: float = 0.0, drop_rate: float = 0.0, duplicate_rate: float = 0.0):
+        self.flash = Flash(flash_path, seed=seed)
+        self.model, self.serial, self.hardware_id = model, serial, hardware_id
+        self.rom_version = firmware_version
+        self.protocol_versions = protocol_versions
+        self.watchdog_s = watchdog_s
+        self.max_laser_on_s = max_laser_on_s
+        self.max_temperature_c = max_temperature_c
+        self.trusted_keys = load_public_keys(profiles_dir() / "keys") if trusted_keys is None else trusted_keys
+        self.store = FlashStore(self.flash, self._verify)
+        self._rates = {"corrupt": corrupt_rate, "drop": drop_rate, "duplicate": duplicate_rate}
+        self._rng = random.Random(seed)
+        self._lock = threading.RLock()
+        self._listeners: list[Callable[[TriggerEvent], None]] = []
+        self._injected: dict[str, list[dict]] = {"rx": [], "tx": []}
+        self._interlock_open = False
+        self._temperature_c = 35.0
+        self._laser_seconds = 0.0
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._master = self._slave = -1
+        #: Requests executed since creation as ``(cmd, payload)``; campaigns compare it.
+        self.executed: list[tuple[int, bytes]] = []
+        self._reset_after: int | None = None
+        self._boot(Fault.POWER_ON)
+
+    # -- life cycle ----------------------------------------------------------
+    def start(self) -> str:
+        """Open a fresh pseudo-terminal, serve it, return the device path."""
+        if self._thread is not None:
+            raise RuntimeError("emulator already running")
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)  # no echo or line editing: a pty is a tty
+        os.set_blocking(self._master, False)
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._serve, name="head-emulator", daemon=True)
+        self._thread.start()
+        return os.ttyname(self._slave)
+
+    def stop(self) -> None:
+        """Stop serving and close the pty (the device disappears)."""
+        with self._lock:
+            self._laser_off()
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join()
+            self._thread = None
+            os.close(self._master)
+            os.close(self._slave)
+            self._master = self._slave = -1
+
+    def disconnect(self) -> None:
+        """Cable pulled: the device goes away; :meth:`start` plugs it in again."""
+        self.stop()
+
+    def close(self) -> None:
+        self.stop()
+        self.flash.close()
+
+    def reset(self) -> None:
+        """MCU reset: volatile state lost, laser off, boots from flash."""
+        with self._lock:
+            self._boot(Fault.RESET)
+
+    def schedule_reset(self, after_requests: int) -> None:
+        """Reset when the ``after_requests``-th next request arrives (it is lost)."""
+        with self._lock:
+            self._reset_after = after_requests
+
+    def cut_power_after(self, flash_bytes: int) -> None:
+        """Cut the supply at the ``flash_bytes``-th next byte written to flash."""
+        self.flash.cut_power_after(flash_bytes)
+
+    @property
+    def powered(self) -> bool:
+        return self._powered
+
+    def power_on(self) -> None:
+        """Restore the supply after a cut and boot from flash."""
+        with self._lock:
+            self.flash.restore_power()
+            self._boot(Fault.POWER_ON)
+
+    def inject(self, direction: str, *, flip_byte: int | None = None, drop: bool = False,
+               duplicate: bool = False) -> None:
+        """Fault for the next frame ``"rx"`` (host to head) or ``"tx"``: flip the
+        byte at ``flip_byte`` (the delimiter included), drop or duplicate it."""
+        with self._lock:
+            self._injected[direction].append({"flip": flip_byte, "drop": drop, "duplicate": duplicate})
+
+    # -- observable and settable physical state --------------------------------
+    @property
+    def laser_on(self) -> bool:
+        with self._lock:
+            return self._laser
+
+    @property
+    def laser_power_pct(self) -> float:
+        return self._power_pct
+
+    @property
+    def interlock_open(self) -> bool:
+        return self._interlock_open
+
+    @interlock_open.setter
+    def interlock_open(self, value: bool) -> None:
+        with self._lock:
+            self._interlock_open = bool(value)
+            if value and self._laser:
+                self._laser_off(Fault.INTERLOCK_OPENED)
+
+    @property
+    def temperature_c(self) -> float:
+        return self._temperature_c
+
+    @temperature_c.setter
+    def temperature_c(self, value: float) -> None:
+        with self._lock:
+            self._temperature_c = float(value)
+            if value > self.max_temperature_c and self._laser:
+                self._laser_off(Fault.OVERTEMP)
+
+    @property
+    def firmware_version(self) -> tuple[int, int, int]:
+        """Version of the active firmware slot, or the ROM image's if none is valid."""
+        from ..dfu.image import parse_image  # the image format lives with DFU
+        data = self.store.active_data(Kind.FIRMWARE)
+        return parse_image(data).version if data else self.rom_version
+
+    def add_trigger_listener(self, fn: Callable[[TriggerEvent], None]) -> None:
+        """``fn(event)`` is called in the emulator thread during each exposure,
+        while the laser is in the state the event reports; keep it short."""
+        self._listeners.append(fn)
+
+    # -- firmware ------------------------------------------------------------
+    def _boot(self, fault: Fault) -> None:
+        self._laser = False
+        self._laser_since = 0.0
+        self._power_pct = 100.0
+        self._laser_deadline = 0.0
+        self._laser_continuous = False
+        self._powered = True
+        self._boot_id = self._rng.getrandbits(32)
+        self._boot_t = time.monotonic()
+        self._last_fault = fault
+        self._last_rx = time.monotonic()
+        self._host_alive = False
+        self._dedupe: tuple[tuple[int, int, bytes], bytes] | None = None
+        self._session: dict[Kind, tuple[int, int, int]] = {}
+        self._triggers = 0
+        self._raw = bytearray()
+        self._deframer = Deframer()
+
+    def _verify(self, kind: Kind, data: bytes) -> str | None:
+        if kind is Kind.FIRMWARE:
+            from ..dfu.image import check_image
+            return check_image(data, self.trusted_keys, self.hardware_id)
+        try:
+            verify_profile(data, self.trusted_keys)
+        except SignatureError as exc:
+            return str(exc)
+        return None
+
+    def _laser_on_now(self, power_pct: float, max_on_s: float, continuous: bool) -> None:
+        if not self._laser:
+            self._laser_since = time.monotonic()
+        self._laser = True
+        self._power_pct = power_pct
+        self._laser_continuous = continuous
+        self._laser_deadline = time.monotonic() + max_on_s
+
+    def _laser_off(self, fault: Fault | None = None) -> None:
+        if self._laser:
+            self._laser_seconds += time.monotonic() - self._laser_since
+        self._laser = False
+        self._laser_continuous = False
+        if fault is not None:
+            self._last_fault = fault
+            log.warning("head emulator: laser off (%s)", fault.name)
+
+    def _tick(self, now: float) -> None:
+        if self._host_alive and now - self._last_rx > self.watchdog_s:
+            self._host_alive = False
+            if self._laser:
+                self._laser_off(Fault.HEARTBEAT_LOST)
+            else:
+                self._last_fault = Fault.HEARTBEAT_LOST
+        if self._laser and now > self._laser_deadline:
+            self._laser_off(Fault.LASER_TIMEOUT)
+
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            readable, _, _ = select.select([self._master], [], [], 0.005)
+            with self._lock:
+                self._tick(time.monotonic())
+                if not readable:
+                    continue
+                try:
+                    data = os.read(self._master, 4096)
+                except (BlockingIOError, OSError):
+                    continue
+                if not self._powered:
+                    continue
+                self._raw += data
+                while (end := self._raw.find(0)) >= 0:
+                    raw = bytes(self._raw[:end + 1])
+                    del self._raw[:end + 1]
+                    for piece in self._line_faults("rx", raw):
+                        for item in self._deframer.feed(piece):
+                            self._on_frame(item)
+                            if not self._powered:
+                                break
+
+    def _line_faults(self, direction: str, raw: bytes) -> list[bytes]:
+        fault = self._injected[direction].pop(0) if self._injected[direction] else {}
+        r = self._rates
+        if fault.get("drop") or self._rng.random() < r["drop"]:
+            return []
+        flip = fault.get("flip")
+        if flip is None and self._rng.random() < r["corrupt"]:
+            flip = self._rng.randrange(len(raw))
+        if flip is not None and flip < len(raw):
+            raw = raw[:flip] + bytes([raw[flip] ^ (self._rng.randrange(255) + 1)]) + raw[flip + 1:]
+        if fault.get("duplicate") or self._rng.random() < r["duplicate"]:
+            return [raw, raw]
+        return [raw]
+
+    def _on_frame(self, item: Frame | FrameError) -> None:
+        if isinstance(item, FrameError):
+            self._write_raw(encode_frame(Frame(self.protocol_versions[1], FrameType.NAK, 0, 0,
+                                               bytes([ErrorCode.FRAME]) + str(item).encode())))
+            return
+        if item.type is not FrameType.REQUEST:
+            return
+        if self._reset_after is not None:
+            self._reset_after -= 1
+            if self._reset_after <= 0:
+                self._reset_after = None
+                self._boot(Fault.RESET)
+                return
+        self._last_rx = time.monotonic()
+        self._host_alive = True
+        lo, hi = self.protocol_versions
+        version = item.version if lo <= item.version <= hi else hi
+        key = (item.seq, item.cmd, item.payload)
+        if item.cmd == Cmd.IDENTIFY:
+            self._dedupe = None  # a new host session starts with IDENTIFY
+        elif not lo <= item.version <= hi:
+            self._reply(item, version, ErrorCode.VERSION, f"version {item.version} not in {lo}..{hi}")
+            return
+        elif self._dedupe is not None and self._dedupe[0] == key:
+            self._write_raw(self._dedupe[1])  # retransmission: answer again, do not execute again
+            return
+        try:
+            payload = self._execute(Cmd(item.cmd), item.payload)
+        except PowerCut:
+            self._laser_off()
+            self._powered = False
+            log.warning("head emulator: power cut during a flash write")
+            return
+        except _Nak as nak:
+            self._reply(item, version, nak.code, nak.message)
+            return
+        except (ValueError, struct.error):  # unknown Cmd value, short or long payload
+            code = ErrorCode.UNKNOWN_CMD if item.cmd not in Cmd._value2member_map_ else ErrorCode.BAD_ARG
+            self._reply(item, version, code, "bad request")
+            return
+        self._reply(item, version, None, payload)
+
+    def _reply(self, req: Frame, version: int, code: ErrorCode | None, payload) -> None:
+        if code is None:
+            frame = Frame(version, FrameType.ACK, req.seq, req.cmd, payload)
+        else:
+            frame = Frame(version, FrameType.NAK, req.seq, req.cmd, bytes([code]) + payload.encode()[:200])
+        encoded = encode_frame(frame)
+        self._dedupe = ((req.seq, req.cmd, req.payload), encoded)
+        self._write_raw(encoded)
+
+    def _write_raw(self, encoded: bytes) -> None:
+        for piece in self._line_faults("tx", encoded):
+            try:
+                os.write(self._master, piece)
+            except (BlockingIOError, OSError):
+                pass  # nobody reads the port: bytes are lost as on a real UART
+
+    # -- commands --------------------------------------------------------------
+    def _execute(self, cmd: Cmd, p: bytes) -> bytes:
+        handler = _HANDLERS[cmd]
+        out = handler(self, p)
+        if cmd is not Cmd.HEARTBEAT:
+            self.executed.append((int(cmd), p))
+        return out
+
+    def _identify(self, p: bytes) -> bytes:
+        major, minor, patch = self.firmware_version
+        return (struct.pack("<BBBBBHHI", *self.protocol_versions, major, minor, patch,
+                            int(self.watchdog_s * 1000), MAX_CHUNK, self._boot_id)
+                + pack_str(self.model) + pack_str(self.serial) + pack_str(self.hardware_id))
+
+    def _heartbeat(self, p: bytes) -> bytes:
+        return b""
+
+    def _status(self, p: bytes) -> bytes:
+        now = time.monotonic()
+        flags = self._interlock_open | (self._laser << 1) | (self._host_alive << 2)
+        seconds = self._laser_seconds + (now - self._laser_since if self._laser else 0.0)
+        return struct.pack("<BhIBIIIH", flags, round(self._temperature_c * 100), int(seconds),
+                           self._last_fault, self._boot_id, int((now - self._boot_t) * 1000),
+                           self._triggers, round(self._power_pct * 100))
+
+    def _check_laser_allowed(self) -> None:
+        if self._interlock_open:
+            raise _Nak(ErrorCode.INTERLOCK, "interlock open")
+        if self._temperature_c > self.max_temperature_c:
+            raise _Nak(ErrorCode.OVERTEMP, f"head at {self._temperature_c:.1f} C")
+
+    def _laser_cmd(self, p: bytes) -> bytes:
+        on, power, max_on_ms = struct.unpack("<BHI", p)
+        if not on:  # switching off is never refused
+            self._laser_off()
+            if power <= 10000:
+                self._power_pct = power / 100
+            return b""
+        self._check_laser_allowed()
+        if power > 10000:
+            raise _Nak(ErrorCode.BAD_ARG, "power above 100 %")
+        limit = min(max_on_ms / 1000 or self.max_laser_on_s, self.max_laser_on_s)
+        self._laser_on_now(power / 100, limit, continuous=True)
+        return b""
+
+    def _fire(self, p: bytes) -> bytes:
+        mask, exposure_us, flags, power = struct.unpack("<BIBH", p)
+        if not 0 < mask < 16 or not 0 < exposure_us <= 1_000_000:
+            raise _Nak(ErrorCode.BAD_ARG, "camera mask 1..15, exposure 1..1e6 us")
+        strobe = bool(flags & 1)
+        if power > 10000:
+            raise _Nak(ErrorCode.BAD_ARG, "power above 100 %")
+        if strobe:
+            self._check_laser_allowed()
+        was_continuous = self._laser_continuous
+        t0 = time.monotonic()
+        try:
+            if strobe and not self._laser:
+                self._laser_on_now(power / 100, exposure_us * 1e-6 + 0.1, continuous=False)
+            event = TriggerEvent(mask, exposure_us, self._laser, self._power_pct, t0)
+            self._triggers += 1
+            for fn in list(self._listeners):
+                try:
+                    fn(event)
+                except Exception:  # a camera's trouble must not keep the laser on
+                    log.exception("trigger listener failed")
+            rest = exposure_us * 1e-6 - (time.monotonic() - t0)
+            if rest > 0:
+                time.sleep(rest)
+        finally:
+            if strobe and not was_continuous:
+                self._laser_off()
+        return struct.pack("<I", self._triggers)
+
+    def _kind(self, value: int) -> Kind:
+        if value not in (Kind.FAMILY, Kind.HEAD, Kind.DRIVE):
+            raise _Nak(ErrorCode.BAD_ARG, f"profile kind {value} unknown")
+        return Kind(value)
+
+    def _store_call(self, fn, *args):
+        try:
+            return fn(*args)
+        except StoreError as exc:
+            raise _Nak(ErrorCode[exc.reason], str(exc)) from None
+
+    def _profile_begin(self, p: bytes) -> bytes:
+        kind_v, length, crc = struct.unpack("<BII", p)
+        kind = self._kind(kind_v)
+        slot = self.store.inactive_slot(kind)
+        self._session.pop(kind, None)
+        self._store_call(self.store.erase_slot, kind, slot, length)
+        self._session[kind] = (slot, length, crc)
+        return struct.pack("<BH", slot, MAX_CHUNK)
+
+    def _session_of(self, kind: Kind, slot: int) -> tuple[int, int, int]:
+        s = self._session.get(kind)
+        if s is None or s[0] != slot:
+            raise _Nak(ErrorCode.NO_SESSION, f"no transfer open for {kind.name} slot {slot}")
+        return s
+
+    def _profile_write(self, p: bytes) -> bytes:
+        kind_v, slot, offset = struct.unpack_from("<BBI", p)
+        kind, data = self._kind(kind_v), p[6:]
+        _, length, _ = self._session_of(kind, slot)
+        if len(data) > MAX_CHUNK or offset + len(data) > length:
+            raise _Nak(ErrorCode.BAD_ARG, f"chunk {offset}+{len(data)} outside the announced {length}")
+        self._store_call(self.store.write, kind, slot, offset, data)
+        return b""
+
+    def _profile_read(self, p: bytes) -> bytes:
+        kind_v, slot, offset, length = struct.unpack("<BBIH", p)
+        if length > MAX_CHUNK:
+            raise _Nak(ErrorCode.BAD_ARG, f"read of {length} > {MAX_CHUNK} bytes")
+        return self._store_call(self.store.read, self._kind(kind_v), slot, offset, length)
+
+    def _profile_commit(self, p: bytes) -> bytes:
+        kind_v, slot = struct.unpack("<BB", p)
+        kind = self._kind(kind_v)
+        _, length, crc = self._session_of(kind, slot)
+        self._store_call(self.store.commit, kind, slot, length, crc)
+        del self._session[kind]
+        return b""
+
+    def _profile_activate(self, p: bytes) -> bytes:
+        kind_v, slot = struct.unpack("<BB", p)
+        self._store_call(self.store.activate, self._kind(kind_v), slot)
+        return b""
+
+    def _profile_list(self, p: bytes) -> bytes:
+        out = bytearray()
+        for kind in (Kind.FAMILY, Kind.HEAD, Kind.DRIVE):
+            for slot in (0, 1):
+                info = self.store.slot_info(kind, slot)
+                out += struct.pack("<BBBBII", kind, slot, info.state, info.active, info.length, info.crc32)
+        return bytes(out)
+
+
+class _Nak(Exception):
+    def __init__(self, code: ErrorCode, message: str):
+        self.code, self.message = code, message
+
+
+_HANDLERS: Mapping[Cmd, Callable[[HeadEmulator, bytes], bytes]] = {
+    Cmd.IDENTIFY: HeadEmulator._identify,
+    Cmd.HEARTBEAT: HeadEmulator._heartbeat,
+    Cmd.STATUS: HeadEmulator._status,
+    Cmd.LASER: HeadEmulator._laser_cmd,
+    Cmd.FIRE: HeadEmulator._fire,
+    Cmd.PROFILE_BEGIN: HeadEmulator._profile_begin,
+    Cmd.PROFILE_WRITE: HeadEmulator._profile_write,
+    Cmd.PROFILE_READ: HeadEmulator._profile_read,
+    Cmd.PROFILE_COMMIT: HeadEmulator._profile_commit,
+    Cmd.PROFILE_ACTIVATE: HeadEmulator._profile_activate,
+    Cmd.PROFILE_LIST: HeadEmulator._profile_list,
+}

@@ -1,0 +1,260 @@
+"""Host side of the head MCU protocol: :class:`HeadLink` over pyserial.
+
+One request is outstanding at a time (a lock serialises the caller and the
+heartbeat thread). Each request carries a sequence number; it is retransmitted
+unchanged on timeout or at once when either side saw a damaged frame, and the
+firmware answers a retransmission from its cache without executing it again,
+so a command runs exactly once or the call raises.
+"""
+from __future__ import annotations
+
+import logging
+import random
+import struct
+import threading
+import time
+from dataclasses import dataclass
+
+import serial
+
+from .protocol import (
+    PROTOCOL_VERSIONS, Cmd, Deframer, ErrorCode, Fault, Frame, FrameError, FrameType, encode_frame, unpack_str,
+)
+
+__all__ = [
+    "HeadLink", "HeadIdentity", "HeadStatus", "HeadError", "HeadTimeout", "HeadDisconnected",
+    "HeadProtocolError", "HeadRefused", "InterlockOpen",
+]
+
+log = logging.getLogger(__name__)
+
+
+class HeadError(Exception):
+    """Any failure talking to the head."""
+
+
+class HeadTimeout(HeadError):
+    """No valid answer after all retries."""
+
+
+class HeadDisconnected(HeadError):
+    """The serial port went away."""
+
+
+class HeadProtocolError(HeadError):
+    """The firmware speaks no common protocol version or answered nonsense."""
+
+
+class HeadRefused(HeadError):
+    """The firmware answered NAK; ``code`` says why."""
+
+    def __init__(self, cmd: Cmd, code: int, message: str):
+        self.cmd, self.message = cmd, message
+        try:
+            self.code: ErrorCode | int = ErrorCode(code)
+        except ValueError:
+            self.code = code
+        name = getattr(self.code, "name", str(code))
+        super().__init__(f"head refused {cmd.name}: {name} ({message})")
+
+
+class InterlockOpen(HeadRefused):
+    """Laser refused because the safety interlock is open."""
+
+
+@dataclass(frozen=True)
+class HeadIdentity:
+    model: str
+    serial: str
+    hardware_id: str
+    firmware_version: tuple[int, int, int]
+    protocol_version: int             # negotiated
+    firmware_protocols: tuple[int, int]
+    watchdog_s: float                 # laser off after this long without host traffic
+    max_chunk: int                    # profile bytes per write/read
+    boot_id: int                      # changes on every firmware boot
+
+
+@dataclass(frozen=True)
+class HeadStatus:
+    interlock_open: bool
+    laser_on: bool
+    host_alive: bool                  # firmware hears the heartbeat
+    temperature_c: float
+    laser_hours: float
+    last_fault: Fault
+    boot_id: int
+    uptime_s: float
+    triggers: int
+    laser_power_pct: float
+
+
+class HeadLink:
+    """The scanner head MCU over a serial port (device path or pyserial URL)."""
+
+    def __init__(self, port: str, baudrate: int = 115200, timeout_s: float = 0.25,
+                 heartbeat_period_s: float = 0.1, retries: int = 4):
+        self.timeout_s, self.retries = timeout_s, retries
+        try:
+            self._ser = serial.serial_for_url(port, baudrate=baudrate, timeout=0.01)
+        except (serial.SerialException, OSError) as exc:
+            raise HeadDisconnected(f"cannot open {port}: {exc}") from None
+        self._lock = threading.Lock()
+        self._deframer = Deframer()
+        self._pending: list[Frame | FrameError] = []
+        self._seq = random.getrandbits(16)
+        self._version = PROTOCOL_VERSIONS[1]
+        self._closed = threading.Event()
+        self._lost: HeadError | None = None
+        self._beat: threading.Thread | None = None
+        try:
+            self.identity = self.identify()
+        except BaseException:
+            self._ser.close()
+            raise
+        if heartbeat_period_s > 0:
+            if heartbeat_period_s * 2 > self.identity.watchdog_s:
+                self._ser.close()
+                raise ValueError(f"heartbeat every {heartbeat_period_s} s is too slow for the head's "
+                                 f"{self.identity.watchdog_s} s watchdog")
+            self._beat = threading.Thread(target=self._heartbeat, args=(heartbeat_period_s,),
+                                          name="head-heartbeat", daemon=True)
+            self._beat.start()
+
+    # -- commands --------------------------------------------------------------
+    def identify(self) -> HeadIdentity:
+        """Ask who the head is and negotiate the protocol version."""
+        p = self.request(Cmd.IDENTIFY)
+        try:
+            lo, hi, major, minor, patch, watchdog_ms, chunk, boot_id = struct.unpack_from("<BBBBBHHI", p)
+            model, off = unpack_str(p, 13)
+            serial_no, off = unpack_str(p, off)
+            hwid, _ = unpack_str(p, off)
+        except (struct.error, FrameError, IndexError):
+            raise HeadProtocolError("malformed IDENTIFY answer") from None
+        common = min(hi, PROTOCOL_VERSIONS[1])
+        if common < max(lo, PROTOCOL_VERSIONS[0]):
+            raise HeadProtocolError(f"head speaks protocol {lo}..{hi}, this host {PROTOCOL_VERSIONS[0]}.."
+                                    f"{PROTOCOL_VERSIONS[1]}: no common version")
+        self._version = common
+        return HeadIdentity(model, serial_no, hwid, (major, minor, patch), common, (lo, hi),
+                            watchdog_ms / 1000, chunk, boot_id)
+
+    def laser(self, on: bool, power_pct: float = 100.0, max_on_s: float = 2.0) -> None:
+        """Switch the laser (service and alignment); the firmware turns it off
+        by itself after ``max_on_s``, on interlock or heartbeat loss. For
+        scanning use :meth:`expose`, which lights it only during the exposure."""
+        self.request(Cmd.LASER, struct.pack("<BHI", bool(on), _centi_pct(power_pct), round(max_on_s * 1000)))
+
+    def fire(self, camera_mask: int, exposure_us: int, strobe: bool = True, power_pct: float = 100.0) -> None:
+        """Arm and fire the camera trigger for ``exposure_us``; with ``strobe`` the
+        firmware lights the laser at ``power_pct`` for exactly the exposure.
+        Returns after the exposure has ended."""
+        if not 0 < camera_mask < 16 or not 0 < exposure_us <= 1_000_000:
+            raise ValueError(f"camera_mask {camera_mask} must be 1..15, exposure_us {exposure_us} 1..1e6")
+        self.request(Cmd.FIRE, struct.pack("<BIBH", camera_mask, exposure_us, bool(strobe), _centi_pct(power_pct)),
+                     extra_wait_s=exposure_us * 1e-6)
+
+    def expose(self, camera_mask: int, exposure_us: int, power_pct: float = 100.0) -> None:
+        """The scanning call: trigger the cameras with the laser lit only during
+        the exposure. On any failure the laser is switched off before raising."""
+        try:
+            self.fire(camera_mask, exposure_us, strobe=True, power_pct=power_pct)
+        except HeadError:
+            self._laser_off_best_effort()
+            raise
+
+    def status(self) -> HeadStatus:
+        p = self.request(Cmd.STATUS)
+        try:
+            flags, temp, seconds, fault, boot_id, uptime_ms, triggers, power = struct.unpack("<BhIBIIIH", p)
+            fault = Fault(fault)
+        except (struct.error, ValueError):
+            raise HeadProtocolError("malformed STATUS answer") from None
+        return HeadStatus(bool(flags & 1), bool(flags & 2), bool(flags & 4), temp / 100, seconds / 3600,
+                          fault, boot_id, uptime_ms / 1000, triggers, power / 100)
+
+    def close(self) -> None:
+        """Laser off first, then stop the heartbeat and release the port."""
+        if self._closed.is_set():
+            return
+        self._laser_off_best_effort()
+        self._closed.set()
+        if self._beat is not None:
+            self._beat.join()
+        self._ser.close()
+
+    def __enter__(self) -> "HeadLink":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- transport -------------------------------------------------------------
+    def request(self, cmd: Cmd, payload: bytes = b"", extra_wait_s: float = 0.0) -> bytes:
+        """Send one request and return the ACK payload (low level; raises
+        :class:`HeadRefused` on NAK, :class:`HeadTimeout` after the retries)."""
+        with self._lock:
+            if self._closed.is_set():
+                raise HeadDisconnected("link closed")
+            if self._lost is not None:
+                raise self._lost
+            self._seq = (self._seq + 1) & 0xFFFF
+            seq = self._seq
+            wire = encode_frame(Frame(self._version, FrameType.REQUEST, seq, cmd, payload))
+            for _ in range(self.retries + 1):
+                self._write(wire)
+                deadline = time.monotonic() + self.timeout_s + extra_wait_s
+                while (item := self._next_frame(deadline)) is not None:
+                    if isinstance(item, FrameError) or (item.type is FrameType.NAK and item.seq == 0
+                                                        and item.payload[:1] == bytes([ErrorCode.FRAME])):
+                        break  # damage seen on either side: retransmit now
+                    if item.type is FrameType.REQUEST or item.seq != seq or item.cmd != cmd:
+                        continue  # a late answer to an earlier attempt
+                    if item.type is FrameType.ACK:
+                        return item.payload
+                    code, msg = (item.payload[0], item.payload[1:].decode("utf-8", "replace")) \
+                        if item.payload else (0, "")
+                    exc_type = InterlockOpen if code == ErrorCode.INTERLOCK else HeadRefused
+                    raise exc_type(Cmd(cmd), code, msg)
+            raise HeadTimeout(f"no answer to {Cmd(cmd).name} after {self.retries + 1} attempts")
+
+    def _write(self, data: bytes) -> None:
+        try:
+            self._ser.write(data)
+        except (serial.SerialException, OSError) as exc:
+            self._lost = HeadDisconnected(f"serial write failed: {exc}")
+            raise self._lost from None
+
+    def _next_frame(self, deadline: float) -> Frame | FrameError | None:
+        while not self._pending:
+            if time.monotonic() > deadline:
+                return None
+            try:
+                data = self._ser.read(max(1, self._ser.in_waiting))
+            except (serial.SerialException, OSError) as exc:
+                self._lost = HeadDisconnected(f"serial read failed: {exc}")
+                raise self._lost from None
+            self._pending += self._deframer.feed(data)
+        return self._pending.pop(0)
+
+    def _heartbeat(self, period_s: float) -> None:
+        while not self._closed.wait(period_s):
+            try:
+                self.request(Cmd.HEARTBEAT)
+            except HeadDisconnected:
+                return
+            except HeadError as exc:
+                log.warning("head heartbeat failed: %s", exc)
+
+    def _laser_off_best_effort(self) -> None:
+        try:
+            self.laser(False)
+        except HeadError as exc:  # the firmware's own watchdog switches it off
+            log.warning("could not switch the laser off (%s); relying on the head's watchdog", exc)
+
+
+def _centi_pct(power_pct: float) -> int:
+    if not 0.0 <= power_pct <= 100.0:
+        raise ValueError(f"laser power {power_pct} % outside 0..100")
+    return round(power_pct * 100)
