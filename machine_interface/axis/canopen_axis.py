@@ -1,0 +1,592 @@
+"""The rotary axis over CANopen: a CiA 402 drive through canopen's ``BaseNode402``.
+
+The CiA 402 state machine, the mode switch and the PDO bookkeeping are the
+library's. What it lacks is written here, on top of it:
+
+- bring-up: RESET COMMUNICATION and wait for the boot-up (a fresh node reports
+  INITIALISING and ``setup_402_state_machine`` would refuse it), configuration
+  by SDO from the drive profile, our own PDO mapping, NMT start;
+- the profile-position move (the library has no helper): target by RPDO,
+  set-point handshake on controlword bit 4 / statusword bit 12, target reached
+  (bit 10), following error (bit 13);
+- homing supervised like a move (``BaseNode402.homing()`` blocks without
+  looking at EMCY or heartbeat and does not tell a timeout from an error);
+- supervision: a heartbeat watchdog (the library has none), EMCY, error frames
+  and a dead receive thread. Any of them stops the axis (quick stop), latches
+  a typed error and wakes a waiting move, which raises it.
+
+The status TPDO (statusword, mode display, position actual) is sent by the
+drive on change and on an event timer: on change so that a move ends within a
+frame of the drive's "target reached", on the timer so that the library's
+blocking helpers (which wait for the *next* TPDO) work.
+"""
+from __future__ import annotations
+
+import copy
+import logging
+import threading
+import time
+from typing import NamedTuple, Protocol, runtime_checkable
+
+import can
+import canopen
+from canopen.profiles.p402 import BaseNode402, State402
+
+from .errors import (AxisError, AxisFaulted, BootTimeout, BusError, ConfigurationError,
+                     DriveFault, EnableFailed, FollowingError, HeartbeatLost, HomingFailed,
+                     HomingTimeout, ModeNotConfirmed, MoveAborted, NotHomed, TargetNotReached)
+from .motion import move_time_s
+from .profile import DriveProfile
+
+__all__ = ["Axis", "CanopenAxis", "open_axis", "AxisStatus"]
+
+log = logging.getLogger(__name__)
+
+_CW_ENABLE = State402.CW_OPERATION_ENABLED
+_CW_NEW_SETPOINT = 0x0010  # also "start homing" in homing mode
+_SW_TARGET_REACHED, _SW_BIT12, _SW_BIT13 = 0x0400, 0x1000, 0x2000
+_EMCY_FOLLOWING_ERROR = 0x8611
+# SocketCAN error classes (linux/can/error.h) after which frames may be lost.
+_CAN_ERR_BUSOFF, _CAN_ERR_RESTARTED = 0x0040, 0x0100
+_NMT_OPERATIONAL, _NMT_BOOTUP = 5, 0
+
+
+@runtime_checkable
+class Axis(Protocol):
+    """The rotary axis as the scan controller sees it (angles in degrees)."""
+
+    def home(self) -> None: ...
+    def move_to(self, theta_deg: float) -> float: ...
+    def stop(self) -> None: ...
+    @property
+    def state(self) -> str: ...
+    def close(self) -> None: ...
+
+
+class AxisStatus(NamedTuple):
+    """One status TPDO: receive sequence number, statusword, mode display, position (counts)."""
+
+    seq: int
+    statusword: int
+    mode: int
+    position_counts: int
+
+
+class _BusWatch(can.Listener):
+    """Error frames and receive-thread failures, seen on the network's notifier."""
+
+    def __init__(self, axis: "CanopenAxis"):
+        self._axis = axis
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.is_error_frame:
+            self._axis._on_error_frame(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        self._axis._trip(BusError(f"CAN receive failed: {exc}"))
+
+
+class CanopenAxis:
+    """The rotary axis on a connected ``canopen.Network`` (which it then owns).
+
+    States: ``"disabled"`` (power stage off or not homed), ``"homing"``,
+    ``"moving"``, ``"ready"`` (homed, enabled, standing), ``"fault"`` (an
+    error is latched: :meth:`reset`, then :meth:`home`), ``"closed"``.
+    Operations run one at a time; :meth:`stop` may be called from any thread.
+    """
+
+    def __init__(self, network: canopen.Network, profile: DriveProfile):
+        self.profile = profile
+        self.network = network
+        self.node = BaseNode402(profile.node_id, str(profile.eds_path))
+        # The library's timeouts are class attributes; the profile sets them per axis.
+        self.node.TIMEOUT_SWITCH_STATE_FINAL = profile.state_timeout_s
+        self.node.TIMEOUT_SWITCH_STATE_SINGLE = min(0.4, profile.state_timeout_s)
+        self.node.TIMEOUT_SWITCH_OP_MODE = profile.mode_timeout_s
+        self.node.TIMEOUT_RESET_FAULT = profile.state_timeout_s
+        self.node.TIMEOUT_CHECK_TPDO = max(0.2, 5 * profile.status_event_timer_ms / 1000.0)
+        network.add_node(self.node)
+        self.node.sdo.RESPONSE_TIMEOUT = profile.sdo_timeout_s
+
+        self._cond = threading.Condition()
+        self._op_lock = threading.Lock()
+        self._status: AxisStatus | None = None
+        self._fault: AxisError | None = None
+        self._fault_reported = False
+        self._last_emcy: int | None = None
+        self._activity = "disabled"
+        self._homed = False
+        self._abort = False
+        self._closed = False
+        self._resetting = False
+        self._booted = threading.Event()
+        self._hb_last = 0.0
+        self._hb_armed = False
+        self._hb_operational = False
+
+        self.node.nmt.add_heartbeat_callback(self._on_heartbeat)
+        self.node.emcy.add_callback(self._on_emcy)
+        if network.notifier is not None:
+            network.notifier.add_listener(_BusWatch(self))
+        self._watchdog_stop = threading.Event()
+        self._watchdog = threading.Thread(target=self._watch, name="axis-watchdog", daemon=True)
+        try:
+            self._bring_up()
+        except BaseException:
+            self._shutdown()
+            raise
+        self._watchdog.start()
+
+    # ------------------------------------------------------------------ public interface
+    @property
+    def state(self) -> str:
+        if self._closed:
+            return "closed"
+        if self._fault is not None:
+            return "fault"
+        if self._activity != "idle":
+            return self._activity
+        st = self._status
+        return "ready" if self._homed and st and self._state_name(st) == "OPERATION ENABLED" \
+            else "disabled"
+
+    @property
+    def position_deg(self) -> float | None:
+        """The last reported position actual, deg (None before the first status)."""
+        st = self._status
+        return None if st is None else self.profile.to_deg(st.position_counts)
+
+    @property
+    def fault(self) -> AxisError | None:
+        """The latched error, if any."""
+        return self._fault
+
+    def home(self) -> None:
+        """Run the profile's homing method; afterwards reported 0 is index mark + offset."""
+        with self._op_lock:
+            self._begin("homing")
+            try:
+                self._homed = False
+                self._set_mode("HOMING")
+                self._enable()
+                seq = self._latest_seq()
+                self._controlword(_CW_ENABLE | _CW_NEW_SETPOINT)
+                st = self._wait(lambda s: s.seq > seq and (
+                    s.statusword & (_SW_TARGET_REACHED | _SW_BIT12) == (_SW_TARGET_REACHED | _SW_BIT12)
+                    or s.statusword & _SW_BIT13), self.profile.homing_timeout_s, moving=True)
+                if st is None:
+                    raise HomingTimeout(f"homing (method {self.profile.homing_method}) not done "
+                                        f"after {self.profile.homing_timeout_s} s")
+                if st.statusword & _SW_BIT13:
+                    raise HomingFailed(f"drive reports a homing error (statusword 0x{st.statusword:04X})")
+                # homing() and our start leave bit 4 set: clear it, or the first
+                # profile-position set-point has no rising edge.
+                self._controlword(_CW_ENABLE)
+                self._set_mode("PROFILED POSITION")
+                self._homed = True
+            except AxisError as exc:
+                self._fail(exc)
+            finally:
+                self._activity = "idle"
+
+    def move_to(self, theta_deg: float) -> float:
+        """Move to ``theta_deg`` (absolute, after homing); return the measured angle, deg."""
+        p = self.profile
+        with self._op_lock:
+            self._begin("moving")
+            try:
+                if not self._homed:
+                    raise NotHomed("move_to before home()")
+                st = self._status
+                if st is None or self._state_name(st) != "OPERATION ENABLED":
+                    self._enable()
+                target = p.to_counts(theta_deg)
+                planned = move_time_s(theta_deg - p.to_deg(self._status.position_counts),
+                                      p.velocity_deg_s, p.acceleration_deg_s2, p.deceleration_deg_s2)
+                node = self.node
+                node.rpdo_pointers[0x607A].raw = target
+                node.rpdo_pointers[0x6081].raw = p.to_counts(p.velocity_deg_s)
+                seq = self._latest_seq()
+                self._send(node.rpdo_pointers[0x607A].pdo_parent.transmit)
+                self._controlword(_CW_ENABLE | _CW_NEW_SETPOINT)
+                ack = self._wait(lambda s: s.seq > seq and s.statusword & _SW_BIT12,
+                                 p.state_timeout_s, moving=True)
+                if ack is None:
+                    raise TargetNotReached(f"drive did not acknowledge the set-point {theta_deg:.4f} deg")
+                self._controlword(_CW_ENABLE)
+                # The drive clears "target reached" when it accepts the set-point,
+                # so from the acknowledging status on, bit 10 is this move's.
+                done = self._wait(lambda s: s.seq >= ack.seq and
+                                  s.statusword & (_SW_TARGET_REACHED | _SW_BIT13),
+                                  planned + p.settle_timeout_s, moving=True)
+                if done is None:
+                    where = p.to_deg(self._status.position_counts)
+                    raise TargetNotReached(f"target {theta_deg:.4f} deg not reached within "
+                                           f"{planned + p.settle_timeout_s:.3f} s (at {where:.4f} deg)")
+                if done.statusword & _SW_BIT13:
+                    raise FollowingError(f"following error on the way to {theta_deg:.4f} deg",
+                                         self._last_emcy or _EMCY_FOLLOWING_ERROR)
+                measured = p.to_deg(done.position_counts)
+                if abs(measured - theta_deg) > p.in_position_window_deg:
+                    raise TargetNotReached(f"drive reports target reached at {measured:.4f} deg, "
+                                           f"outside the window around {theta_deg:.4f} deg")
+                return measured
+            except AxisError as exc:
+                self._fail(exc)
+            finally:
+                self._activity = "idle"
+
+    def stop(self) -> None:
+        """Quick stop (the drive ramps down, then disables); a running move raises MoveAborted."""
+        with self._cond:
+            self._abort = self._activity in ("homing", "moving")
+            self._cond.notify_all()
+        self._quick_stop()
+
+    def reset(self) -> None:
+        """Acknowledge a latched fault: re-initialise communication, reset the drive's fault.
+
+        The axis is then ``"disabled"`` and not homed.
+        """
+        with self._op_lock:
+            self._homed = False
+            self._resetting = True
+            try:
+                self._clear_fault()
+                self._bring_up()
+                if self._state_name(self._status) in ("FAULT", "FAULT REACTION ACTIVE"):
+                    self._controlword(State402.CW_DISABLE_VOLTAGE)  # fault reset needs an edge
+                    self._library(setattr, self.node, "state", "SWITCH ON DISABLED")
+                self._clear_fault()  # the quick stop the supervision sent meanwhile
+            except AxisError as exc:
+                self._fail(exc)
+            finally:
+                self._resetting = False
+
+    def close(self) -> None:
+        """Disable the drive, stop supervision and release the bus (idempotent)."""
+        if self._closed:
+            return
+        try:
+            self._controlword(State402.CW_DISABLE_VOLTAGE)
+            self.node.nmt.state = "PRE-OPERATIONAL"
+        except (AxisError, can.CanError, RuntimeError) as exc:
+            log.warning("axis close: drive not disabled cleanly: %s", exc)
+        self._shutdown()
+
+    def __enter__(self) -> "CanopenAxis":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ bring-up
+    def _bring_up(self) -> None:
+        p, node = self.profile, self.node
+        self._hb_armed = self._hb_operational = False
+        self._status = None
+        self._booted.clear()
+        self._send(setattr, node.nmt, "state", "RESET COMMUNICATION")
+        if not self._booted.wait(p.boot_timeout_s):
+            raise BootTimeout(f"drive node {p.node_id} sent no boot-up within {p.boot_timeout_s} s")
+        device_type = self._sdo_read(0x1000)
+        if device_type & 0xFFFF != 402:
+            raise ConfigurationError(f"node {p.node_id} is not a CiA 402 drive "
+                                     f"(device type 0x{device_type:08X})")
+        c = p.to_counts
+        for index, sub, value in (
+            (0x605A, 0, 2),  # quick stop: ramp down, then SWITCH ON DISABLED (brake holds)
+            (0x6081, 0, c(p.velocity_deg_s)),
+            (0x6083, 0, c(p.acceleration_deg_s2)),
+            (0x6084, 0, c(p.deceleration_deg_s2)),
+            (0x6085, 0, c(p.quick_stop_deceleration_deg_s2)),
+            (0x6065, 0, c(p.following_error_window_deg)),
+            (0x6066, 0, p.following_error_timeout_ms),
+            (0x6067, 0, c(p.in_position_window_deg)),
+            (0x6068, 0, p.in_position_time_ms),
+            (0x6098, 0, p.homing_method),
+            (0x607C, 0, c(p.homing_offset_deg)),
+            (0x6099, 1, c(p.homing_velocity_deg_s)),
+            (0x6099, 2, c(p.homing_velocity_deg_s)),
+            (0x609A, 0, c(p.homing_acceleration_deg_s2)),
+        ):
+            self._sdo_write(index, sub, value)
+        self._map_pdos()
+        self._sdo_write(0x1017, 0, p.heartbeat_period_ms)
+        self._send(setattr, node.nmt, "state", "OPERATIONAL")
+        with self._cond:
+            self._hb_last = time.monotonic()
+            self._hb_armed = True
+        if self._wait(lambda s: True, max(p.state_timeout_s, 5 * p.status_event_timer_ms / 1000.0),
+                      supervised=False) is None:
+            raise ConfigurationError(f"no status PDO from node {p.node_id} after NMT start")
+
+    def _map_pdos(self) -> None:
+        """Our mapping: RPDO1 controlword+mode, RPDO2 target+velocity, TPDO1 status+position."""
+        node, p = self.node, self.profile
+        for maps in (node.rpdo.map, node.tpdo.map):
+            for pdo_map in maps.values():
+                pdo_map.clear()
+                pdo_map.enabled = False
+                pdo_map.cob_id = pdo_map.predefined_cob_id
+                pdo_map.trans_type = 255
+                pdo_map.callbacks.clear()  # re-mapping after reset() must not stack callbacks
+        layout = ((node.rpdo[1], (0x6040, 0x6060)), (node.rpdo[2], (0x607A, 0x6081)),
+                  (node.tpdo[1], (0x6041, 0x6061, 0x6064)))
+        for pdo_map, objects in layout:
+            for index in objects:
+                pdo_map.add_variable(index)
+            pdo_map.enabled = True
+        status = node.tpdo[1]
+        status.event_timer = p.status_event_timer_ms
+        try:
+            node.rpdo.save()
+            node.tpdo.save()
+        except canopen.SdoError as exc:
+            raise ConfigurationError(f"drive refused the PDO mapping: {exc}") from None
+        except can.CanError as exc:
+            raise BusError(f"CAN send failed: {exc}") from None
+        # The library sees a periodic TPDO from the event timer: its helpers then
+        # wait for the next status instead of reading by SDO.
+        status.period = p.status_event_timer_ms / 1000.0
+        node.tpdo_values.clear()
+        node.tpdo_pointers.clear()
+        node.rpdo_pointers.clear()
+        node.setup_402_state_machine(read_pdos=False)
+        status.add_callback(self._on_status)
+
+    # ------------------------------------------------------------------ callbacks (notifier thread)
+    def _on_status(self, pdo_map) -> None:
+        v = self.node.tpdo_values
+        with self._cond:
+            seq = 0 if self._status is None else self._status.seq + 1
+            st = AxisStatus(seq, v[0x6041], v[0x6061], v[0x6064])
+            self._status = st
+            self._cond.notify_all()
+        name = self._state_name(st)
+        if name in ("FAULT", "FAULT REACTION ACTIVE") and not self._resetting:
+            code = self._last_emcy
+            cls = FollowingError if code == _EMCY_FOLLOWING_ERROR else DriveFault
+            self._trip(cls(f"drive in {name} (statusword 0x{st.statusword:04X})", code))
+
+    def _on_emcy(self, entry) -> None:
+        if entry.code & 0xFF00 == 0:
+            return  # error reset
+        self._last_emcy = entry.code
+        cls = FollowingError if entry.code == _EMCY_FOLLOWING_ERROR else DriveFault
+        self._trip(cls(f"drive EMCY: {entry}", entry.code))
+
+    def _on_heartbeat(self, nmt_state: int) -> None:
+        if nmt_state == _NMT_BOOTUP:
+            self._booted.set()
+        with self._cond:
+            self._hb_last = time.monotonic()
+            armed, was_op = self._hb_armed, self._hb_operational
+            if armed and nmt_state == _NMT_OPERATIONAL:
+                self._hb_operational = True
+        if was_op and nmt_state != _NMT_OPERATIONAL:
+            self._trip(DriveFault(f"drive left NMT OPERATIONAL (heartbeat state {nmt_state})"))
+
+    def _on_error_frame(self, msg: can.Message) -> None:
+        if msg.arbitration_id & (_CAN_ERR_BUSOFF | _CAN_ERR_RESTARTED):
+            self._trip(BusError(f"CAN controller bus-off/restart (error class 0x{msg.arbitration_id:X})"))
+        else:
+            log.warning("CAN error frame 0x%X %s", msg.arbitration_id, bytes(msg.data).hex())
+
+    def _watch(self) -> None:
+        """Heartbeat watchdog: the library records heartbeats but never times them out."""
+        timeout_s = self.profile.heartbeat_timeout_ms / 1000.0
+        while not self._watchdog_stop.wait(min(0.05, timeout_s / 4)):
+            with self._cond:
+                silent = self._hb_armed and time.monotonic() - self._hb_last > timeout_s
+            if silent:
+                self._trip(HeartbeatLost(f"no heartbeat from node {self.profile.node_id} "
+                                         f"for {self.profile.heartbeat_timeout_ms} ms"))
+            exc = self.network.notifier.exception if self.network.notifier else None
+            if exc is not None:
+                self._trip(BusError(f"CAN receive thread died: {exc}"))
+
+    def _trip(self, error: AxisError) -> None:
+        """Latch the first error, wake any waiter, quick-stop the drive."""
+        with self._cond:
+            first = self._fault is None
+            if first:
+                self._fault, self._fault_reported = error, False
+                self._hb_armed = False
+            self._cond.notify_all()
+        if first:
+            log.error("axis fault: %s", error)
+            self._quick_stop()
+
+    # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def _state_name(st: AxisStatus | None) -> str:
+        if st is None:
+            return "UNKNOWN"
+        for name, (mask, bits) in State402.SW_MASK.items():
+            if st.statusword & mask == bits:
+                return name
+        return "UNKNOWN"
+
+    def _begin(self, activity: str) -> None:
+        if self._closed:
+            raise AxisError("axis is closed")
+        with self._cond:
+            fault, reported = self._fault, self._fault_reported
+            self._fault_reported = True
+            self._abort = False
+            if fault is None:
+                self._activity = activity
+        if fault is not None:
+            # The first caller after a fault gets the cause itself (an EMCY in
+            # idle has not been raised to anyone yet); later ones AxisFaulted.
+            raise AxisFaulted(fault) if reported else copy.copy(fault)
+
+    def _check_fault(self) -> None:
+        """Raise the latched error (after library calls, which do not look at supervision)."""
+        with self._cond:
+            if self._fault is not None:
+                self._fault_reported = True
+                raise copy.copy(self._fault)
+
+    def _clear_fault(self) -> None:
+        with self._cond:
+            self._fault, self._fault_reported, self._last_emcy = None, False, None
+
+    def _fail(self, exc: AxisError) -> None:
+        """Stop, latch (a user abort is not latched) and re-raise ``exc``."""
+        if isinstance(exc, DriveFault) and exc.emcy_code is None:
+            exc = type(exc)(str(exc), self._error_code())
+        if not isinstance(exc, MoveAborted):
+            with self._cond:
+                if self._fault is None:
+                    self._fault = exc
+                self._fault_reported = True
+        self._quick_stop()
+        raise exc
+
+    def _error_code(self) -> int | None:
+        """The drive's 0x603F error code by SDO (worker thread only: the reply comes via the notifier)."""
+        try:
+            return self.node.sdo[0x603F].raw or None
+        except (canopen.SdoError, can.CanError):
+            return None
+
+    def _wait(self, pred, timeout_s: float, moving: bool = False,
+              supervised: bool = True) -> AxisStatus | None:
+        """Wait for a status satisfying ``pred``; raise a latched fault or an abort at once."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                if supervised:
+                    self._check_fault()
+                if moving and self._abort:
+                    raise MoveAborted("stopped by stop()")
+                st = self._status
+                if st is not None and pred(st):
+                    return st
+                if moving and st is not None and self._state_name(st) != "OPERATION ENABLED":
+                    raise DriveFault(f"drive left OPERATION ENABLED during the move "
+                                     f"({self._state_name(st)})", self._last_emcy)
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._cond.wait(remaining)
+
+    def _latest_seq(self) -> int:
+        with self._cond:
+            return -1 if self._status is None else self._status.seq
+
+    def _enable(self) -> None:
+        try:
+            self._library(setattr, self.node, "state", "OPERATION ENABLED")
+            self._check_fault()
+            # The library looked at its own copy of the statusword: wait until ours agrees.
+            if self._wait(lambda s: self._state_name(s) == "OPERATION ENABLED",
+                          self.profile.state_timeout_s) is None:
+                raise EnableFailed("drive did not report OPERATION ENABLED")
+        except EnableFailed:
+            self._controlword(State402.CW_DISABLE_VOLTAGE)
+            raise
+
+    def _set_mode(self, mode: str) -> None:
+        """Set the mode and read it back: the library only logs an unconfirmed switch."""
+        try:
+            self._library(setattr, self.node, "op_mode", mode, error=ModeNotConfirmed)
+            actual = self._library(getattr, self.node, "op_mode", error=ModeNotConfirmed)
+        except KeyError as exc:
+            raise ModeNotConfirmed(f"drive reports an unknown mode {exc} after request {mode}") from None
+        self._check_fault()
+        if actual != mode:
+            raise ModeNotConfirmed(f"drive did not confirm mode {mode} (reports {actual})")
+
+    def _library(self, fn, *args, error: type[AxisError] = EnableFailed):
+        """Call into BaseNode402, mapping its exceptions to ours."""
+        try:
+            return fn(*args)
+        except (RuntimeError, ValueError) as exc:
+            raise error(f"{exc} (drive in {self._state_name(self._status)})") from None
+        except TypeError as exc:
+            raise ConfigurationError(str(exc)) from None
+        except canopen.SdoError as exc:
+            raise BusError(f"SDO failed: {exc}") from None
+        except can.CanError as exc:
+            raise BusError(f"CAN send failed: {exc}") from None
+
+    def _controlword(self, value: int) -> None:
+        self._send(setattr, self.node, "controlword", value)
+
+    def _quick_stop(self) -> None:
+        try:
+            self._controlword(State402.CW_QUICK_STOP)
+        except AxisError as exc:
+            log.error("quick stop not sent: %s", exc)
+
+    def _send(self, fn, *args) -> None:
+        try:
+            fn(*args)
+        except can.CanError as exc:
+            raise BusError(f"CAN send failed: {exc}") from None
+        except RuntimeError as exc:  # "Not connected to CAN bus"
+            raise BusError(str(exc)) from None
+
+    def _sdo_read(self, index: int, sub: int = 0):
+        obj = self.node.sdo[index]
+        try:
+            return (obj[sub] if sub else obj).raw
+        except canopen.SdoError as exc:
+            raise ConfigurationError(f"reading 0x{index:04X}:{sub:02X} failed: {exc}") from None
+
+    def _sdo_write(self, index: int, sub: int, value: int) -> None:
+        obj = self.node.sdo[index]
+        try:
+            (obj[sub] if sub else obj).raw = value
+        except canopen.SdoError as exc:
+            raise ConfigurationError(f"drive refused 0x{index:04X}:{sub:02X} = {value}: {exc}") from None
+
+    def _shutdown(self) -> None:
+        self._closed = True
+        self._watchdog_stop.set()
+        if self._watchdog.is_alive():
+            self._watchdog.join(2.0)
+        try:
+            self.network.disconnect()
+        except (can.CanError, OSError) as exc:
+            log.warning("axis close: %s", exc)
+
+
+def open_axis(profile: DriveProfile, interface: str = "socketcan", channel: str = "can0",
+              **bus_kwargs) -> CanopenAxis:
+    """Connect a python-can bus and bring the drive up; the axis owns the bus.
+
+    ``interface="virtual"`` with the channel of a running
+    :class:`~machine_interface.axis.sim.SimulatedDrive` runs the same code
+    against the twin.
+    """
+    network = canopen.Network()
+    network.NOTIFIER_CYCLE = 0.1  # the notifier thread stops within this on close
+    try:
+        network.connect(interface=interface, channel=channel, **bus_kwargs)
+    except (can.CanError, OSError, ValueError) as exc:
+        raise BusError(f"cannot open CAN {interface}:{channel}: {exc}") from None
+    return CanopenAxis(network, profile)

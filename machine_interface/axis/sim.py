@@ -1,0 +1,615 @@
+"""The rotary axis drive's twin: a CiA 402 servo drive on a python-can bus.
+
+A ``canopen.LocalNode`` serves the drive's object dictionary (the same EDS the
+driver uses) over SDO and NMT. What the library leaves to the device is done
+here: received RPDOs are copied into the dictionary, TPDOs are filled from the
+live model and sent on change of the statusword and on their event timer, the
+heartbeat follows the NMT state, and RESET COMMUNICATION answers with a
+boot-up message.
+
+Behind the dictionary sits the drive: the CiA 402 state machine, profile
+position and homing modes, a trajectory generator (velocity/acceleration
+limits from the dictionary) and a position loop driving a second-order shaft
+model with imperfect feed-forward, so there is following error, settling and
+encoder noise. The shaft starts at a seeded arbitrary angle; physical 0 is the
+encoder's index mark. Faults are injected with :meth:`SimulatedDrive.inject`.
+
+Positions inside are encoder counts; ``true_position_deg`` is the physical
+shaft angle for the optical twin.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import random
+import struct
+import threading
+import time
+from dataclasses import dataclass
+
+import canopen
+
+from .motion import Trajectory, ramp_to_velocity, trapezoid
+from .profile import DriveProfile
+
+__all__ = ["SimulatedDrive", "MoveRecord", "FAULTS"]
+
+log = logging.getLogger(__name__)
+
+# Statusword of each CiA 402 state (bit 9 "remote" is added always).
+_SW = {
+    "NOT READY TO SWITCH ON": 0x0000,
+    "SWITCH ON DISABLED": 0x0040,
+    "READY TO SWITCH ON": 0x0031,
+    "SWITCHED ON": 0x0033,
+    "OPERATION ENABLED": 0x0037,
+    "QUICK STOP ACTIVE": 0x0017,
+    "FAULT REACTION ACTIVE": 0x001F,
+    "FAULT": 0x0008,
+}
+_POWERED = ("OPERATION ENABLED", "QUICK STOP ACTIVE", "FAULT REACTION ACTIVE")
+_SW_REMOTE, _SW_TARGET_REACHED, _SW_BIT12, _SW_BIT13 = 0x0200, 0x0400, 0x1000, 0x2000
+_MODE_PP, _MODE_HOMING = 1, 6
+
+# EMCY codes (CiA 301/402) used by the model and the injected faults.
+EMCY_OVERCURRENT = 0x2310
+EMCY_TEMPERATURE = 0x4310
+EMCY_FOLLOWING_ERROR = 0x8611
+_ERROR_REGISTER = {0x2: 0x03, 0x4: 0x09, 0x8: 0x21}  # by the code's first digit
+
+FAULTS = ("fault_mid_move", "fault_now", "heartbeat_lost", "refuse_enable",
+          "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle")
+
+
+@dataclass
+class MoveRecord:
+    """Timing of one profile-position move as the drive saw it (``time.monotonic`` s)."""
+
+    target_counts: int
+    accepted_s: float
+    planned_s: float  # duration of the planned trajectory
+    reached_s: float | None = None
+
+
+class SimulatedDrive:
+    """CiA 402 drive twin on ``interface``/``channel`` (python-can ``virtual`` by default).
+
+    ``seed`` fixes the start angle and the encoder noise. Model options (keyword
+    only): ``start_deg`` (physical start angle, seeded if None),
+    ``bandwidth_hz`` and ``damping`` of the position loop, ``feedforward``
+    (fraction of the demand acceleration fed forward), ``noise_counts``
+    (encoder noise, 1 sigma), ``tick_s`` (control cycle). Any other keyword
+    is a fault of :data:`FAULTS` injected at start, with ``True`` or a dict of
+    its options as value.
+    """
+
+    def __init__(self, channel: str, profile: DriveProfile, seed: int = 0, *,
+                 interface: str = "virtual", start_deg: float | None = None,
+                 bandwidth_hz: float = 40.0, damping: float = 0.9, feedforward: float = 0.9,
+                 noise_counts: float = 0.5, tick_s: float = 0.001, **fault_options):
+        self.profile = profile
+        self._rng = random.Random(seed)
+        self._bus_args = dict(interface=interface, channel=channel)
+        self._omega = 2.0 * math.pi * bandwidth_hz
+        self._damping = damping
+        self._feedforward = feedforward
+        self._noise = noise_counts
+        self._tick_s = tick_s
+        self._cpd = profile.counts_per_deg
+        self._lock = threading.RLock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+        # Physical shaft (counts from the index mark) and encoder reading = x + offset.
+        start = self._rng.uniform(0.0, 360.0) if start_deg is None else start_deg
+        self._x = start * self._cpd
+        self._xd = 0.0
+        self._enc_offset = -self._x  # an incremental encoder reads 0 at power-up
+        self._power_up_state()
+        self._faults: dict[str, dict] = {}
+        self._settle_factor = 1.0
+        self.moves: list[MoveRecord] = []
+
+        self.network = canopen.Network()
+        self.network.NOTIFIER_CYCLE = 0.05  # quick, clean shutdown of the notifier thread
+        self.node = canopen.LocalNode(profile.node_id, str(profile.eds_path))
+        self.network.add_node(self.node)
+        self.node.add_read_callback(self._on_read)
+        self.node.add_write_callback(self._on_write)
+        for rpdo in self.node.rpdo.map.values():
+            rpdo.add_callback(self._on_rpdo)
+        self.network.subscribe(0, self._on_nmt)  # after NmtSlave's own handler
+        self._tpdo_sent: dict[int, float] = {}
+        self._in_pdo = False
+        self._cw_pending: int | None = None
+
+        for name, options in fault_options.items():
+            self.inject(name, **(options if isinstance(options, dict) else {}))
+
+    # ------------------------------------------------------------------ life cycle
+    def start(self) -> "SimulatedDrive":
+        """Connect to the bus, send the boot-up message and start the control loop."""
+        self.network.connect(**self._bus_args)
+        self._t_last = time.monotonic()
+        with self._lock:
+            self._boot()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="sim-drive", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the control loop, the heartbeat and the notifier; release the bus."""
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+            self._thread = None
+        if self.network.bus is not None:
+            self.node.nmt.stop_heartbeat()
+            self.network.disconnect()
+
+    def __enter__(self) -> "SimulatedDrive":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------ observation
+    @property
+    def true_position_deg(self) -> float:
+        """The physical shaft angle, deg (unwrapped; 0 is the index mark)."""
+        with self._lock:
+            return self._x / self._cpd
+
+    @property
+    def state(self) -> str:
+        """The CiA 402 state of the modelled drive."""
+        with self._lock:
+            return self._state
+
+    @property
+    def power_on(self) -> bool:
+        with self._lock:
+            return self._state in _POWERED
+
+    # ------------------------------------------------------------------ faults
+    def inject(self, fault: str, **kw) -> None:
+        """Arm a fault (see :data:`FAULTS`).
+
+        - ``fault_mid_move(code=0x2310, after_s=None)``: FAULT with EMCY ``code``
+          ``after_s`` into the next move (half its planned time if None).
+        - ``fault_now(code=0x4310)``: FAULT with EMCY now (idle or not).
+        - ``heartbeat_lost(now=False)``: the heartbeat stops half-way through
+          the next move (or now); PDOs and SDOs still work.
+        - ``refuse_enable()``: ENABLE OPERATION is ignored (as with STO active).
+        - ``mode_not_confirmed()``: 0x6061 stops following 0x6060.
+        - ``no_index()``: homing never sees the index mark.
+        - ``stall(short_deg=0.5)``: the next move's shaft blocks ``short_deg`` before the target.
+        - ``encoder_jump(deg=5.0, after_s=None)``: the reading jumps by ``deg`` in the next move.
+        - ``slow_settle(factor=20.0)``: the position loop is ``factor`` times slower from now on.
+        """
+        if fault not in FAULTS:
+            raise ValueError(f"unknown fault {fault!r}; known: {', '.join(FAULTS)}")
+        with self._lock:
+            if fault == "fault_now":
+                self._fault(kw.get("code", EMCY_TEMPERATURE))
+            elif fault == "heartbeat_lost" and kw.get("now"):
+                self.node.nmt.stop_heartbeat()
+            elif fault == "slow_settle":
+                self._settle_factor = float(kw.get("factor", 20.0))
+            else:
+                self._faults[fault] = kw
+
+    # ------------------------------------------------------------------ NMT and PDO wiring
+    def _boot(self) -> None:
+        self.node.nmt.send_command(0x81)  # INITIALISING: sends the boot-up message
+        self.node.nmt.send_command(0x80)  # PRE-OPERATIONAL: heartbeat per 0x1017
+
+    def _on_nmt(self, can_id, data, timestamp) -> None:
+        cmd, node_id = struct.unpack_from("BB", data)
+        if node_id not in (0, self.profile.node_id):
+            return
+        with self._lock:
+            if cmd in (0x81, 0x82):  # reset node / reset communication
+                self.node.nmt.stop_heartbeat()
+                keep = (lambda i: i >= 0x2000) if cmd == 0x82 else (lambda i: False)
+                self.node.data_store = {i: v for i, v in self.node.data_store.items() if keep(i)}
+                if cmd == 0x81:
+                    self._enc_offset = -self._x
+                    self._power_up_state()
+                self._boot()
+            elif self.node.nmt.state == "OPERATIONAL":
+                # PDO configuration is read when the node starts, as a device does.
+                self.node.tpdo.read()
+                self.node.rpdo.read()
+                self._tpdo_sent.clear()
+            elif self._state == "OPERATION ENABLED":
+                self._quick_stop()  # communication lost its PDOs: stop safely
+
+    def _on_rpdo(self, pdo_map) -> None:
+        if self.node.nmt.state != "OPERATIONAL":
+            return
+        with self._lock:
+            # The library does not copy RPDOs into the dictionary; the device must.
+            self._in_pdo = True
+            try:
+                for var in pdo_map:
+                    self.node.set_data(var.index, var.subindex, bytes(var.get_data()))
+            finally:
+                self._in_pdo = False
+            if self._cw_pending is not None:
+                cw, self._cw_pending = self._cw_pending, None
+                self._controlword(cw)
+        self._wake.set()
+
+    def _on_write(self, index, subindex, od, data) -> None:
+        with self._lock:
+            if index == 0x6040:
+                value = od.decode_raw(data)
+                if self._in_pdo:
+                    self._cw_pending = value  # after the whole PDO is stored
+                else:
+                    self._controlword(value)
+            elif index == 0x6060 and "mode_not_confirmed" not in self._faults:
+                mode = od.decode_raw(data)
+                if mode != self._mode:
+                    self._mode = mode
+                    self._transmit(force=True)
+
+    def _on_read(self, index, subindex, od):
+        with self._lock:
+            return self._live_value(index)
+
+    def _live_value(self, index: int):
+        if index == 0x6041:
+            return self._statusword()
+        if index == 0x6061:
+            return self._mode
+        if index == 0x6064:
+            return round(self._enc() + self._rng.gauss(0.0, self._noise))
+        if index == 0x6062:
+            return round(self._pd)
+        if index == 0x60F4:
+            return round(self._pd - self._enc())
+        if index == 0x603F:
+            return self._error_code
+        if index == 0x1001:
+            return self._error_register
+        return None
+
+    def _transmit(self, now: float | None = None, force: bool = False) -> None:
+        """Send each event-driven TPDO on ``force`` (a status change) or when its timer is due."""
+        if self.network.bus is None or self.node.nmt.state != "OPERATIONAL":
+            return
+        now = time.monotonic() if now is None else now
+        for no, tpdo in self.node.tpdo.map.items():
+            if not tpdo.enabled or tpdo.trans_type not in (254, 255):
+                continue
+            timer_s = (tpdo.event_timer or 0) / 1000.0
+            due = timer_s > 0 and now - self._tpdo_sent.get(no, -math.inf) >= timer_s
+            if not (force or due):
+                continue
+            for var in tpdo:
+                value = self._live_value(var.index)
+                var.raw = value if value is not None else self.node.sdo[var.index].raw
+            tpdo.transmit()
+            self._tpdo_sent[no] = now
+
+    def _next_tpdo_due(self, now: float) -> float:
+        due = math.inf
+        for no, tpdo in self.node.tpdo.map.items():
+            if tpdo.enabled and tpdo.event_timer:
+                due = min(due, self._tpdo_sent.get(no, now) + tpdo.event_timer / 1000.0)
+        return due
+
+    # ------------------------------------------------------------------ CiA 402 state machine
+    def _power_up_state(self) -> None:
+        self._state = "SWITCH ON DISABLED"
+        self._mode = 0
+        self._cw = 0
+        self._bits = _SW_TARGET_REACHED  # mode-specific statusword bits 10, 12, 13
+        self._error_code = 0
+        self._error_register = 0
+        self._traj: Trajectory | None = None
+        self._traj_t0 = 0.0
+        self._pd = self._enc()
+        self._vd = self._ad = 0.0
+        self._target: int | None = None
+        self._pending: tuple[int, MoveRecord] | None = None
+        self._move: MoveRecord | None = None
+        self._in_window_since: float | None = None
+        self._fe_since: float | None = None
+        self._homing: str | None = None  # "search", "stopping", "approach" while homing
+        self._block: tuple[float, float] | None = None  # (physical counts, direction) of a stall
+        self._fault_at: tuple[float, str, dict] | None = None
+
+    def _statusword(self) -> int:
+        return _SW[self._state] | _SW_REMOTE | self._bits
+
+    def _set_state(self, state: str) -> None:
+        if state == self._state:
+            return
+        was_powered = self._state in _POWERED
+        self._state = state
+        if was_powered and state not in _POWERED:
+            # Power stage off: the brake holds the shaft, the demand follows the actual.
+            self._xd = 0.0
+            self._traj = None
+            self._homing = None
+            self._pending = None
+            self._block = None
+            self._pd, self._vd, self._ad = self._enc(), 0.0, 0.0
+        if state == "OPERATION ENABLED" and not was_powered:
+            self._pd, self._vd, self._ad = self._enc(), 0.0, 0.0
+        self._transmit(force=True)
+
+    def _controlword(self, cw: int) -> None:
+        old, self._cw = self._cw, cw
+        state = self._state
+        if state == "FAULT":
+            if cw & 0x80 and not old & 0x80:
+                self._error_code = self._error_register = 0
+                self.node.emcy.reset()
+                self._set_state("SWITCH ON DISABLED")
+            return
+        if cw & 0x80 or state in ("FAULT REACTION ACTIVE", "NOT READY TO SWITCH ON"):
+            return
+        disable_voltage = not cw & 0x02
+        quick_stop = cw & 0x06 == 0x02
+        shutdown = cw & 0x07 == 0x06
+        switch_on = cw & 0x0F == 0x07
+        enable = cw & 0x0F == 0x0F
+        refuse = "refuse_enable" in self._faults
+        if disable_voltage:
+            self._set_state("SWITCH ON DISABLED")
+        elif quick_stop:
+            if state == "OPERATION ENABLED":
+                self._quick_stop()
+            elif state != "QUICK STOP ACTIVE":
+                self._set_state("SWITCH ON DISABLED")
+        elif shutdown:
+            if state != "QUICK STOP ACTIVE":
+                self._set_state("READY TO SWITCH ON")
+        elif switch_on or enable:
+            if state == "READY TO SWITCH ON":
+                self._set_state("SWITCHED ON")
+                state = "SWITCHED ON"
+            elif state == "OPERATION ENABLED" and switch_on:
+                self._set_state("SWITCHED ON")
+            if enable and state == "SWITCHED ON" and not refuse:
+                self._set_state("OPERATION ENABLED")
+        if self._state == "OPERATION ENABLED":
+            self._mode_bits(cw, old)
+
+    def _mode_bits(self, cw: int, old: int) -> None:
+        rising = cw & 0x10 and not old & 0x10
+        if self._mode == _MODE_PP:
+            if rising and not self._bits & _SW_BIT12:
+                self._new_setpoint(cw)
+            elif not cw & 0x10 and self._bits & _SW_BIT12:
+                self._bits &= ~_SW_BIT12
+                self._transmit(force=True)
+        elif self._mode == _MODE_HOMING and rising:
+            self._start_homing()
+
+    def _quick_stop(self) -> None:
+        self._set_state("QUICK STOP ACTIVE")
+        self._stop_ramp()
+
+    def _fault(self, code: int) -> None:
+        """Fault reaction: EMCY, quick-stop ramp (FAULT REACTION ACTIVE), then FAULT."""
+        if self._state in ("FAULT", "FAULT REACTION ACTIVE"):
+            return
+        self._error_code = code
+        self._error_register = _ERROR_REGISTER.get(code >> 12, 0x01)
+        if self.network.bus is not None:
+            self.node.emcy.send(code, self._error_register)
+        if self._state in _POWERED:
+            self._set_state("FAULT REACTION ACTIVE")
+            self._stop_ramp()
+        else:
+            self._set_state("FAULT")
+
+    def _stop_ramp(self) -> None:
+        self._homing = None
+        self._pending = None
+        self._start_traj(ramp_to_velocity(self._pd, self._vd, 0.0,
+                                          self._param(0x6085) or 1.0, hold=False))
+
+    # ------------------------------------------------------------------ modes
+    def _param(self, index: int, subindex: int = 0):
+        obj = self.node.sdo[index]
+        return (obj[subindex] if subindex else obj).raw
+
+    def _start_traj(self, traj: Trajectory, now: float | None = None) -> None:
+        self._traj = traj
+        self._traj_t0 = time.monotonic() if now is None else now
+        self._in_window_since = None
+
+    def _new_setpoint(self, cw: int) -> None:
+        target = self._param(0x607A)
+        if cw & 0x40:  # relative
+            target += self._target if self._target is not None else round(self._pd)
+        now = time.monotonic()
+        record = MoveRecord(target, now, 0.0)
+        self._bits = (self._bits | _SW_BIT12) & ~_SW_TARGET_REACHED
+        if self._traj is not None and not cw & 0x20:
+            self._pending = (target, record)  # single set-point: after the running move
+        else:
+            self._begin_move(target, record, now)
+        self._transmit(force=True)
+        self._wake.set()
+
+    def _begin_move(self, target: int, record: MoveRecord, now: float) -> None:
+        v = self._param(0x6081) or 1.0
+        traj = trapezoid(self._pd, target, v, self._param(0x6083) or 1.0,
+                         self._param(0x6084) or 1.0)
+        if self._vd != 0.0:  # change immediately while moving: stop first, then go
+            stop = ramp_to_velocity(self._pd, self._vd, 0.0, self._param(0x6084) or 1.0, hold=False)
+            self._pending = (target, record)
+            self._start_traj(stop, now)
+            return
+        record.accepted_s, record.planned_s = now, traj.duration_s
+        self._target, self._move = target, record
+        self.moves.append(record)
+        self._start_traj(traj, now)
+        self._arm_move_faults(now, traj.duration_s, target)
+
+    def _arm_move_faults(self, now: float, duration_s: float, target: int) -> None:
+        for name in ("fault_mid_move", "heartbeat_lost", "encoder_jump"):
+            if name in self._faults:
+                kw = self._faults.pop(name)
+                after = kw.get("after_s")
+                self._fault_at = (now + (duration_s / 2 if after is None else after), name, kw)
+        if "stall" in self._faults:
+            kw = self._faults.pop("stall")
+            short = kw.get("short_deg", 0.5) * self._cpd
+            direction = 1.0 if target >= self._pd else -1.0
+            self._block = (target - self._enc_offset - direction * short, direction)
+
+    def _start_homing(self) -> None:
+        method = self._param(0x6098)
+        self._bits &= ~(_SW_TARGET_REACHED | _SW_BIT12 | _SW_BIT13)
+        if method in (35, 37):
+            self._set_home(self._x)
+            self._bits |= _SW_TARGET_REACHED | _SW_BIT12
+        elif method in (33, 34):
+            speed = self._param(0x6099, 2) or 1.0
+            v = speed if method == 34 else -speed
+            self._homing = "search"
+            self._start_traj(ramp_to_velocity(self._pd, 0.0, v, self._param(0x609A) or 1.0))
+        else:
+            self._bits |= _SW_BIT13  # homing error: method not supported
+        self._transmit(force=True)
+        self._wake.set()
+
+    def _set_home(self, x_home: float) -> None:
+        """Re-reference the encoder: the home position reads -home offset (CiA 402)."""
+        new_offset = -self._param(0x607C) - x_home
+        shift = new_offset - self._enc_offset
+        self._enc_offset = new_offset
+        self._pd += shift
+        if self._traj is not None:
+            self._traj = Trajectory(self._traj.p0 + shift, self._traj.v0, self._traj.segments)
+
+    # ------------------------------------------------------------------ control loop
+    def _enc(self) -> float:
+        return self._x + self._enc_offset
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            with self._lock:
+                now = time.monotonic()
+                self._advance(now)
+                self._transmit(now)
+                active = self._state in _POWERED
+                wait = self._tick_s if active else max(0.0, self._next_tpdo_due(now) - now)
+            self._wake.wait(min(wait, 0.05))
+            self._wake.clear()
+
+    def _advance(self, now: float) -> None:
+        """Integrate the model from the last call to ``now``."""
+        dt_total = now - self._t_last
+        self._t_last = now
+        if self._state not in _POWERED:
+            return
+        if self._fault_at is not None and now >= self._fault_at[0]:
+            self._fire(*self._fault_at[1:])
+        omega = self._omega / self._settle_factor
+        steps = max(1, math.ceil(dt_total / 2.5e-4))
+        h = dt_total / steps
+        x_prev = self._x
+        for i in range(steps):
+            t = now - dt_total + (i + 1) * h
+            if self._traj is not None:
+                self._pd, self._vd, self._ad = self._traj.at(t - self._traj_t0)
+            err = self._pd - self._enc()
+            acc = (self._feedforward * self._ad + omega * omega * err
+                   + 2.0 * self._damping * omega * (self._vd - self._xd))
+            self._xd += acc * h
+            self._x += self._xd * h
+            if self._block is not None and self._block[1] * (self._x - self._block[0]) > 0:
+                self._x, self._xd = self._block[0], 0.0
+        if self._homing == "search" and "no_index" not in self._faults:
+            self._check_index(x_prev, now)
+        self._end_of_trajectory(now)
+        self._supervise_following(now)
+
+    def _fire(self, name: str, kw: dict) -> None:
+        self._fault_at = None
+        if name == "fault_mid_move":
+            self._fault(kw.get("code", EMCY_OVERCURRENT))
+        elif name == "heartbeat_lost":
+            self.node.nmt.stop_heartbeat()
+        elif name == "encoder_jump":
+            self._enc_offset += kw.get("deg", 5.0) * self._cpd
+
+    def _check_index(self, x_prev: float, now: float) -> None:
+        rev = self.profile.counts_per_rev
+        k_prev, k_now = math.floor(x_prev / rev), math.floor(self._x / rev)
+        if k_prev == k_now:
+            return
+        self._set_home(max(k_prev, k_now) * rev)
+        self._homing = "stopping"
+        self._start_traj(ramp_to_velocity(self._pd, self._vd, 0.0,
+                                          self._param(0x609A) or 1.0, hold=False), now)
+
+    def _end_of_trajectory(self, now: float) -> None:
+        traj = self._traj
+        if traj is None or now - self._traj_t0 < traj.duration_s:
+            return
+        self._traj = None
+        self._pd, self._vd, _ = traj.at(traj.duration_s)
+        self._ad = 0.0
+        if self._state == "QUICK STOP ACTIVE":
+            if self._param(0x605A) not in (5, 6, 7, 8):
+                self._set_state("SWITCH ON DISABLED")
+            return
+        if self._state == "FAULT REACTION ACTIVE":
+            self._set_state("FAULT")
+            return
+        if self._homing == "stopping":
+            self._homing = "approach"
+            self._start_traj(trapezoid(self._pd, -self._param(0x607C), self._param(0x6099, 2) or 1.0,
+                                       self._param(0x609A) or 1.0, self._param(0x609A) or 1.0), now)
+            self._target = -self._param(0x607C)
+        elif self._homing == "approach":
+            self._homing = None
+            self._bits |= _SW_BIT12  # attained; target reached follows when settled
+            self._transmit(now, force=True)
+        elif self._pending is not None:
+            target, record = self._pending
+            self._pending = None
+            self._begin_move(target, record, now)
+
+    def _supervise_following(self, now: float) -> None:
+        enc = self._enc()
+        fe = abs(self._pd - enc)
+        window = self._param(0x6065)
+        if fe > window:
+            self._fe_since = now if self._fe_since is None else self._fe_since
+            if now - self._fe_since >= self._param(0x6066) / 1000.0:
+                if self._mode == _MODE_PP:
+                    self._bits |= _SW_BIT13
+                self._fault(EMCY_FOLLOWING_ERROR)
+                return
+        else:
+            self._fe_since = None
+        # Target reached: trajectory done and the actual inside the window long enough.
+        if self._traj is not None or self._target is None or self._state != "OPERATION ENABLED" \
+                or self._bits & _SW_TARGET_REACHED or self._homing is not None:
+            return
+        if self._mode == _MODE_HOMING and not self._bits & _SW_BIT12:
+            return
+        if abs(enc - self._target) <= self._param(0x6067):
+            self._in_window_since = now if self._in_window_since is None else self._in_window_since
+            if now - self._in_window_since >= self._param(0x6068) / 1000.0:
+                self._bits |= _SW_TARGET_REACHED
+                if self._move is not None:
+                    self._move.reached_s = now
+                    self._move = None
+                self._transmit(now, force=True)
+        else:
+            self._in_window_since = None
