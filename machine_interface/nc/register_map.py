@@ -147,7 +147,10 @@ class RegisterMap:
     def encode(self, reg: Register, value: Any) -> list[int]:
         """Words of ``value`` for ``reg`` (``None`` gives the null encoding)."""
         if reg.type == "float32":
-            raw = struct.pack(">f", math.nan if value is None else float(value))
+            try:
+                raw = struct.pack(">f", math.nan if value is None else float(value))
+            except OverflowError:
+                raise ResultDoesNotFit(f"{reg.name}: {value} is out of float32 range") from None
         elif reg.type == "int32":
             if value is None:
                 iv = NULL_INT32
@@ -192,7 +195,9 @@ class RegisterMap:
         """
         teeth = result.get("teeth") or []
         for tooth in teeth:
-            if not 0 <= int(tooth["index"]) < self.max_teeth:
+            if not isinstance(tooth.get("index"), int):
+                raise ResultDoesNotFit(f"a tooth without an integer index: {tooth!r:.60}")
+            if not 0 <= tooth["index"] < self.max_teeth:
                 raise ResultDoesNotFit(
                     f"tooth index {tooth['index']} has no registers: the map holds {self.max_teeth} teeth "
                     f"(max_teeth in {self.source})")

@@ -59,7 +59,8 @@ class NcServer:
     before the NC's write is answered, so it must be short: queue the work,
     do not run it. It refuses a command by raising :class:`CommandRefused`.
     A command the map's state table does not allow in the current state is
-    refused before ``on_command`` sees it.
+    refused before ``on_command`` sees it. Call every method from the event
+    loop the server runs on.
     """
 
     def __init__(self, config: NcConfig, register_map: RegisterMap,

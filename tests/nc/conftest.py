@@ -73,17 +73,17 @@ def sample_result():
 
 
 @pytest.fixture
-def tcp_config():
+def nc_config():
     """Server config on loopback, a free port, fast alive counter."""
     return dataclasses.replace(load_nc_config(), host="127.0.0.1", port=_free_port(), alive_period_s=0.05)
 
 
 @pytest.fixture
-def tcp_link(tcp_config, register_map):
+def tcp_link(nc_config, register_map):
     """``async with tcp_link(on_command) as (server, client)``: NcServer + pymodbus client on loopback."""
 
     @contextlib.asynccontextmanager
-    async def link(on_command=lambda cmd: None, config=tcp_config):
+    async def link(on_command=lambda cmd: None, config=nc_config):
         server = NcServer(config, register_map, on_command)
         await server.start()
         client = AsyncModbusTcpClient("127.0.0.1", port=config.port, timeout=2, retries=0)

@@ -58,16 +58,16 @@ def check_link(path, target, server, register_map, sample_result, seen):
     asyncio.run(asyncio.wait_for(body(), 60))
 
 
-def test_mbpoll_tcp(mbpoll, tcp_config, register_map, sample_result):
+def test_mbpoll_tcp(mbpoll, nc_config, register_map, sample_result):
     seen = []
-    server = NcServer(tcp_config, register_map, seen.append)
-    target = ["-m", "tcp", "-p", str(tcp_config.port), "-a", str(tcp_config.unit_id), "127.0.0.1"]
+    server = NcServer(nc_config, register_map, seen.append)
+    target = ["-m", "tcp", "-p", str(nc_config.port), "-a", str(nc_config.unit_id), "127.0.0.1"]
     check_link(mbpoll, target, server, register_map, sample_result, seen)
 
 
-def test_mbpoll_rtu_over_pty(mbpoll, tcp_config, register_map, sample_result, pty_pair):
+def test_mbpoll_rtu_over_pty(mbpoll, nc_config, register_map, sample_result, pty_pair):
     server_end, client_end = pty_pair
-    cfg = dataclasses.replace(tcp_config, transport="rtu", serial_port=server_end, parity="N",
+    cfg = dataclasses.replace(nc_config, transport="rtu", serial_port=server_end, parity="N",
                               baudrate=19200, unit_id=7)
     seen = []
     server = NcServer(cfg, register_map, seen.append)

@@ -114,3 +114,14 @@ def test_config_loads_and_refuses_bad_values(tmp_path):
         p.write_text(src.replace(old, new, 1), encoding="utf-8")
         with pytest.raises(SchemaError, match=message.replace("[", r"\[").replace("]", r"\]")):
             load_nc_config(p)
+
+
+def test_result_values_that_cannot_be_encoded(register_map, sample_result):
+    from machine_interface.nc import ResultDoesNotFit
+
+    with pytest.raises(ResultDoesNotFit, match=r"tool.diameter_mm: 1e\+40 is out of float32 range"):
+        register_map.encode_result(dict(sample_result, tool=dict(sample_result["tool"], diameter_mm=1e40)))
+    with pytest.raises(ResultDoesNotFit, match="tool.runout_mm.int: 3000000.0 does not fit the int32 copy"):
+        register_map.encode_result(dict(sample_result, tool=dict(sample_result["tool"], runout_mm=3e6)))
+    with pytest.raises(ResultDoesNotFit, match="without an integer index"):
+        register_map.encode_result(dict(sample_result, teeth=[{"rake_deg": 1.0}]))

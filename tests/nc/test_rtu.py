@@ -11,9 +11,9 @@ from pymodbus.framer import FramerType
 from machine_interface.nc import NcLinkError, NcServer, read_result, read_words
 
 
-def test_rtu_result_and_commands(tcp_config, register_map, sample_result, pty_pair):
+def test_rtu_result_and_commands(nc_config, register_map, sample_result, pty_pair):
     server_end, client_end = pty_pair
-    cfg = dataclasses.replace(tcp_config, transport="rtu", serial_port=server_end, parity="N", unit_id=3)
+    cfg = dataclasses.replace(nc_config, transport="rtu", serial_port=server_end, parity="N", unit_id=3)
     m = register_map
     seen = []
 
@@ -40,8 +40,8 @@ def test_rtu_result_and_commands(tcp_config, register_map, sample_result, pty_pa
     asyncio.run(asyncio.wait_for(body(), 30))
 
 
-def test_rtu_missing_port_is_clear_error(tcp_config, register_map, tmp_path):
-    cfg = dataclasses.replace(tcp_config, transport="rtu", serial_port=str(tmp_path / "ttyNONE"))
+def test_rtu_missing_port_is_clear_error(nc_config, register_map, tmp_path):
+    cfg = dataclasses.replace(nc_config, transport="rtu", serial_port=str(tmp_path / "ttyNONE"))
 
     async def body():
         with pytest.raises(NcLinkError, match="ttyNONE"):

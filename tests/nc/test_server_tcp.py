@@ -240,10 +240,10 @@ def test_bad_state_rejected(tcp_link):
     run(body())
 
 
-def test_allowlist_drops_other_clients(tcp_config, register_map, free_port):
+def test_allowlist_drops_other_clients(nc_config, register_map, free_port):
     async def body():
         # only 127.0.0.2 allowed: a client from 127.0.0.1 is dropped
-        cfg = dataclasses.replace(tcp_config, allow=("127.0.0.2",))
+        cfg = dataclasses.replace(nc_config, allow=("127.0.0.2",))
         server = NcServer(cfg, register_map, lambda c: None)
         await server.start()
         try:
@@ -266,11 +266,11 @@ def test_allowlist_drops_other_clients(tcp_config, register_map, free_port):
     run(body())
 
 
-def test_port_in_use_is_clear_error(tcp_config, register_map):
+def test_port_in_use_is_clear_error(nc_config, register_map):
     async def body():
-        async with NcServer(tcp_config, register_map, lambda c: None):
-            with pytest.raises(NcLinkError, match=f"cannot open tcp 127.0.0.1:{tcp_config.port}"):
-                await NcServer(tcp_config, register_map, lambda c: None).start()
+        async with NcServer(nc_config, register_map, lambda c: None):
+            with pytest.raises(NcLinkError, match=f"cannot open tcp 127.0.0.1:{nc_config.port}"):
+                await NcServer(nc_config, register_map, lambda c: None).start()
 
     run(body())
 
