@@ -26,6 +26,7 @@ class NcConfig:
     stopbits: int = 1
     bytesize: int = 8
     alive_period_s: float = 0.5
+    command_timeout_s: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,7 @@ _SCHEMA = Table({
         "transport": Field(str, choices=("tcp", "rtu")),
         "unit_id": Field(int, min=1, max=247),
         "alive_period_s": Field(float, gt=0, max=60),
+        "command_timeout_s": Field(float, gt=0, max=10),
         "tcp": Table({
             "host": _IP,
             "port": Field(int, min=1, max=65535),
@@ -93,6 +95,7 @@ def load_nc_config(path: str | Path | None = None) -> NcConfig:
     doc, _ = _load(path)
     s, tcp, rtu = doc["server"], doc["server"]["tcp"], doc["server"]["rtu"]
     return NcConfig(transport=s["transport"], unit_id=s["unit_id"], alive_period_s=s["alive_period_s"],
+                    command_timeout_s=s["command_timeout_s"],
                     host=tcp["host"], port=tcp["port"], allow=tuple(tcp["allow"]),
                     serial_port=rtu["port"], baudrate=rtu["baudrate"], parity=rtu["parity"],
                     stopbits=rtu["stopbits"], bytesize=rtu["bytesize"])

@@ -20,9 +20,11 @@ from typing import Any, Awaitable, Callable, Mapping
 
 from pymodbus.constants import ExcCodes
 from pymodbus.framer import FramerType
+from pymodbus.pdu import ExceptionResponse
 from pymodbus.server import ModbusSerialServer, ModbusTcpServer
 from pymodbus.server.requesthandler import ServerRequestHandler
 from pymodbus.simulator import DataType, SimData, SimDevice
+from pymodbus.transport import CommType
 
 from .config import NcConfig
 from .errors import CommandRefused, NcLinkError
@@ -57,7 +59,8 @@ class NcServer:
 
     ``on_command(command)`` is called (and awaited if it returns an awaitable)
     before the NC's write is answered, so it must be short: queue the work,
-    do not run it. It refuses a command by raising :class:`CommandRefused`.
+    do not run it (past ``config.command_timeout_s`` it is cancelled and the
+    NC told ``controller_failure``). It refuses a command by raising :class:`CommandRefused`.
     A command the map's state table does not allow in the current state is
     refused before ``on_command`` sees it. Call every method from the event
     loop the server runs on.
@@ -70,7 +73,7 @@ class NcServer:
         self.image = RegisterImage(register_map)
         self._on_command = on_command
         self._writable = {r.address: r for r in register_map.writable()}
-        self._server: ModbusTcpServer | ModbusSerialServer | None = None
+        self._server: _TcpServer | _SerialServer | None = None
         self._alive_task: asyncio.Task | None = None
 
     @property
@@ -100,10 +103,10 @@ class NcServer:
         cfg = self.config
         if cfg.transport == "tcp":
             allow = frozenset(ipaddress.ip_address(a) for a in cfg.allow)
-            self._server = _TcpServer(self._device(), allow, address=(cfg.host, cfg.port))
+            self._server = _TcpServer(self._device(), allow=allow, address=(cfg.host, cfg.port))
             where = f"{cfg.host}:{cfg.port}"
         else:
-            self._server = ModbusSerialServer(self._device(), framer=FramerType.RTU, port=cfg.serial_port,
+            self._server = _SerialServer(self._device(), framer=FramerType.RTU, port=cfg.serial_port,
                                               baudrate=cfg.baudrate, parity=cfg.parity, stopbits=cfg.stopbits,
                                               bytesize=cfg.bytesize)
             where = cfg.serial_port
@@ -217,12 +220,12 @@ class NcServer:
             try:
                 outcome = self._on_command(cmd)
                 if inspect.isawaitable(outcome):
-                    await outcome
+                    await asyncio.wait_for(outcome, self.config.command_timeout_s)
                 error = "ok"
             except CommandRefused as exc:
                 error = exc.error if exc.error in self.map.enums["command_error"] else "controller_failure"
                 log.info("NC command %s refused: %s", cmd.kind, exc)
-            except Exception:  # the NC must get an answer; the traceback goes to the log
+            except Exception:  # a hung or broken controller: the NC still gets an answer, the log the traceback
                 log.exception("controller failed on NC command %s", cmd)
                 error, failed = "controller_failure", True
         if error == "ok" and cmd.kind == "select_strategy":
@@ -234,7 +237,14 @@ class NcServer:
 
 
 class _Handler(ServerRequestHandler):
-    """Connection handler that drops peers outside the allowlist (pymodbus has no hook for it)."""
+    """pymodbus' connection handler plus two things it has no hook for.
+
+    Peers outside the allowlist are dropped on connect. Requests for another
+    unit id are not handed to the SimDevice store (which would answer
+    *device failure* for them): on a serial line they get no answer at all,
+    as another slave on the RS-485 bus must answer them; over TCP they get
+    *gateway target failed to respond*.
+    """
 
     def connection_made(self, transport) -> None:
         super().connection_made(transport)
@@ -244,11 +254,29 @@ class _Handler(ServerRequestHandler):
             log.warning("NC link: refused connection from %s (not in allow list)", peer and peer[0])
             self.close()
 
+    async def handle_request(self) -> None:
+        pdu = self.last_pdu
+        if pdu and pdu.dev_id != self.server.unit_id:
+            if self.server.comm_params.comm_type != CommType.SERIAL:
+                self.server_send(ExceptionResponse(pdu.function_code, ExcCodes.GATEWAY_NO_RESPONSE,
+                                                   device_id=pdu.dev_id, transaction=pdu.transaction_id),
+                                 self.last_addr)
+            return
+        await super().handle_request()
 
-class _TcpServer(ModbusTcpServer):
-    def __init__(self, device: SimDevice, allow: frozenset, **kwargs):
+
+class _Filtered:
+    def __init__(self, device: SimDevice, *, allow: frozenset = frozenset(), **kwargs):
         super().__init__(device, **kwargs)
-        self.allow = allow
+        self.allow, self.unit_id = allow, device.id
 
     def callback_new_connection(self):
         return _Handler(self, self.trace_packet, self.trace_pdu, self.trace_connect)
+
+
+class _TcpServer(_Filtered, ModbusTcpServer):
+    pass
+
+
+class _SerialServer(_Filtered, ModbusSerialServer):
+    pass

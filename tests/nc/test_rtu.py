@@ -6,6 +6,7 @@ import dataclasses
 
 import pytest
 from pymodbus.client import AsyncModbusSerialClient
+from pymodbus.exceptions import ModbusException
 from pymodbus.framer import FramerType
 
 from machine_interface.nc import NcLinkError, NcServer, read_result, read_words
@@ -20,7 +21,7 @@ def test_rtu_result_and_commands(nc_config, register_map, sample_result, pty_pai
     async def body():
         async with NcServer(cfg, m, seen.append) as server:
             client = AsyncModbusSerialClient(client_end, framer=FramerType.RTU, baudrate=cfg.baudrate,
-                                             parity="N", timeout=1, retries=0)
+                                             parity="N", timeout=0.3, retries=0)
             assert await client.connect()
             try:
                 seq = await server.publish_result(sample_result)
@@ -34,6 +35,14 @@ def test_rtu_result_and_commands(nc_config, register_map, sample_result, pty_pai
                 rr = await client.write_register(m.by_name["result.seq"].address, 0, device_id=3)
                 assert rr.isError() and rr.exception_code == 2
                 assert (await read_words(client, m.by_name["result.seq"].address, 1, device_id=3)) == [seq]
+                # another slave's unit id (or a broadcast): this device stays silent on the line
+                for unit in (0, 4):
+                    with pytest.raises(ModbusException):
+                        await client.read_holding_registers(10, count=1, device_id=unit)
+                await client.write_register(0, m.code("command", "start"), device_id=4, no_response_expected=True)
+                await asyncio.sleep(0.1)
+                assert len(seen) == 1
+                assert (await read_words(client, m.by_name["status.command_count"].address, 1, device_id=3)) == [1]
             finally:
                 client.close()
 

@@ -205,7 +205,7 @@ def test_ack_and_strategy_selection(tcp_link, register_map, sample_result):
     run(body())
 
 
-def test_controller_refusal_and_failure(tcp_link, register_map):
+def test_controller_refusal_and_failure(tcp_link, nc_config, register_map):
     m = register_map
 
     async def on_command(cmd):
@@ -214,17 +214,35 @@ def test_controller_refusal_and_failure(tcp_link, register_map):
             raise CommandRefused("unknown_profile", "no profile 13")
         if cmd.profile_number == 14:
             raise RuntimeError("controller bug")
+        if cmd.profile_number == 15:
+            await asyncio.sleep(30)  # a hung controller
 
     async def body():
-        async with tcp_link(on_command) as (server, client):
+        async with tcp_link(on_command, dataclasses.replace(nc_config, command_timeout_s=0.2)) as (server, client):
             start = m.code("command", "start")
             await client.write_registers(addr(m, "cmd.command"), [start, 13])
             assert (await status(client, m))["command_error"] == m.code("command_error", "unknown_profile")
             rr = await client.write_registers(addr(m, "cmd.command"), [start, 14])
             assert rr.isError() and rr.exception_code == 4  # server device failure
             assert (await status(client, m))["command_error"] == m.code("command_error", "controller_failure")
+            rr = await client.write_registers(addr(m, "cmd.command"), [start, 15])
+            assert rr.isError() and rr.exception_code == 4
+            assert (await status(client, m))["command_count"] == 3
             await client.write_registers(addr(m, "cmd.command"), [start, 0])
             assert (await status(client, m))["command_error"] == m.code("command_error", "missing_parameter")
+
+    run(body())
+
+
+def test_other_unit_ids_are_not_this_device(tcp_link, register_map):
+    async def body():
+        async with tcp_link() as (server, client):
+            for unit in (0, 2, 255):
+                rr = await client.read_holding_registers(10, count=1, device_id=unit)
+                assert rr.isError() and rr.exception_code == 0x0B, unit
+                rr = await client.write_register(0, 1, device_id=unit)
+                assert rr.isError() and rr.exception_code == 0x0B, unit
+            assert (await status(client, register_map))["command_count"] == 0
 
     run(body())
 
