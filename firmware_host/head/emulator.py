@@ -26,6 +26,8 @@ from typing import Callable, Mapping
 
 from scanner.paths import profiles_dir
 
+from ..dfu.image import check_image, parse_image
+from ..dfu.sim import SimDfuDevice
 from ..profiles.signing import SignatureError, TrustedKeys, load_public_keys, verify_profile
 from .flash import Flash, PowerCut
 from .protocol import (
@@ -92,36 +94,47 @@ class HeadEmulator:
         #: Requests executed since creation as ``(cmd, payload)``; campaigns compare it.
         self.executed: list[tuple[int, bytes]] = []
         self._reset_after: int | None = None
+        self._bootloader = False
+        #: The head's USB DFU interface (runtime and bootloader), sharing this flash.
+        self.usb = SimDfuDevice(self.store, seed=seed, on_bootloader=self._enter_bootloader,
+                                on_application=self.reset)
         self._boot(Fault.POWER_ON)
 
     # -- life cycle ----------------------------------------------------------
     def start(self) -> str:
-        """Open a fresh pseudo-terminal, serve it, return the device path."""
-        if self._thread is not None:
-            raise RuntimeError("emulator already running")
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)  # no echo or line editing: a pty is a tty
-        os.set_blocking(self._master, False)
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._serve, name="head-emulator", daemon=True)
-        self._thread.start()
-        return os.ttyname(self._slave)
+        """Plug the head in: open a fresh pseudo-terminal, return its device path.
+        The firmware keeps running (and its watchdog ticking) until :meth:`stop`."""
+        with self._lock:
+            if self._master >= 0:
+                raise RuntimeError("emulator already connected")
+            self._master, self._slave = os.openpty()
+            tty.setraw(self._slave)  # no echo or line editing: a pty is a tty
+            os.set_blocking(self._master, False)
+            path = os.ttyname(self._slave)
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._serve, name="head-emulator", daemon=True)
+            self._thread.start()
+        return path
+
+    def disconnect(self) -> None:
+        """Cable pulled: the port disappears, the firmware runs on (its watchdog
+        switches the laser off). :meth:`start` plugs it in again."""
+        with self._lock:
+            if self._master >= 0:
+                os.close(self._master)
+                os.close(self._slave)
+            self._master = self._slave = -1
 
     def stop(self) -> None:
-        """Stop serving and close the pty (the device disappears)."""
+        """Halt the firmware (laser off) and close the port."""
         with self._lock:
             self._laser_off()
         if self._thread is not None:
             self._stop.set()
             self._thread.join()
             self._thread = None
-            os.close(self._master)
-            os.close(self._slave)
-            self._master = self._slave = -1
-
-    def disconnect(self) -> None:
-        """Cable pulled: the device goes away; :meth:`start` plugs it in again."""
-        self.stop()
+        self.disconnect()
 
     def close(self) -> None:
         self.stop()
@@ -143,13 +156,20 @@ class HeadEmulator:
 
     @property
     def powered(self) -> bool:
-        return self._powered
+        return self.flash.powered
 
     def power_on(self) -> None:
-        """Restore the supply after a cut and boot from flash."""
+        """Restore the supply after a cut and boot the application from flash."""
         with self._lock:
             self.flash.restore_power()
+            self.usb.power_on()
             self._boot(Fault.POWER_ON)
+
+    def _enter_bootloader(self) -> None:
+        # DFU detach: the application stops (laser off) until the bootloader resets
+        with self._lock:
+            self._laser_off()
+            self._bootloader = True
 
     def inject(self, direction: str, *, flip_byte: int | None = None, drop: bool = False,
                duplicate: bool = False) -> None:
@@ -162,7 +182,7 @@ class HeadEmulator:
     @property
     def laser_on(self) -> bool:
         with self._lock:
-            return self._laser
+            return self._laser and self.flash.powered  # no supply, no light
 
     @property
     def laser_power_pct(self) -> float:
@@ -193,7 +213,6 @@ class HeadEmulator:
     @property
     def firmware_version(self) -> tuple[int, int, int]:
         """Version of the active firmware slot, or the ROM image's if none is valid."""
-        from ..dfu.image import parse_image  # the image format lives with DFU
         data = self.store.active_data(Kind.FIRMWARE)
         return parse_image(data).version if data else self.rom_version
 
@@ -209,7 +228,7 @@ class HeadEmulator:
         self._power_pct = 100.0
         self._laser_deadline = 0.0
         self._laser_continuous = False
-        self._powered = True
+        self._bootloader = False
         self._boot_id = self._rng.getrandbits(32)
         self._boot_t = time.monotonic()
         self._last_fault = fault
@@ -223,7 +242,6 @@ class HeadEmulator:
 
     def _verify(self, kind: Kind, data: bytes) -> str | None:
         if kind is Kind.FIRMWARE:
-            from ..dfu.image import check_image
             return check_image(data, self.trusted_keys, self.hardware_id)
         try:
             verify_profile(data, self.trusted_keys)
@@ -249,6 +267,9 @@ class HeadEmulator:
             log.warning("head emulator: laser off (%s)", fault.name)
 
     def _tick(self, now: float) -> None:
+        if not self.flash.powered:
+            self._laser_off()
+            return
         if self._host_alive and now - self._last_rx > self.watchdog_s:
             self._host_alive = False
             if self._laser:
@@ -260,16 +281,24 @@ class HeadEmulator:
 
     def _serve(self) -> None:
         while not self._stop.is_set():
-            readable, _, _ = select.select([self._master], [], [], 0.005)
+            master = self._master
+            if master < 0:
+                time.sleep(0.005)
+                readable = []
+            else:
+                try:
+                    readable, _, _ = select.select([master], [], [], 0.005)
+                except (OSError, ValueError):  # closed by disconnect() meanwhile
+                    readable = []
             with self._lock:
                 self._tick(time.monotonic())
-                if not readable:
+                if not readable or master != self._master:
                     continue
                 try:
-                    data = os.read(self._master, 4096)
-                except (BlockingIOError, OSError):
+                    data = os.read(master, 4096)
+                except OSError:
                     continue
-                if not self._powered:
+                if self._bootloader or not self.flash.powered:
                     continue
                 self._raw += data
                 while (end := self._raw.find(0)) >= 0:
@@ -278,7 +307,7 @@ class HeadEmulator:
                     for piece in self._line_faults("rx", raw):
                         for item in self._deframer.feed(piece):
                             self._on_frame(item)
-                            if not self._powered:
+                            if not self.flash.powered:
                                 break
 
     def _line_faults(self, direction: str, raw: bytes) -> list[bytes]:
@@ -325,7 +354,6 @@ class HeadEmulator:
             payload = self._execute(Cmd(item.cmd), item.payload)
         except PowerCut:
             self._laser_off()
-            self._powered = False
             log.warning("head emulator: power cut during a flash write")
             return
         except _Nak as nak:
@@ -347,6 +375,8 @@ class HeadEmulator:
         self._write_raw(encoded)
 
     def _write_raw(self, encoded: bytes) -> None:
+        if self._master < 0:
+            return
         for piece in self._line_faults("tx", encoded):
             try:
                 os.write(self._master, piece)
@@ -443,7 +473,7 @@ class HeadEmulator:
         kind = self._kind(kind_v)
         slot = self.store.inactive_slot(kind)
         self._session.pop(kind, None)
-        self._store_call(self.store.erase_slot, kind, slot, length)
+        self._store_call(self.store.erase, kind, slot, 0, length)
         self._session[kind] = (slot, length, crc)
         return struct.pack("<BH", slot, MAX_CHUNK)
 

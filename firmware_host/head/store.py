@@ -129,13 +129,17 @@ class FlashStore:
     def inactive_slot(self, kind: Kind) -> int:
         return 1 if self.active_slot(kind) == 0 else 0
 
-    def erase_slot(self, kind: Kind, slot: int, length: int) -> None:
+    def erase(self, kind: Kind, slot: int, offset: int, length: int) -> None:
+        """Erase the pages holding data ``offset .. offset + length`` of an inactive
+        slot, and its header page when ``offset`` is 0 (a new image starts)."""
         if self.active_slot(kind) == slot:
             raise StoreError("SLOT", f"{kind.name} slot {'AB'[slot]} is active; not erased")
-        if not 0 < length <= SLOT_CAPACITY[kind]:
-            raise StoreError("BAD_ARG", f"length {length} outside 1..{SLOT_CAPACITY[kind]}")
-        pages = -(-length // PAGE_SIZE) + 1
-        self.flash.erase(_slot_base(kind, slot), pages * PAGE_SIZE)
+        if offset % PAGE_SIZE or length <= 0:
+            raise StoreError("BAD_ARG", f"erase of {length} bytes at {offset} is not page aligned")
+        self._range(kind, offset, length)
+        start = 0 if offset == 0 else PAGE_SIZE + offset
+        end = PAGE_SIZE + offset + -(-length // PAGE_SIZE) * PAGE_SIZE
+        self.flash.erase(_slot_base(kind, slot) + start, end - start)
 
     def write(self, kind: Kind, slot: int, offset: int, data: bytes) -> None:
         if self.active_slot(kind) == slot:

@@ -1,0 +1,212 @@
+"""HeadLink against the emulated firmware through a real pty."""
+import struct
+import threading
+import time
+
+import pytest
+
+from firmware_host.head import (
+    ErrorCode, Fault, HeadDisconnected, HeadLink, HeadProtocolError, HeadRefused, HeadTimeout, InterlockOpen,
+)
+from firmware_host.head.protocol import Cmd
+
+
+def wait_for(cond, timeout_s=2.0):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.005)
+    return cond()
+
+
+def test_identify_and_status(link, emu):
+    ident = link.identify()
+    assert (ident.model, ident.serial, ident.hardware_id) == (emu.model, emu.serial, emu.hardware_id)
+    assert ident.firmware_version == (1, 0, 0) and ident.protocol_version == 1
+    emu.temperature_c = 41.25
+    st = link.status()
+    assert st.temperature_c == pytest.approx(41.25) and not st.interlock_open and not st.laser_on
+    assert st.host_alive and st.last_fault is Fault.POWER_ON and st.boot_id == ident.boot_id
+
+
+def test_version_negotiation(make_emulator):
+    newer = make_emulator("a.bin", protocol_versions=(1, 3))
+    with HeadLink(newer.start()) as head:
+        assert head.identity.protocol_version == 1 and head.identity.firmware_protocols == (1, 3)
+    only_new = make_emulator("b.bin", protocol_versions=(2, 3))
+    with pytest.raises(HeadProtocolError, match="no common version"):
+        HeadLink(only_new.start())
+
+
+def test_unsupported_frame_version_is_refused(link):
+    link._version = 9  # a host speaking a version the head does not
+    with pytest.raises(HeadRefused) as err:
+        link.status()
+    assert err.value.code is ErrorCode.VERSION
+
+
+def test_expose_lights_laser_only_during_exposure(link, emu):
+    seen = []
+    emu.add_trigger_listener(lambda ev: seen.append((ev, emu.laser_on)))
+    link.expose(0b11, 2000, power_pct=40.0)
+    assert not emu.laser_on
+    (ev, lit), = seen
+    assert ev.camera_mask == 3 and ev.exposure_us == 2000 and lit and ev.laser_on
+    assert ev.laser_power_pct == pytest.approx(40.0)
+    link.fire(0b01, 500, strobe=False)  # dark frame
+    assert seen[-1][0].laser_on is False and seen[-1][1] is False
+    assert link.status().triggers == 2
+
+
+def test_exposure_waits_for_the_exposure(link):
+    t0 = time.monotonic()
+    link.expose(1, 50_000)
+    assert time.monotonic() - t0 >= 0.05
+
+
+def test_failing_listener_does_not_leave_laser_on(link, emu):
+    def broken(ev):
+        raise RuntimeError("camera twin crashed")
+    emu.add_trigger_listener(broken)
+    link.expose(1, 1000)
+    assert not emu.laser_on
+
+
+def test_laser_refused_while_interlock_open(link, emu):
+    emu.interlock_open = True
+    with pytest.raises(InterlockOpen):
+        link.laser(True)
+    with pytest.raises(InterlockOpen):
+        link.expose(1, 1000)
+    assert not emu.laser_on
+    link.laser(False)  # off is never refused
+    emu.interlock_open = False
+    link.laser(True, 10.0)
+    assert emu.laser_on and emu.laser_power_pct == pytest.approx(10.0)
+    link.laser(False)
+
+
+def test_interlock_opening_switches_laser_off(link, emu):
+    link.laser(True, max_on_s=5)
+    emu.interlock_open = True
+    assert not emu.laser_on
+    st = link.status()
+    assert st.interlock_open and not st.laser_on and st.last_fault is Fault.INTERLOCK_OPENED
+
+
+def test_overtemperature_refuses_and_switches_off(link, emu):
+    link.laser(True, max_on_s=5)
+    emu.temperature_c = 75.0
+    assert not emu.laser_on
+    with pytest.raises(HeadRefused) as err:
+        link.laser(True)
+    assert err.value.code is ErrorCode.OVERTEMP
+    assert link.status().last_fault is Fault.OVERTEMP
+
+
+def test_laser_max_on_time(link, emu):
+    link.laser(True, max_on_s=0.1)
+    assert emu.laser_on
+    assert wait_for(lambda: not emu.laser_on, 1.0)
+    assert link.status().last_fault is Fault.LASER_TIMEOUT
+
+
+def test_heartbeat_keeps_laser_and_its_loss_switches_it_off(emu):
+    with HeadLink(emu.start(), heartbeat_period_s=0.05) as head:
+        head.laser(True, max_on_s=5)
+        time.sleep(2.5 * emu.watchdog_s)  # far beyond the watchdog: the heartbeat holds it
+        assert emu.laser_on
+        head.laser(False)
+    silent = HeadLink(emu_path(emu), heartbeat_period_s=0)
+    silent.laser(True, max_on_s=5)
+    t0 = time.monotonic()
+    assert wait_for(lambda: not emu.laser_on, 2.0)
+    assert emu.watchdog_s <= time.monotonic() - t0 < emu.watchdog_s + 0.3
+    assert silent.status().last_fault is Fault.HEARTBEAT_LOST
+    silent.close()
+
+
+def emu_path(emu):
+    emu.disconnect()
+    return emu.start()
+
+
+def test_heartbeat_slower_than_watchdog_is_refused(emu):
+    with pytest.raises(ValueError, match="too slow"):
+        HeadLink(emu.start(), heartbeat_period_s=0.4)
+
+
+def test_disconnect_laser_goes_off_by_watchdog(link, emu):
+    link.laser(True, max_on_s=5)
+    emu.disconnect()
+    with pytest.raises(HeadDisconnected):
+        link.status()
+    with pytest.raises(HeadDisconnected):  # stays lost
+        link.status()
+    assert wait_for(lambda: not emu.laser_on, 2 * emu.watchdog_s)
+    with HeadLink(emu.start()) as again:
+        assert again.status().last_fault is Fault.HEARTBEAT_LOST
+
+
+def test_close_switches_laser_off(emu):
+    head = HeadLink(emu.start())
+    head.laser(True, max_on_s=5)
+    head.close()
+    assert not emu.laser_on
+    with pytest.raises(HeadDisconnected):
+        head.status()
+
+
+def test_power_loss_times_out_and_laser_is_off(link, emu):
+    link.laser(True, max_on_s=5)
+    emu.cut_power_after(0)  # supply gone now
+    assert not emu.powered and not emu.laser_on
+    link.retries, link.timeout_s = 1, 0.05
+    t0 = time.monotonic()
+    with pytest.raises(HeadTimeout):
+        link.status()
+    assert time.monotonic() - t0 < 0.5
+
+
+def test_reset_mid_session_is_transparent(link, emu):
+    before = link.status().boot_id
+    emu.reset()
+    st = link.status()
+    assert st.boot_id != before and st.last_fault is Fault.RESET and not st.laser_on
+
+
+def test_scheduled_reset_loses_one_request_which_is_retried(link, emu):
+    emu.schedule_reset(after_requests=1)
+    link.laser(False, 30.0)  # lost in the reset, retransmitted, executed once
+    assert emu.executed.count((int(Cmd.LASER), struct.pack("<BHI", 0, 3000, 2000))) == 1
+    assert link.status().last_fault is Fault.RESET
+
+
+def test_random_line_faults_every_command_once(make_emulator):
+    emu = make_emulator(seed=7, corrupt_rate=0.1, drop_rate=0.1, duplicate_rate=0.1)
+    with HeadLink(emu.start(), timeout_s=0.05, retries=8, heartbeat_period_s=0) as head:
+        sent = []
+        for i in range(150):
+            power = (i % 100) + 0.5
+            head.laser(False, power)
+            sent.append(round(power * 100))
+    got = [int.from_bytes(p[1:3], "little") for c, p in emu.executed if c == Cmd.LASER]
+    assert got[:150] == sent  # each exactly once, in order, unchanged (close adds one more)
+
+
+def test_concurrent_callers_share_the_link(link, emu):
+    errors = []
+
+    def worker():
+        try:
+            for _ in range(30):
+                link.status()
+        except Exception as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+    threads = [threading.Thread(target=worker) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
