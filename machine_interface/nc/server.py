@@ -171,9 +171,7 @@ class NcServer:
         # pymodbus has refused writes to read-only addresses (illegal address) already
         new = {}
         for i, value in enumerate(set_values):
-            reg = self._writable.get(address + i)
-            if reg is None:
-                return ExcCodes.ILLEGAL_ADDRESS
+            reg = self._writable[address + i]
             if not self._legal(reg, int(value)):
                 return ExcCodes.ILLEGAL_VALUE
             new[reg.name] = int(value)

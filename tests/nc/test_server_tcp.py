@@ -169,6 +169,15 @@ def test_handshake_detects_publication_between_reads(tcp_link, register_map, sam
             assert got.attempts == 2 and got.seq == 2
             assert got.values["tool.diameter_mm"] == pytest.approx(18.5, abs=1e-5)
 
+            async def publish_always(address, *, count, device_id):
+                rr = await real_read(address, count=count, device_id=device_id)
+                await server.publish_result(newer)
+                return rr
+
+            client.read_holding_registers = publish_always
+            with pytest.raises(NcLinkError, match="changed during each of 3 reads"):
+                await read_result(client, m, attempts=3)
+
     run(body())
 
 
