@@ -89,9 +89,15 @@ def test_protection_answers_and_changes_nothing(tcp_link, register_map):
             assert rr.isError() and rr.exception_code == 3
             rr = await client.write_register(addr(m, "cmd.profile_number"), 10000)
             assert rr.isError() and rr.exception_code == 3
-            # coils are not part of this device
+            # coils are not part of this device, nor are read/write-multiple and mask-write
             rr = await client.write_coil(0, True)
             assert rr.isError() and rr.exception_code == 1
+            rr = await client.readwrite_registers(read_address=10, read_count=1, write_address=1, values=[5])
+            assert rr.isError() and rr.exception_code == 1
+            rr = await client.mask_write_register(address=1, and_mask=0, or_mask=3)
+            assert rr.isError() and rr.exception_code == 1
+            # input registers (FC4) are the same words as holding registers (FC3)
+            assert (await client.read_input_registers(0, count=36)).registers == before
             assert await read_words(client, 0, 36) == before and seen == []
 
     run(body())
