@@ -319,7 +319,9 @@ def _expand(entry: dict, doc: dict, enums: Mapping, src: str, key: str) -> list[
     out: list[Register] = []
     for i in range(count):
         address = entry["address"] + i * (entry.get("stride") or 0)
-        fmt = (lambda s: s.replace("{i}", str(i))) if entry["per_tooth"] else (lambda s: s)
+        def fmt(text: str) -> str:
+            return text.replace("{i}", str(i))
+
         base = Register(address=address, name=fmt(entry["name"]), type=entry["type"], access=entry["access"],
                         description=fmt(entry["description"]), unit=entry["unit"],
                         scale=None if entry["type"] == "float32" else entry.get("scale"),
