@@ -2,7 +2,7 @@
 
 Runtime mode answers DETACH and GETSTATUS (appIDLE); after a bus reset the
 bootloader runs the DFU state machine, writes each block into the inactive
-firmware slot of the head's flash (:class:`~firmware_host.head.store.FlashStore`),
+firmware slot of the head's flash (:class:`~firmware_host.flash.FlashStore`),
 verifies and activates the image at manifestation. Errors are raised as
 pyusb raises them: a stall is ``USBError`` with ``errno.EPIPE`` (and the
 device enters dfuERROR / errSTALLEDPKT as the spec says), a device that lost
@@ -21,8 +21,7 @@ from typing import Callable
 
 import usb.core
 
-from ..head.flash import PAGE_SIZE, PowerCut
-from ..head.store import FlashStore, Kind, StoreError
+from ..flash import PAGE_SIZE, FlashStore, Kind, PowerCut, StoreError
 from .protocol import Functional, Request, State, Status
 
 __all__ = ["SimDfuDevice"]

@@ -29,11 +29,10 @@ from scanner.paths import profiles_dir
 from ..dfu.image import check_image, parse_image
 from ..dfu.sim import SimDfuDevice
 from ..profiles.signing import SignatureError, TrustedKeys, load_public_keys, verify_profile
-from .flash import Flash, PowerCut
+from ..flash import Flash, FlashStore, Kind, PowerCut, StoreError
 from .protocol import (
     Cmd, ErrorCode, Fault, Frame, FrameError, FrameType, Deframer, encode_frame, pack_str,
 )
-from .store import Kind, FlashStore, StoreError
 
 __all__ = ["HeadEmulator", "TriggerEvent"]
 
@@ -94,6 +93,8 @@ class HeadEmulator:
         #: Requests executed since creation as ``(cmd, payload)``; campaigns compare it.
         self.executed: list[tuple[int, bytes]] = []
         self._reset_after: int | None = None
+        #: Line faults applied so far, by kind (both directions).
+        self.line_faults = {"flip": 0, "drop": 0, "duplicate": 0}
         self._bootloader = False
         #: The head's USB DFU interface (runtime and bootloader), sharing this flash.
         self.usb = SimDfuDevice(self.store, seed=seed, on_bootloader=self._enter_bootloader,
@@ -314,13 +315,16 @@ class HeadEmulator:
         fault = self._injected[direction].pop(0) if self._injected[direction] else {}
         r = self._rates
         if fault.get("drop") or self._rng.random() < r["drop"]:
+            self.line_faults["drop"] += 1
             return []
         flip = fault.get("flip")
         if flip is None and self._rng.random() < r["corrupt"]:
             flip = self._rng.randrange(len(raw))
         if flip is not None and flip < len(raw):
+            self.line_faults["flip"] += 1
             raw = raw[:flip] + bytes([raw[flip] ^ (self._rng.randrange(255) + 1)]) + raw[flip + 1:]
         if fault.get("duplicate") or self._rng.random() < r["duplicate"]:
+            self.line_faults["duplicate"] += 1
             return [raw, raw]
         return [raw]
 
@@ -342,9 +346,7 @@ class HeadEmulator:
         lo, hi = self.protocol_versions
         version = item.version if lo <= item.version <= hi else hi
         key = (item.seq, item.cmd, item.payload)
-        if item.cmd == Cmd.IDENTIFY:
-            self._dedupe = None  # a new host session starts with IDENTIFY
-        elif not lo <= item.version <= hi:
+        if item.cmd != Cmd.IDENTIFY and not lo <= item.version <= hi:  # IDENTIFY: any version
             self._reply(item, version, ErrorCode.VERSION, f"version {item.version} not in {lo}..{hi}")
             return
         elif self._dedupe is not None and self._dedupe[0] == key:

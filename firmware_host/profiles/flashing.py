@@ -3,7 +3,7 @@
 The host checks schema and signature before sending anything; the firmware
 checks CRC and signature again before it marks the slot valid, and only a
 valid slot can be activated (one boot-record write, see
-:mod:`firmware_host.head.store`). A failure or power cut anywhere leaves the
+:mod:`firmware_host.flash.store`). A failure or power cut anywhere leaves the
 previously active profile active.
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from ..head.link import HeadLink, HeadRefused
 from ..head.protocol import Cmd, ErrorCode
-from ..head.store import Kind, SlotState
+from ..flash import Kind, SlotState
 from .schemas import parse_profile
 from .signing import TrustedKeys, verify_profile
 

@@ -1,6 +1,6 @@
 """File-backed NOR flash of the emulated head, with power loss at any byte.
 
-The emulated firmware (:mod:`.emulator`) and the simulated DFU bootloader
+The emulated firmware (:mod:`firmware_host.head.emulator`) and the simulated DFU bootloader
 (:mod:`firmware_host.dfu.sim`) keep their persistent state here, so a test can
 cut the power in the middle of any write and boot a fresh firmware from what
 the file then holds.

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Callable
 
-from .flash import PAGE_SIZE, Flash
+from .memory import PAGE_SIZE, Flash
 
 __all__ = ["Kind", "SlotState", "SlotInfo", "StoreError", "FlashStore", "SLOT_CAPACITY"]
 

@@ -1,0 +1,196 @@
+"""Fault campaigns over the emulated head: line corruption and power cuts.
+
+Shared by ``bench/bench_head.py`` (full campaigns, printed counts) and the
+tests (small versions). Everything runs through the real stack: HeadLink on a
+pty served by :class:`~firmware_host.head.HeadEmulator`, DFU through the
+``ctrl_transfer`` seam of its USB interface; after every cut a *fresh*
+emulator boots from the flash file, as a head would after the supply returns.
+"""
+from __future__ import annotations
+
+import os
+import random
+import struct
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
+
+from .dfu import DfuError, DfuUpdater, build_image
+from .head import HeadEmulator, HeadError, HeadLink
+from .head.protocol import Cmd, Frame, FrameType, encode_frame
+from .flash import Kind, SlotState
+from .profiles.flashing import FlashError, flash_profile, list_slots, pull_profile
+from .profiles.signing import TrustedKeys, sign_profile
+
+__all__ = ["CorruptionCounts", "PowerCutCounts", "corruption_campaign", "power_cut_campaign"]
+
+
+@dataclass
+class CorruptionCounts:
+    trials: int = 0           # frames with one byte flipped
+    recovered: int = 0        # the call returned the right result
+    failed: int = 0           # the call raised
+    wrong_executed: int = 0   # commands the firmware executed that the host did not send
+    missing: int = 0          # commands the host sent that did not execute
+    duplicated: int = 0       # commands executed more than once
+    by_direction: Counter = field(default_factory=Counter)
+
+
+def corruption_campaign(flash_path: str | os.PathLike, repeats: int = 1) -> CorruptionCounts:
+    """Flip every byte (delimiter included) of a set of request frames on their
+    way to the head, and of their answers on the way back, once each."""
+    emu = HeadEmulator(flash_path)
+    counts = CorruptionCounts()
+    commands = [  # (name, call, expected executed payload or None, check of the result)
+        ("laser", lambda h: h.laser(False, 37.5), (Cmd.LASER, struct.pack("<BHI", 0, 3750, 2000))),
+        ("fire", lambda h: h.fire(0b10, 1234, strobe=False), (Cmd.FIRE, struct.pack("<BIBH", 2, 1234, 0, 10000))),
+        ("status", lambda h: h.status().temperature_c == 35.0, (Cmd.STATUS, b"")),
+        ("identify", lambda h: h.identify().serial == emu.serial, (Cmd.IDENTIFY, b"")),
+        ("read", lambda h: h.request(Cmd.PROFILE_READ, _READ) == b"\xff" * 200, (Cmd.PROFILE_READ, _READ)),
+    ]
+    try:
+        with HeadLink(emu.start(), timeout_s=0.1, retries=4, heartbeat_period_s=0) as head:
+            for _ in range(repeats):
+                for direction in ("rx", "tx"):
+                    for _name, call, expected in commands:
+                        for i in range(_max_frame_len(expected[1])):
+                            flips = emu.line_faults["flip"]
+                            emu.inject(direction, flip_byte=i)
+                            start = len(emu.executed)
+                            try:
+                                ok = call(head) is not False
+                            except HeadError:
+                                ok = False
+                            if emu.line_faults["flip"] == flips:
+                                emu._injected[direction].clear()  # frame shorter than i: no trial
+                                continue
+                            counts.trials += 1
+                            counts.by_direction[direction] += 1
+                            counts.recovered += ok
+                            counts.failed += not ok
+                            done = [(Cmd(c), p) for c, p in emu.executed[start:]]
+                            hits = done.count(expected)
+                            counts.wrong_executed += len(done) - hits
+                            counts.missing += hits == 0
+                            counts.duplicated += max(0, hits - 1)
+    finally:
+        emu.close()
+    assert not emu.laser_on
+    return counts
+
+
+_READ = struct.pack("<BBIH", Kind.FAMILY, 0, 0, 200)  # 200 bytes of an erased slot
+
+
+def _max_frame_len(payload: bytes) -> int:
+    # answers may be longer than requests; flips beyond a frame's end are not counted
+    return len(encode_frame(Frame(1, FrameType.ACK, 0, 0, payload + bytes(220))))
+
+
+@dataclass
+class PowerCutCounts:
+    cuts: int = 0
+    kept_previous: int = 0           # the head boots with what was active before
+    took_new: int = 0                # the cut came after the activation completed
+    no_valid_profile: int = 0        # a head that boots without a valid active profile
+    no_valid_firmware: int = 0
+    laser_left_on: int = 0
+    by_phase: Counter = field(default_factory=Counter)
+
+
+def power_cut_campaign(workdir: str | os.PathLike, cuts: int, key: Ed25519PrivateKey, trusted: TrustedKeys,
+                       profiles: tuple[bytes, bytes], seed: int = 1, what: tuple[str, ...] = ("profile", "firmware"),
+                       activation_share: float = 0.25) -> PowerCutCounts:
+    """Cut the supply at random byte offsets of profile flashes and firmware
+    updates; boot a fresh head from the flash each time and check it.
+
+    ``profiles`` are two different family profiles (signed here); a share of
+    the cuts lands in the last bytes (slot header and boot record), where a
+    uniform draw over a large write would rarely go.
+    """
+    rng = random.Random(seed)
+    work = Path(workdir)
+    flash_file = work / "campaign-flash.bin"
+    signed = [sign_profile(p, key) for p in profiles]
+    images = [build_image(rng.randbytes(20_000 + 1000 * i), "scanhead-r2", (2, i, 0), key) for i in range(2)]
+    ops: dict[str, tuple[Callable, list[bytes]]] = {
+        "profile": (lambda emu, head, data: flash_profile(head, "family", data, trusted), signed),
+        "firmware": (lambda emu, head, data: DfuUpdater(emu.usb, trusted, emu.hardware_id).update(data), images),
+    }
+    # install generation 0 of everything, and learn how many flash bytes each operation writes
+    sizes: dict[str, int] = {}
+    with _Head(flash_file, trusted) as (emu, head):
+        for name in what:
+            run, payloads = ops[name]
+            run(emu, head, payloads[0])
+            before = emu.flash.bytes_written
+            run(emu, head, payloads[1])
+            sizes[name] = emu.flash.bytes_written - before
+            run(emu, head, payloads[0])
+    counts = PowerCutCounts()
+    generation = {name: 0 for name in what}
+    for n in range(cuts):
+        name = what[n % len(what)]
+        run, payloads = ops[name]
+        old, new = generation[name], 1 - generation[name]
+        total = sizes[name]
+        tail = 20 + 256 + 20  # slot header, boot-record page erase, record
+        # a few tail draws fall just after the end: the cut comes when all is written
+        at = rng.randrange(total - tail, total + 5) if rng.random() < activation_share else rng.randrange(total)
+        phase = "data" if at < total - tail else "commit" if at < total - 276 else "activate" if at < total else "after"
+        counts.by_phase[f"{name}:{phase}"] += 1
+        with _Head(flash_file, trusted) as (emu, head):
+            emu.cut_power_after(at)
+            try:
+                run(emu, head, payloads[new])
+            except (HeadError, DfuError, FlashError):
+                pass
+            counts.laser_left_on += emu.laser_on
+        counts.cuts += 1
+        with _Head(flash_file, trusted) as (emu, head):  # supply back: a fresh boot from flash
+            state = _active_generation(emu, head, name, payloads)
+            profile_ok = _profile_valid(head)
+        counts.no_valid_profile += not profile_ok
+        if state is None:
+            counts.no_valid_firmware += name == "firmware"
+            counts.no_valid_profile += name == "profile" and profile_ok
+            continue
+        counts.kept_previous += state == old
+        counts.took_new += state == new
+        generation[name] = state
+    return counts
+
+
+def _profile_valid(head: HeadLink) -> bool:
+    return any(e.kind == "family" and e.active and e.state is SlotState.VALID for e in list_slots(head))
+
+
+def _active_generation(emu: HeadEmulator, head: HeadLink, name: str, payloads: list[bytes]) -> int | None:
+    if name == "profile":
+        try:
+            data = pull_profile(head, "family")
+        except FlashError:
+            return None
+    else:
+        data = emu.store.active_data(Kind.FIRMWARE)
+    return payloads.index(data) if data in payloads else None
+
+
+class _Head:
+    """A head booted from ``flash_file`` with a link on it (no heartbeat, short timeouts)."""
+
+    def __init__(self, flash_file: Path, trusted: TrustedKeys):
+        self.emu = HeadEmulator(flash_file, trusted_keys=trusted)
+        self.head: HeadLink | None = None
+
+    def __enter__(self):
+        self.head = HeadLink(self.emu.start(), timeout_s=0.03, retries=1, heartbeat_period_s=0)
+        return self.emu, self.head
+
+    def __exit__(self, *exc):
+        self.head._closed.set()  # after a cut the head does not answer: skip the laser-off round trip
+        self.head._ser.close()
+        self.emu.close()
