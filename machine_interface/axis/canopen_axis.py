@@ -194,9 +194,10 @@ class CanopenAxis:
         p = self.profile
         with self._op_lock:
             self._begin("moving")
+            if not self._homed:
+                self._activity = "idle"
+                raise NotHomed("move_to before home()")
             try:
-                if not self._homed:
-                    raise NotHomed("move_to before home()")
                 st = self._status
                 if st is None or self._state_name(st) != "OPERATION ENABLED":
                     self._enable()
@@ -267,6 +268,8 @@ class CanopenAxis:
         """Disable the drive, stop supervision and release the bus (idempotent)."""
         if self._closed:
             return
+        with self._cond:
+            self._hb_armed = False  # leaving OPERATIONAL is intended now
         try:
             self._controlword(State402.CW_DISABLE_VOLTAGE)
             self.node.nmt.state = "PRE-OPERATIONAL"
@@ -384,7 +387,7 @@ class CanopenAxis:
             armed, was_op = self._hb_armed, self._hb_operational
             if armed and nmt_state == _NMT_OPERATIONAL:
                 self._hb_operational = True
-        if was_op and nmt_state != _NMT_OPERATIONAL:
+        if armed and was_op and nmt_state != _NMT_OPERATIONAL:
             self._trip(DriveFault(f"drive left NMT OPERATIONAL (heartbeat state {nmt_state})"))
 
     def _on_error_frame(self, msg: can.Message) -> None:

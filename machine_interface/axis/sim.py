@@ -77,7 +77,8 @@ class SimulatedDrive:
     ``seed`` fixes the start angle and the encoder noise. Model options (keyword
     only): ``start_deg`` (physical start angle, seeded if None),
     ``bandwidth_hz`` and ``damping`` of the position loop, ``feedforward``
-    (fraction of the demand acceleration fed forward), ``noise_counts``
+    (fraction of the demand acceleration fed forward), ``peak_accel_deg_s2``
+    (what the motor's peak torque gives the shaft), ``noise_counts``
     (encoder noise, 1 sigma), ``tick_s`` (control cycle). Any other keyword
     is a fault of :data:`FAULTS` injected at start, with ``True`` or a dict of
     its options as value.
@@ -86,13 +87,15 @@ class SimulatedDrive:
     def __init__(self, channel: str, profile: DriveProfile, seed: int = 0, *,
                  interface: str = "virtual", start_deg: float | None = None,
                  bandwidth_hz: float = 40.0, damping: float = 0.9, feedforward: float = 0.9,
-                 noise_counts: float = 0.5, tick_s: float = 0.001, **fault_options):
+                 peak_accel_deg_s2: float = 50000.0, noise_counts: float = 0.5,
+                 tick_s: float = 0.001, **fault_options):
         self.profile = profile
         self._rng = random.Random(seed)
         self._bus_args = dict(interface=interface, channel=channel)
         self._omega = 2.0 * math.pi * bandwidth_hz
         self._damping = damping
         self._feedforward = feedforward
+        self._peak_accel = peak_accel_deg_s2 * profile.counts_per_deg
         self._noise = noise_counts
         self._tick_s = tick_s
         self._cpd = profile.counts_per_deg
@@ -528,6 +531,7 @@ class SimulatedDrive:
             err = self._pd - self._enc()
             acc = (self._feedforward * self._ad + omega * omega * err
                    + 2.0 * self._damping * omega * (self._vd - self._xd))
+            acc = max(-self._peak_accel, min(self._peak_accel, acc))  # the motor's torque limit
             self._xd += acc * h
             self._x += self._xd * h
             if self._block is not None and self._block[1] * (self._x - self._block[0]) > 0:

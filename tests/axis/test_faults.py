@@ -1,0 +1,139 @@
+"""Each fault of issue 6 over the virtual bus: the axis ends stopped or disabled, a typed
+error names the cause, and the shaft makes no further motion."""
+from __future__ import annotations
+
+import time
+
+import can
+import pytest
+
+from machine_interface.axis import (AxisFaulted, BusError, DriveFault, EnableFailed,
+                                    FollowingError, HeartbeatLost, HomingTimeout,
+                                    ModeNotConfirmed, TargetNotReached)
+from machine_interface.axis.sim import EMCY_FOLLOWING_ERROR, EMCY_OVERCURRENT, EMCY_TEMPERATURE
+
+from .conftest import assert_no_further_motion, wait_until
+
+
+def test_drive_fault_mid_move(homed_rig, profile):
+    sim, axis = homed_rig
+    sim.inject("fault_mid_move", code=EMCY_OVERCURRENT)
+    start = sim.true_position_deg
+    with pytest.raises(DriveFault) as info:
+        axis.move_to(180.0)
+    assert info.value.emcy_code == EMCY_OVERCURRENT
+    assert "EMCY 0x2310" in str(info.value)
+    assert_no_further_motion(sim)
+    assert sim.state == "FAULT"
+    assert 20.0 < sim.true_position_deg - start < 170.0  # stopped on the way
+    assert axis.state == "fault"
+    with pytest.raises(AxisFaulted) as again:
+        axis.move_to(10.0)
+    assert isinstance(again.value.cause, DriveFault)
+    assert not sim.power_on
+
+
+def test_recovery_after_a_fault_needs_reset_and_homing(homed_rig, profile):
+    sim, axis = homed_rig
+    sim.inject("fault_mid_move")
+    with pytest.raises(DriveFault):
+        axis.move_to(90.0)
+    axis.reset()
+    assert sim.state == "SWITCH ON DISABLED"
+    assert axis.state == "disabled"
+    with pytest.raises(Exception, match="before home"):
+        axis.move_to(1.0)
+    axis.home()
+    assert axis.move_to(12.0) == pytest.approx(12.0, abs=profile.in_position_window_deg)
+
+
+def test_heartbeat_lost_mid_move(homed_rig, profile):
+    sim, axis = homed_rig
+    sim.inject("heartbeat_lost")
+    start = sim.true_position_deg
+    with pytest.raises(HeartbeatLost, match="no heartbeat"):
+        axis.move_to(200.0)
+    assert_no_further_motion(sim)
+    assert 50.0 < sim.true_position_deg - start < 190.0  # quick-stopped well before the target
+    assert axis.state == "fault"
+
+
+def test_drive_never_reaches_operation_enabled(make_rig):
+    sim, axis = make_rig(seed=2, refuse_enable=True)
+    start = sim.true_position_deg
+    with pytest.raises(EnableFailed) as info:
+        axis.home()
+    assert "SWITCHED ON" in str(info.value)
+    assert not sim.power_on
+    assert sim.true_position_deg == start
+    assert axis.state == "fault"
+
+
+def test_mode_change_not_confirmed(make_rig):
+    sim, axis = make_rig(seed=2, mode_not_confirmed=True)
+    with pytest.raises(ModeNotConfirmed, match="HOMING"):
+        axis.home()
+    assert not sim.power_on
+    assert axis.state == "fault"
+
+
+def test_homing_timeout(make_rig, profile):
+    sim, axis = make_rig(seed=4, no_index=True)
+    t0 = time.monotonic()
+    with pytest.raises(HomingTimeout):
+        axis.home()
+    assert time.monotonic() - t0 == pytest.approx(profile.homing_timeout_s, abs=0.3)
+    assert_no_further_motion(sim)
+    assert axis.state == "fault"
+
+
+def test_target_never_reached_stalled_shaft(homed_rig, profile):
+    sim, axis = homed_rig
+    sim.inject("stall", short_deg=0.5)
+    start = sim.true_position_deg  # on the index mark, reads -offset
+    with pytest.raises(TargetNotReached, match="not reached"):
+        axis.move_to(30.0)
+    assert_no_further_motion(sim)
+    assert sim.true_position_deg - start == pytest.approx(30.0 + profile.homing_offset_deg - 0.5, abs=0.01)
+
+
+def test_target_never_reached_slow_settling(make_rig):
+    # A wide following-error window, so the sluggish loop is not cut short by a drive fault.
+    sim, axis = make_rig(seed=5, profile_changes={"following_error_window_deg": 20.0})
+    axis.home()
+    sim.inject("slow_settle", factor=20.0)
+    with pytest.raises(TargetNotReached):
+        axis.move_to(30.0)
+    assert_no_further_motion(sim)
+
+
+def test_encoder_jump_trips_the_following_error(homed_rig):
+    sim, axis = homed_rig
+    sim.inject("encoder_jump", deg=5.0)
+    with pytest.raises(FollowingError) as info:
+        axis.move_to(90.0)
+    assert info.value.emcy_code == EMCY_FOLLOWING_ERROR
+    assert_no_further_motion(sim)
+
+
+def test_emcy_during_idle(homed_rig):
+    sim, axis = homed_rig
+    axis.move_to(5.0)
+    sim.inject("fault_now", code=EMCY_TEMPERATURE)
+    assert wait_until(lambda: axis.state == "fault")
+    assert_no_further_motion(sim)
+    # The next call reports the cause itself, later ones that the axis is faulted.
+    with pytest.raises(DriveFault) as info:
+        axis.move_to(6.0)
+    assert info.value.emcy_code == EMCY_TEMPERATURE
+    with pytest.raises(AxisFaulted):
+        axis.home()
+
+
+def test_bus_off_stops_the_axis(homed_rig, channel):
+    sim, axis = homed_rig
+    with can.Bus(interface="virtual", channel=channel) as other:
+        other.send(can.Message(arbitration_id=0x40, is_error_frame=True, data=bytes(8)))
+    assert wait_until(lambda: axis.state == "fault")
+    assert isinstance(axis.fault, BusError)
+    assert_no_further_motion(sim)
