@@ -20,7 +20,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
 from .dfu import DfuError, DfuUpdater, build_image
 from .head import HeadEmulator, HeadError, HeadLink
-from .head.protocol import Cmd, Frame, FrameType, encode_frame
+from .head.protocol import MAX_PAYLOAD, Cmd, Frame, FrameType, encode_frame
 from .flash import Kind, SlotState
 from .profiles.flashing import FlashError, flash_profile, list_slots, pull_profile
 from .profiles.signing import TrustedKeys, sign_profile
@@ -50,9 +50,11 @@ def corruption_campaign(flash_path: str | os.PathLike, repeats: int = 1) -> Corr
         ("status", lambda h: h.status().temperature_c == 35.0, (Cmd.STATUS, b"")),
         ("identify", lambda h: h.identify().serial == emu.serial, (Cmd.IDENTIFY, b"")),
         ("read", lambda h: h.request(Cmd.PROFILE_READ, _READ) == b"\xff" * 200, (Cmd.PROFILE_READ, _READ)),
+        ("write", lambda h: h.request(Cmd.PROFILE_WRITE, _WRITE) == b"", (Cmd.PROFILE_WRITE, _WRITE)),
     ]
     try:
         with HeadLink(emu.start(), timeout_s=0.1, retries=4, heartbeat_period_s=0) as head:
+            head.request(Cmd.PROFILE_BEGIN, struct.pack("<BII", Kind.FAMILY, 256, 0))  # opens slot A for _WRITE
             for _ in range(repeats):
                 for direction in ("rx", "tx"):
                     for _name, call, expected in commands:
@@ -82,12 +84,13 @@ def corruption_campaign(flash_path: str | os.PathLike, repeats: int = 1) -> Corr
     return counts
 
 
-_READ = struct.pack("<BBIH", Kind.FAMILY, 0, 0, 200)  # 200 bytes of an erased slot
+_READ = struct.pack("<BBIH", Kind.FAMILY, 1, 0, 200)  # 200 bytes of an erased slot
+_WRITE = struct.pack("<BBI", Kind.FAMILY, 0, 0) + bytes(range(256))[::-1]  # a full chunk, zero byte included
 
 
 def _max_frame_len(payload: bytes) -> int:
     # answers may be longer than requests; flips beyond a frame's end are not counted
-    return len(encode_frame(Frame(1, FrameType.ACK, 0, 0, payload + bytes(220))))
+    return len(encode_frame(Frame(1, FrameType.ACK, 0, 0, bytes(min(len(payload) + 220, MAX_PAYLOAD)))))
 
 
 @dataclass

@@ -75,18 +75,32 @@ class DfuUpdater:
         if reason:
             raise DfuRefused(f"image refused: {reason}")
         self._enter_dfu()
-        for attempt in range(1, self.attempts + 1):
-            try:
-                self._download(image)
-                self._manifest()
-                break
-            except _Restart as exc:
-                if attempt == self.attempts:
-                    raise DfuError(f"download failed {attempt} times, last: {exc}") from None
-                log.warning("DFU: %s; clearing and starting again (%d/%d)", exc, attempt, self.attempts)
-                self.restarts += 1
-                self._to_idle()
-        return parse_image(image)
+        try:
+            for attempt in range(1, self.attempts + 1):
+                try:
+                    self._download(image)
+                    self._manifest()
+                    return parse_image(image)
+                except _Restart as exc:
+                    if attempt == self.attempts:
+                        raise DfuError(f"download failed {attempt} times, last: {exc}") from None
+                    log.warning("DFU: %s; clearing and starting again (%d/%d)", exc, attempt, self.attempts)
+                    self.restarts += 1
+                    self._to_idle()
+        except DfuDisconnected:
+            raise
+        except DfuError:
+            self._back_to_application()
+            raise
+
+    def _back_to_application(self) -> None:
+        # nothing was activated: a reset boots the previous firmware again
+        try:
+            self._to_idle()
+        except DfuError as exc:
+            log.warning("DFU: %s; resetting anyway", exc)
+        self.t.reset()
+        self.t.reconnect(self.reconnect_s)
 
     # -- requests ------------------------------------------------------------
     def _ctrl(self, request: Request, value: int = 0, data=None):

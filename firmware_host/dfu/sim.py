@@ -82,7 +82,7 @@ class SimDfuDevice:
         self._alive()
         req = Request(bRequest)
         self.requests.append((time.monotonic(), req, self.state))
-        fault = self._fault(req)
+        fault = self._fault(req, wValue)
         if fault == "stall" or (self.stall_rate and self._rng.random() < self.stall_rate):
             self._stall()
         try:
@@ -96,9 +96,11 @@ class SimDfuDevice:
         if not self.store.flash.powered:
             raise usb.core.USBError("No such device (it may have been disconnected)", errno=errno.ENODEV)
 
-    def _fault(self, req: Request) -> str | None:
+    def _fault(self, req: Request, value: int) -> str | None:
+        # block n: the DNLOAD of block n, or the GETSTATUS that programs it
+        at = value if req is Request.DNLOAD else self._block - 1 if self.state is State.DFU_DNLOAD_SYNC else None
         for i, (r, fault, block) in enumerate(self._injected):
-            if r is req and (block is None or block == self._block):
+            if r is req and (block is None or block == at):
                 del self._injected[i]
                 return fault
         return None
@@ -152,6 +154,7 @@ class SimDfuDevice:
         if block != self._block & 0xFFFF or len(data) > self.functional.transfer_size:
             self._stall(Status.ERR_ADDRESS)
         self._pending = (self._length, data)
+        self._block += 1
         self.state = State.DFU_DNLOAD_SYNC
         return len(data)
 
@@ -172,7 +175,6 @@ class SimDfuDevice:
                 return self._status_bytes()
             self._length += len(data)
             self._crc = zlib.crc32(data, self._crc)
-            self._block += 1
             self.state, self._busy_until = State.DFU_DNBUSY, now + self.poll_ms / 1000
             return self._status_bytes(self.poll_ms)
         if self.state is State.DFU_DNBUSY:

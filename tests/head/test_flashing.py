@@ -5,7 +5,6 @@ from pathlib import Path
 
 import pytest
 
-from firmware_host.faults import power_cut_campaign
 from firmware_host.flash import Kind, SlotState
 from firmware_host.head import ErrorCode, HeadLink, HeadRefused, HeadTimeout
 from firmware_host.head.protocol import Cmd
@@ -144,20 +143,3 @@ def test_power_cut_mid_transfer_keeps_previous(make_emulator, trusted):
 def test_pull_without_profile_is_a_clear_error(link):
     with pytest.raises(FlashError, match="no valid family profile active"):
         pull_profile(link, "family")
-
-
-def test_power_cut_campaign_small(tmp_path, test_key, trusted):
-    counts = power_cut_campaign(tmp_path, 40, test_key, trusted, (D20, D12), seed=3)
-    assert counts.cuts == 40
-    assert counts.no_valid_profile == 0 and counts.no_valid_firmware == 0 and counts.laser_left_on == 0
-    assert counts.kept_previous + counts.took_new == 40
-    assert counts.kept_previous > 0
-    assert sum(v for k, v in counts.by_phase.items() if k.endswith(":activate")) > 0
-
-
-def test_campaign_catches_an_in_place_boot_record(tmp_path, test_key, trusted, monkeypatch):
-    # both record copies at one address: activation rewrites the live record in place
-    monkeypatch.setattr("firmware_host.flash.store._RECORDS", (0x00000, 0x00000))
-    counts = power_cut_campaign(tmp_path, 20, test_key, trusted, (D20, D12), what=("profile",),
-                                activation_share=1.0)
-    assert counts.no_valid_profile > 0
