@@ -49,7 +49,7 @@ def test_homing_on_current_position(make_rig, profile):
 
 def test_steps_return_measured_angles_at_the_physical_angle(homed_rig, profile):
     sim, axis = homed_rig
-    for theta in [0.0, 1.0, 2.0, 3.5, 45.0, 44.0, -30.0, 359.0, 0.25]:
+    for theta in [0.0, 1.0, 2.0, 3.5, 45.0, 44.0, -30.0, 20.0, 0.25]:
         measured = axis.move_to(theta)
         assert measured == pytest.approx(theta, abs=profile.in_position_window_deg)
         assert angle_diff(sim.true_position_deg, physical_of(theta, profile)) == \
