@@ -1,0 +1,13 @@
+"""Wear against a reference and stock removal under the three regrinding strategies.
+
+``shared/spec/geometry.md`` ("Wear and stock removal") defines every value;
+``docs/wear.md`` explains how they are computed. Pure functions over the
+measured sections (geometry's SectionFits or :class:`WornSection`).
+"""
+from scanner.wear.inputs import WornSection, WornTooth
+from scanner.wear.reference import Reference, ReferenceMismatchError, WearError, load_reference
+from scanner.wear.stock_removal import STRATEGIES, WearParams, stock_removal
+from scanner.wear.wear import wear_per_tooth
+
+__all__ = ["Reference", "ReferenceMismatchError", "WearError", "load_reference", "STRATEGIES",
+           "WearParams", "stock_removal", "wear_per_tooth", "WornSection", "WornTooth"]

@@ -1,0 +1,138 @@
+"""One tooth in one section, in the frame of its unworn faces.
+
+Every point near the edge is written ``p = E + x r_f + y c_f`` (oblique
+coordinates along the rake face and the land). The new faces of a regrind,
+parallel to the unworn ones and offset into the tooth by ``d_r`` (rake) and
+``d_c`` (clearance), are then the lines ``y = d_r / sin(beta)`` and
+``x = d_c / sin(beta)``, and the new edge ``E'`` is their crossing. The
+tooth's *window* is the parallelogram ``0 <= x <= L_r``, ``0 <= y <= L_c``
+(``L_r`` the straight rake face, ``L_c`` the land and secondary clearance).
+
+A pair of offsets clears the wear in this section when, going from ``E'``
+along each new face to the end of its window, the face runs inside the worn
+body (within ``tol_mm``) and, once it leaves the body, does not enter it
+again: a new face may run out into the secondary clearance or the flute,
+but not across a worn or chipped zone. ``E'`` itself must be inside.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from scanner.wear.polygon import area, clip_convex, last_interval, line_intervals
+
+__all__ = ["ToothSection", "rake_deg", "clearance_deg", "rake_dir_from_deg", "clearance_dir_from_deg"]
+
+
+def _radial(edge_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    er = edge_xy / np.linalg.norm(edge_xy)
+    return er, np.array([-er[1], er[0]])
+
+
+def rake_deg(edge_xy: np.ndarray, r_f: np.ndarray) -> float:
+    """Radial rake (geometry.md): from ``-e_r`` to ``r_f``, positive towards ``-e_t``."""
+    er, et = _radial(edge_xy)
+    return float(np.degrees(np.arctan2(-r_f @ et, -r_f @ er)))
+
+
+def clearance_deg(edge_xy: np.ndarray, c_f: np.ndarray) -> float:
+    """Clearance (geometry.md): from ``-e_t`` to ``c_f``, positive inwards."""
+    er, et = _radial(edge_xy)
+    return float(np.degrees(np.arctan2(-c_f @ er, -c_f @ et)))
+
+
+def rake_dir_from_deg(edge_xy: np.ndarray, rake: float) -> np.ndarray:
+    er, et = _radial(edge_xy)
+    g = np.radians(rake)
+    return -np.cos(g) * er - np.sin(g) * et
+
+
+def clearance_dir_from_deg(edge_xy: np.ndarray, clearance: float) -> np.ndarray:
+    er, et = _radial(edge_xy)
+    a = np.radians(clearance)
+    return -np.cos(a) * et - np.sin(a) * er
+
+
+@dataclass
+class ToothSection:
+    """A tooth's worn profile near its edge, ready for offset queries (all mm)."""
+
+    z_mm: float
+    index: int
+    edge: np.ndarray
+    r_f: np.ndarray
+    c_f: np.ndarray
+    rake_window_mm: float
+    clearance_window_mm: float
+    tol_mm: float
+    local: np.ndarray        # worn polygon cropped around the window, tool frame
+    window_xy: np.ndarray    # worn polygon inside the window, oblique (x, y)
+    sin_beta: float
+
+    @classmethod
+    def build(cls, z_mm: float, index: int, profile_xy_mm: np.ndarray, edge: np.ndarray, r_f: np.ndarray,
+              c_f: np.ndarray, rake_window_mm: float, clearance_window_mm: float, tol_mm: float) -> "ToothSection":
+        edge, r_f, c_f = (np.asarray(v, float) for v in (edge, r_f, c_f))
+        r_f, c_f = r_f / np.linalg.norm(r_f), c_f / np.linalg.norm(c_f)
+        basis = np.stack([r_f, c_f], axis=1)          # p - E = basis @ (x, y)
+        inv = np.linalg.inv(basis)
+        q = (np.asarray(profile_xy_mm, float) - edge) @ inv.T
+        lr, lc = float(rake_window_mm), float(clearance_window_mm)
+        m = cls.margin(tol_mm) * 2 + 0.02
+        crop = clip_convex(q, _box(-m, lr + m, -m, lc + m))
+        window = clip_convex(crop, _box(0.0, lr, 0.0, lc))
+        return cls(z_mm, index, edge, r_f, c_f, lr, lc, tol_mm, edge + crop @ basis.T, window,
+                   abs(float(r_f[0] * c_f[1] - r_f[1] * c_f[0])))
+
+    @staticmethod
+    def margin(tol_mm: float) -> float:
+        """How far outside the faces a probe line starts (in air on a sound tooth)."""
+        return 4.0 * tol_mm + 0.01
+
+    def stretch(self, line: str, depth_mm: float) -> tuple[float, float] | None:
+        """The last inside stretch (distances along the face from its window start) of the
+        new ``line`` face ("rake" or "clearance") at ``depth_mm``; None if there is none."""
+        k = depth_mm / self.sin_beta
+        if line == "rake":
+            origin, direction, length = self.edge + k * self.c_f, self.r_f, self.rake_window_mm
+        else:
+            origin, direction, length = self.edge + k * self.r_f, self.c_f, self.clearance_window_mm
+        iv = line_intervals(self.local, origin, direction, self.tol_mm, (-self.margin(self.tol_mm), length))
+        last = last_interval(iv)
+        return None if last is None or last[1] < 0 else (max(last[0], 0.0), last[1])
+
+    def allowed(self, line: str, depth_mm: float) -> tuple[float, float] | None:
+        """On the new ``line`` face at ``depth_mm``: the range of the *other* face's depth
+        that puts ``E'`` on this face's last inside stretch within the window."""
+        st = self.stretch(line, depth_mm)
+        return None if st is None else (st[0] * self.sin_beta, st[1] * self.sin_beta)
+
+    def feasible(self, rake_depth_mm: float, clearance_depth_mm: float) -> bool:
+        """Do these offsets leave a sharp new edge free of wear in this section?"""
+        r = self.allowed("rake", rake_depth_mm)
+        tol = self.tol_mm
+        if r is None or not r[0] - tol <= clearance_depth_mm <= r[1] + tol:
+            return False
+        c = self.allowed("clearance", clearance_depth_mm)
+        return c is not None and c[0] - tol <= rake_depth_mm <= c[1] + tol
+
+    def removed_area(self, rake_depth_mm: float, clearance_depth_mm: float) -> float:
+        """Cross-section (mm^2) the offsets take off the worn tooth inside the window."""
+        x0, y0 = clearance_depth_mm / self.sin_beta, rake_depth_mm / self.sin_beta
+        kept = clip_convex(self.window_xy, [(np.array([-1.0, 0.0]), -x0), (np.array([0.0, -1.0]), -y0)])
+        return self.sin_beta * (area(self.window_xy) - area(kept))
+
+    def new_edge(self, rake_depth_mm: float, clearance_depth_mm: float) -> np.ndarray:
+        """``E'`` in the tool frame."""
+        return self.edge + (clearance_depth_mm * self.r_f + rake_depth_mm * self.c_f) / self.sin_beta
+
+    def to_oblique(self, p_xy_mm: np.ndarray) -> np.ndarray:
+        """Tool-frame points (N, 2) to (x along r_f, y along c_f)."""
+        basis = np.stack([self.r_f, self.c_f], axis=1)
+        return (np.asarray(p_xy_mm, float) - self.edge) @ np.linalg.inv(basis).T
+
+
+def _box(x0: float, x1: float, y0: float, y1: float) -> list[tuple[np.ndarray, float]]:
+    return [(np.array([-1.0, 0.0]), -x0), (np.array([1.0, 0.0]), x1),
+            (np.array([0.0, -1.0]), -y0), (np.array([0.0, 1.0]), y1)]

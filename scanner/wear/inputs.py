@@ -1,0 +1,58 @@
+"""What the wear analysis reads from geometry, per analysed section.
+
+geometry's ``SectionFit`` / ``ToothFit`` carry these attributes under the same
+names, so they are accepted as they are (duck typing); the dataclasses below
+are for tests, benchmarks and callers without a geometry fit.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, Sequence
+
+import numpy as np
+
+__all__ = ["WornTooth", "WornSection", "ToothLike", "SectionLike"]
+
+
+class ToothLike(Protocol):
+    index: int
+    edge_xy_mm: np.ndarray | None
+    rake_dir: np.ndarray | None
+    clearance_dir: np.ndarray | None
+    rake_window_mm: float | None
+    clearance_window_mm: float | None
+
+
+class SectionLike(Protocol):
+    z_mm: float
+    profile_xy_mm: np.ndarray
+    teeth: Sequence[ToothLike]
+
+
+@dataclass
+class WornTooth:
+    """One tooth in one transverse section (tool frame, mm).
+
+    ``edge_xy_mm`` is the recovered sharp edge E; ``rake_dir`` the unit
+    direction r_f of the unworn rake face leaving E inwards, ``clearance_dir``
+    the unit c_f of the land leaving E backwards (either None when the scan
+    does not see that face). ``rake_window_mm``: length of the straight rake
+    face from E (to where the flute curve begins); ``clearance_window_mm``:
+    length from E along c_f covering the land and the secondary clearance.
+    """
+
+    index: int
+    edge_xy_mm: np.ndarray | None
+    rake_dir: np.ndarray | None
+    clearance_dir: np.ndarray | None
+    rake_window_mm: float | None
+    clearance_window_mm: float | None
+
+
+@dataclass
+class WornSection:
+    """A measured worn transverse section: closed polygon (N, 2) in the tool frame, mm."""
+
+    z_mm: float
+    profile_xy_mm: np.ndarray
+    teeth: list[WornTooth] = field(default_factory=list)

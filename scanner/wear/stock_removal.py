@@ -1,0 +1,243 @@
+"""Stock removal under the three regrinding strategies (geometry.md "Wear and stock removal").
+
+Per tooth, one pair of offsets ``(rake_depth_mm, clearance_depth_mm)`` must
+clear the wear in every analysed section (:mod:`scanner.wear.frame` says what
+clearing means). In each section, with one offset fixed, the new face it
+defines allows the other offset only from the start of its last inside
+stretch on; so the smallest other offset is that bound, unless the other new
+face still crosses a worn zone there, when it is searched upwards and
+bisected. ``keep_length`` fixes ``rake_depth_mm = 0``, ``keep_diameter``
+fixes ``clearance_depth_mm = 0``; ``min_removal`` follows the frontier of
+smallest clearing pairs and takes the one with the least mean removed area.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from scanner.wear.frame import (ToothSection, clearance_deg, clearance_dir_from_deg, rake_deg,
+                                rake_dir_from_deg)
+from scanner.wear.inputs import SectionLike
+from scanner.wear.reference import Reference, WearError
+
+__all__ = ["WearParams", "STRATEGIES", "stock_removal", "tooth_sections", "min_depth", "solve_tooth"]
+
+STRATEGIES = ("keep_length", "keep_diameter", "min_removal")
+_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+@dataclass(frozen=True)
+class WearParams:
+    """Tuning of the wear analysis (lengths mm)."""
+
+    tol_mm: float = 0.001        # a new face this close to the worn surface counts as inside
+    #                              (raised to 3 sigma of geometry's face fits where it has them)
+    grid: int = 24               # frontier samples for min_removal
+    resolution_mm: float = 1e-4  # bisection / golden-section stop
+    chip_mm: float = 0.02        # a section whose wear exceeds the tooth's median by this is chipped
+
+
+def _resolve(section: SectionLike, tooth, reference: Reference | None, params: WearParams,
+             warnings: list[str]) -> ToothSection | str:
+    """The tooth's frame in this section, faces the scan lacks taken from the reference;
+    or why there is none."""
+    z, i = section.z_mm, tooth.index
+    if tooth.edge_xy_mm is None:
+        return f"tooth {i}: no sharp edge recovered at z = {z:g} mm"
+    edge = np.asarray(tooth.edge_xy_mm, float)
+    dirs = {}
+    for face, given, from_deg in (("rake", tooth.rake_dir, rake_dir_from_deg),
+                                  ("clearance", tooth.clearance_dir, clearance_dir_from_deg)):
+        if given is not None:
+            dirs[face] = np.asarray(given, float)
+            continue
+        ref = reference.tooth_value(i, f"{face}_deg") if reference is not None else None
+        if ref is None:
+            return (f"tooth {i}: {face} face not seen at z = {z:g} mm and "
+                    f"{'no reference' if reference is None else 'the reference has no ' + face + ' angle'}")
+        dirs[face] = from_deg(edge, ref)
+        warnings.append(f"tooth {i}: {face} face not seen at z = {z:g} mm; its direction is the "
+                        f"reference's {face} angle {ref:g} deg ({reference.source})")
+    windows = {"rake": tooth.rake_window_mm, "clearance": tooth.clearance_window_mm}
+    for face, other in (("rake", "clearance"), ("clearance", "rake")):
+        if not windows[face] or windows[face] <= 0:
+            if not windows[other] or windows[other] <= 0:
+                return f"tooth {i}: neither face has a measured window at z = {z:g} mm"
+            windows[face] = windows[other]
+            warnings.append(f"tooth {i}: {face} window unknown at z = {z:g} mm; taken equal to the "
+                            f"{other} window {windows[other]:.3f} mm")
+    # geometry's face fits know the profile's noise: a face within 3 sigma is on the surface
+    sigmas = [f.sigma_mm for f in (getattr(tooth, "rake", None), getattr(tooth, "clearance", None))
+              if f is not None and getattr(f, "sigma_mm", None) is not None and math.isfinite(f.sigma_mm)]
+    tol = max([params.tol_mm] + [3.0 * v for v in sigmas])
+    return ToothSection.build(z, i, section.profile_xy_mm, edge, dirs["rake"], dirs["clearance"],
+                              windows["rake"], windows["clearance"], tol)
+
+
+def tooth_sections(sections: Sequence[SectionLike], reference: Reference | None = None,
+                   params: WearParams = WearParams()) -> tuple[dict[int, list[ToothSection] | str], list[str]]:
+    """Per tooth index, its frames in all sections (or the first reason it has none)."""
+    warnings: list[str] = []
+    out: dict[int, list[ToothSection] | str] = {}
+    for s in sections:
+        for t in s.teeth:
+            got = _resolve(s, t, reference, params, warnings)
+            prev = out.get(t.index, [])
+            if isinstance(prev, str):
+                continue
+            out[t.index] = got if isinstance(got, str) else prev + [got]
+    first = {t.index for t in sections[0].teeth} if sections else set()
+    for i in list(out):
+        if i in first and not isinstance(out[i], str) and len(out[i]) < len(sections):
+            out[i] = f"tooth {i}: not found in every analysed section"
+    return out, warnings
+
+
+def min_depth(ts: Sequence[ToothSection], vary: str, fixed_mm: float, params: WearParams) -> float | None:
+    """Smallest depth of face ``vary`` ("rake"/"clearance") clearing every section with the
+    other face at ``fixed_mm``; None if no depth inside the window does."""
+    fixed_line = "rake" if vary == "clearance" else "clearance"
+    lo, hi = 0.0, math.inf
+    for t in ts:
+        a = t.allowed(fixed_line, fixed_mm)
+        if a is None:
+            return None
+        lo, hi = max(lo, a[0]), min(hi, a[1])
+    if lo > hi:
+        return None
+
+    def clears(v: float) -> bool:
+        for t in ts:
+            # E' found on the fixed face's stretch within tol may sit that far off this one's
+            c = t.allowed(vary, v)
+            if c is None or not c[0] - t.tol_mm <= fixed_mm <= c[1] + t.tol_mm:
+                return False
+        return True
+
+    if clears(lo):
+        return lo
+    # Deeper offsets clear more: search upwards with doubling steps, then bisect.
+    prev, step = lo, max(params.tol_mm, params.resolution_mm)
+    while True:
+        v = min(lo + step, hi)
+        if clears(v):
+            break
+        if v >= hi:
+            return None
+        prev, step = v, 2.0 * step
+    while v - prev > params.resolution_mm:
+        mid = 0.5 * (prev + v)
+        prev, v = (prev, mid) if clears(mid) else (mid, v)
+    return v
+
+
+def _mean_area(ts: Sequence[ToothSection], d_r: float, d_c: float) -> float:
+    return float(np.mean([t.removed_area(d_r, d_c) for t in ts]))
+
+
+def solve_tooth(ts: Sequence[ToothSection], params: WearParams = WearParams()) -> dict[str, tuple[float, float] | None]:
+    """``{strategy: (rake_depth_mm, clearance_depth_mm) or None}`` for one tooth."""
+    kl = min_depth(ts, "clearance", 0.0, params)
+    kd = min_depth(ts, "rake", 0.0, params)
+    out: dict[str, tuple[float, float] | None] = {
+        "keep_length": None if kl is None else (0.0, kl),
+        "keep_diameter": None if kd is None else (kd, 0.0)}
+
+    def frontier(d_r: float) -> float:
+        d_c = min_depth(ts, "clearance", d_r, params)
+        return math.inf if d_c is None else _mean_area(ts, d_r, d_c)
+
+    top = kd if kd is not None else min(t.clearance_window_mm * t.sin_beta for t in ts)
+    grid = np.linspace(0.0, top, params.grid + 1)
+    areas = np.array([frontier(v) for v in grid])
+    best = int(np.argmin(areas))
+    if math.isfinite(areas[best]):
+        a, b = grid[max(best - 1, 0)], grid[min(best + 1, len(grid) - 1)]
+        # golden-section on the frontier's area between the best sample's neighbours
+        c, d = b - _GOLDEN * (b - a), a + _GOLDEN * (b - a)
+        fc, fd = frontier(c), frontier(d)
+        while b - a > params.resolution_mm:
+            if fc <= fd:
+                b, d, fd = d, c, fc
+                c = b - _GOLDEN * (b - a)
+                fc = frontier(c)
+            else:
+                a, c, fc = c, d, fd
+                d = a + _GOLDEN * (b - a)
+                fd = frontier(d)
+        cands = [(areas[best], grid[best]), (fc, c), (fd, d)]
+        d_r = min(cands)[1]
+        d_c = min_depth(ts, "clearance", d_r, params)
+        pairs = [p for p in (out["keep_length"], out["keep_diameter"], (d_r, d_c)) if p and p[1] is not None]
+        out["min_removal"] = min(pairs, key=lambda p: _mean_area(ts, *p))
+    else:
+        out["min_removal"] = None
+    return out
+
+
+def _angle_warnings(per_tooth: dict[int, list[ToothSection] | str], reference: Reference) -> list[str]:
+    out = []
+    for i, ts in sorted(per_tooth.items()):
+        if isinstance(ts, str):
+            continue
+        for key, fn, d in (("rake_deg", rake_deg, "r_f"), ("clearance_deg", clearance_deg, "c_f")):
+            ref = reference.tooth_value(i, key)
+            if ref is None:
+                continue
+            got = float(np.median([fn(t.edge, getattr(t, d)) for t in ts]))
+            if abs(got - ref) > reference.angle_tol_deg:
+                out.append(f"tooth {i}: {key} {got:.2f} differs from the reference {ref:.2f} by more than "
+                           f"{reference.angle_tol_deg:g}; the new face keeps the measured direction")
+    return out
+
+
+def stock_removal(fits: Sequence[SectionLike], reference: Reference | None,
+                  params: WearParams = WearParams()) -> dict:
+    """The ``stock_removal`` block of ``regrind-result/1`` (formats.md) for these sections.
+
+    ``fits``: geometry's SectionFits (or :class:`scanner.wear.inputs.WornSection`), the
+    first one being the section where diameters are reported. A reference that is not
+    this tool's raises ``ReferenceMismatchError``. Extra keys: per tooth ``sections``
+    (z, area and new edge distance per section) and ``reason`` where a value is null;
+    ``warnings`` for the result's warnings.
+    """
+    if not fits:
+        raise WearError("stock removal needs at least one analysed section")
+    warnings = reference.check(fits) if reference is not None else []
+    per_tooth, w = tooth_sections(fits, reference, params)
+    warnings += w
+    if reference is not None:
+        warnings += _angle_warnings(per_tooth, reference)
+    solved = {i: (ts if isinstance(ts, str) else solve_tooth(ts, params)) for i, ts in per_tooth.items()}
+    strategies = {}
+    for name in STRATEGIES:
+        teeth, first_edges, missing = [], [], []
+        for i in sorted(solved):
+            ts, sol = per_tooth[i], solved[i]
+            pair = None if isinstance(sol, str) else sol[name]
+            if pair is None:
+                why = sol if isinstance(sol, str) else (
+                    f"tooth {i}: no {name} offsets inside the window clear the wear in every section")
+                teeth.append({"index": i, "rake_depth_mm": None, "clearance_depth_mm": None,
+                              "area_mm2": None, "reason": why})
+                missing.append(why)
+                continue
+            d_r, d_c = pair
+            secs = [{"z_mm": t.z_mm, "area_mm2": t.removed_area(d_r, d_c),
+                     "new_edge_distance_mm": float(np.linalg.norm(t.new_edge(d_r, d_c)))} for t in ts]
+            teeth.append({"index": i, "rake_depth_mm": d_r, "clearance_depth_mm": d_c,
+                          "area_mm2": float(np.mean([s["area_mm2"] for s in secs])), "sections": secs})
+            first_edges.append(secs[0]["new_edge_distance_mm"])
+        entry = {"new_diameter_mm": None, "equalised_diameter_mm": None, "teeth": teeth}
+        if missing:
+            entry["reason"] = "; ".join(missing)
+            warnings.append(f"{name}: {entry['reason']}")
+        elif first_edges:
+            entry["new_diameter_mm"] = 2.0 * max(first_edges)
+            entry["equalised_diameter_mm"] = 2.0 * min(first_edges)
+        strategies[name] = entry
+    return {"reference": reference.source if reference is not None else None,
+            "strategies": strategies, "warnings": warnings}
