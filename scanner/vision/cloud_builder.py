@@ -1,0 +1,130 @@
+"""``build_cloud``: a recorded scan to an organised cloud, frame by frame.
+
+Frames are decoded, extracted and triangulated one step at a time (in a
+small process pool when ``params.workers > 1``: PNG decoding and extraction
+are the cost and parallelise per step); only the extracted lines travel back,
+so memory stays one frame per worker however long the scan. Fusion runs in
+the calling process in step order.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import time
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from scanner.cloud import LaserLine, OrganisedCloud
+from scanner.scan_format import Scan
+from scanner.vision.extract import extract_line
+from scanner.vision.fusion import FusionCounts, fuse_lines, order_along_sheet
+from scanner.vision.params import VisionParams
+from scanner.vision.triangulation import triangulate_line
+
+__all__ = ["build_cloud", "process_step"]
+
+
+def process_step(scan: Scan, step_index: int, params: VisionParams,
+                 backgrounds: dict[str, np.ndarray | None]) -> tuple[list[LaserLine], dict[str, float]]:
+    """Per-camera lines of one step (ordered along the sheet) and the seconds spent per stage."""
+    step = scan.steps[step_index]
+    t = {"read": 0.0, "extract": 0.0, "triangulate": 0.0}
+    lines = []
+    for cam_name, camera in scan.cameras.items():
+        if cam_name not in step.frames:
+            lines.append(LaserLine.empty(step.index, step.theta_deg, cam_name, "frame missing"))
+            continue
+        t0 = time.perf_counter()
+        img = scan.frame(step.index, cam_name)
+        t1 = time.perf_counter()
+        centres = extract_line(img, params=params, background=backgrounds.get(cam_name), size_px=camera.size_px)
+        t2 = time.perf_counter()
+        xyz = triangulate_line(centres.uv_px, camera, scan.laser, step.theta_deg)
+        good = np.isfinite(xyz).all(axis=1)
+        xyz, uv, w = xyz[good], centres.uv_px[good], centres.weight[good]
+        order = order_along_sheet(xyz)
+        reason = centres.reason if len(centres) == 0 else ("" if len(xyz) else "no ray meets the laser plane")
+        lines.append(LaserLine(step.index, step.theta_deg, cam_name, xyz[order], uv[order], w[order], reason))
+        t3 = time.perf_counter()
+        t["read"] += t1 - t0
+        t["extract"] += t2 - t1
+        t["triangulate"] += t3 - t2
+    return lines, t
+
+
+# Per-worker state of the process pool (set once by the initializer, read by every task of that
+# worker): the scan and its laser-off frames would otherwise be pickled with every step.
+_WORKER: dict = {}
+
+
+def _init_worker(scan: Scan, params: VisionParams) -> None:
+    cv2.setNumThreads(1)  # the pool is the parallelism; OpenCV's own threads would fight it for 2 cores
+    _WORKER.update(scan=scan, params=params, backgrounds=_backgrounds(scan))
+
+
+def _worker_step(step_index: int):
+    return process_step(_WORKER["scan"], step_index, _WORKER["params"], _WORKER["backgrounds"])
+
+
+def _backgrounds(scan: Scan) -> dict[str, np.ndarray | None]:
+    return {cam: scan.background_frame(cam) for cam in scan.cameras}
+
+
+def build_cloud(scan: Scan, params: VisionParams | None = None,
+                progress: Callable[[int, int], None] | None = None) -> OrganisedCloud:
+    """The organised cloud of ``scan``: per-camera lines, one fused line per step, and ``stats``.
+
+    ``stats`` holds ``frames``, ``missing_frames``, ``empty_lines`` (reason ->
+    count), ``points`` per camera, ``fusion`` (averaged / single / disagreed
+    point counts) and ``timing_s``: seconds per stage summed over frames
+    (``read`` = PNG decode, ``extract``, ``triangulate``, ``fuse``) and the
+    ``wall`` time of the whole build. ``progress(done, total)`` is called per step.
+    """
+    params = params or VisionParams()
+    t_start = time.perf_counter()
+    n = len(scan.steps)
+    timing = {"read": 0.0, "extract": 0.0, "triangulate": 0.0, "fuse": 0.0}
+    fused, per_camera = [], []
+    counts = FusionCounts()
+    empty: Counter = Counter()
+    points: Counter = Counter()
+    missing = 0
+
+    def consume(results) -> None:
+        nonlocal missing
+        for done, (lines, t) in enumerate(results, 1):
+            for k, v in t.items():
+                timing[k] += v
+            t0 = time.perf_counter()
+            line, c = fuse_lines(lines, params.fuse_tol_mm, params.fuse_cover_mm)
+            timing["fuse"] += time.perf_counter() - t0
+            counts.add(c)
+            fused.append(line)
+            per_camera.extend(lines)
+            for ln in lines:
+                points[ln.camera] += len(ln)
+                if ln.reason == "frame missing":
+                    missing += 1
+                elif ln.reason:
+                    empty[ln.reason] += 1
+            if progress:
+                progress(done, n)
+
+    if params.workers > 1 and n > 1:
+        ctx = multiprocessing.get_context("spawn")  # safe whatever threads the caller runs
+        with ProcessPoolExecutor(params.workers, mp_context=ctx, initializer=_init_worker,
+                                 initargs=(scan, params)) as pool:
+            consume(pool.map(_worker_step, range(n), chunksize=max(1, min(8, n // (4 * params.workers)))))
+    else:
+        backgrounds = _backgrounds(scan)
+        consume(process_step(scan, i, params, backgrounds) for i in range(n))
+
+    timing["wall"] = time.perf_counter() - t_start
+    stats = {"frames": sum(len(s.frames) for s in scan.steps), "missing_frames": missing,
+             "empty_lines": dict(empty), "points": dict(points),
+             "fusion": {"averaged": counts.averaged, "single": counts.single, "disagreed": counts.disagreed},
+             "method": params.method, "timing_s": timing}
+    return OrganisedCloud(fused, per_camera, stats)

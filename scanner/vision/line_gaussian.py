@@ -1,0 +1,297 @@
+"""Sub-pixel laser-line centres: Gaussian peak fitted across the local line direction.
+
+The reference paper's improved method, done for speed and robustness:
+
+1. **Coarse search** on a 4x-reduced, Gaussian-smoothed copy (two ``cv2.pyrDown``):
+   pixels above the noise threshold that are maxima across the line. The local
+   line direction comes from the Hessian there; a steep piece keeps its row
+   maxima, a flat (near-horizontal) piece its column maxima, so every part of
+   the line is found once whatever its direction.
+2. **Fine sampling**: each coarse hit stands for 4 full-resolution rows
+   (columns); for each, a profile of ``2 * half_window_px + 1`` samples is read
+   across the line, along the line normal (bilinear) when the line is more than
+   ``resample_above_deg`` off the pixel axis, else straight along the pixel row
+   (no interpolation at all).
+3. **Fit**: weighted least squares of a parabola to ``log(I)`` with weights
+   ``I**2`` (Guo's Gaussian fit), over the contiguous peak only (stops at the
+   floor or where the profile rises again, so a double peak is not averaged)
+   and on **unsaturated samples only**: a clipped flat top carries no position
+   information and its flanks are still exact Gaussian, so the centre stays
+   unbiased when the laser saturates the sensor.
+4. **Continuity**: pieces (connected coarse hits) shorter than ``min_chain_px``
+   are dropped, centres jumping from the running median of their piece are
+   dropped, and of two pieces overlapping across the scan direction within
+   ``conflict_px`` only the brighter survives (a reflection is a second, weaker
+   line beside the true one).
+
+Everything is vectorised over the line's points; the only Python loop runs
+over the (few) pieces of a frame.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from scanner.vision.line import LineCentres, continuity_filter, order_along_line
+from scanner.vision.params import VisionParams
+from scanner.vision.preprocess import Frame, line_threshold
+
+__all__ = ["extract_gaussian"]
+
+_SCALE = 4        # two pyrDown levels
+_FINE = np.arange(-_SCALE // 2, _SCALE // 2)  # full-res rows/cols one coarse pixel stands for
+_DIAGONAL_MARGIN = np.tan(np.radians(40.0))
+_HANKEL = np.array([[0, 1, 2], [1, 2, 3], [2, 3, 4]])  # normal equations of a parabola from power sums
+_END_PX = 2.0     # a centre needs lit line this far on both sides along the line
+
+
+def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
+    """Line centres of a prepared frame (see the module docstring for the method)."""
+    if frame.problem:
+        return LineCentres.empty(frame.problem)
+    seeds = _coarse_seeds(frame, params)
+    if seeds is None:
+        return LineCentres.empty("no line: nothing above the noise threshold")
+    bu, bv, nu, nv, steep, chain = seeds
+    hw = params.half_window_px
+    # close to the pixel axis: read the profile straight along the row/column (exact pixel values)
+    tangent = np.column_stack([nv, -nu])
+    snap = np.where(steep, np.abs(nu), np.abs(nv)) >= np.cos(np.radians(params.resample_above_deg))
+    bu, bv, nu, nv = _snap(bu, bv, nu, nv, steep, snap)
+    P, sat, inside = _profiles(frame, bu, bv, nu, nv, hw)
+    # interpolated samples next to a clipped plateau mix in saturated pixels and are lost to the
+    # fit; along the pixel axis only the truly clipped pixels are, which keeps both flanks usable
+    redo = sat.any(axis=1) & ~snap
+    if redo.any():
+        bu[redo], bv[redo], nu[redo], nv[redo] = _snap(bu[redo], bv[redo], nu[redo], nv[redo], steep[redo], True)
+        P[redo], sat[redo], inside[redo] = _profiles(frame, bu[redo], bv[redo], nu[redo], nv[redo], hw)
+    uv, amp, weight, ok = _fit_profiles(frame, params, P, sat, inside, bu, bv, nu, nv)
+    ok &= _line_continues(frame, uv, tangent, P.max(axis=1))
+    if not ok.any():
+        return LineCentres.empty("no line: no profile across the bright pixels is a peak")
+    uv, amp, weight, steep, chain = uv[ok], amp[ok], weight[ok], steep[ok], chain[ok]
+    keep = _continuity(uv, amp, steep, chain, params)
+    if not keep.any():
+        return LineCentres.empty(f"no line: only pieces shorter than {params.min_chain_px} px or jumping")
+    uv, weight = uv[keep], weight[keep]
+    order = order_along_line(uv)
+    return LineCentres(uv[order], weight[order])
+
+
+def _coarse_seeds(frame: Frame, params: VisionParams):
+    c = cv2.pyrDown(cv2.pyrDown(frame.image)).astype(np.float32)
+    sample = c[::4, ::4]
+    level = float(np.median(sample))
+    noise = 1.4826 * float(np.median(np.abs(sample - level)))
+    # the smoothing roughly halves a thin line's peak: half the contrast demanded at full resolution
+    thr = level + max(params.min_snr * noise, 0.5 * params.min_contrast * frame.full_scale)
+    inner = c[1:-1, 1:-1]
+    bright = inner > thr
+    rowmax = bright & (inner >= c[1:-1, :-2]) & (inner > c[1:-1, 2:])
+    colmax = bright & (inner >= c[:-2, 1:-1]) & (inner > c[2:, 1:-1])
+    vi, ui = np.nonzero(rowmax | colmax)
+    if len(vi) == 0:
+        return None
+    is_row, is_col = rowmax[vi, ui], colmax[vi, ui]
+    vi, ui = vi + 1, ui + 1
+    cc = c[vi, ui]
+    left, right, up, down = c[vi, ui - 1], c[vi, ui + 1], c[vi - 1, ui], c[vi + 1, ui]
+    hxx, hyy = left - 2 * cc + right, up - 2 * cc + down
+    hxy = 0.25 * (c[vi + 1, ui + 1] - c[vi + 1, ui - 1] - c[vi - 1, ui + 1] + c[vi - 1, ui - 1])
+    phi = 0.5 * np.arctan2(2 * hxy, hxx - hyy)  # direction of the largest eigenvalue: along the ridge
+    tu, tv = np.cos(phi), np.sin(phi)
+    lam_min = 0.5 * (hxx + hyy) - np.sqrt(0.25 * (hxx - hyy) ** 2 + hxy ** 2)
+    # steep pieces keep row maxima, flat ones column maxima; within +-5 deg of the diagonal both,
+    # so that a 45 deg line does not fall apart into alternating short pieces
+    steep_ok = np.abs(tv) >= np.abs(tu) * _DIAGONAL_MARGIN
+    flat_ok = np.abs(tu) >= np.abs(tv) * _DIAGONAL_MARGIN
+    take_row = steep_ok & is_row & (lam_min < 0)
+    take_col = flat_ok & is_col & (lam_min < 0)
+    sel = np.concatenate([np.flatnonzero(take_row), np.flatnonzero(take_col)])
+    if len(sel) == 0:
+        return None
+    steep = np.r_[np.ones(take_row.sum(), bool), np.zeros(take_col.sum(), bool)]
+    vi, ui, tu, tv = vi[sel], ui[sel], tu[sel], tv[sel]
+    l_, r_, u_, d_, cc = left[sel], right[sel], up[sel], down[sel], cc[sel]
+    a, b = np.where(steep, l_, u_), np.where(steep, r_, d_)
+    den = a - 2 * cc + b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sub = np.clip(np.where(den < 0, 0.5 * (a - b) / den, 0.0), -0.5, 0.5)
+    chain = _label_pieces(c.shape, vi, ui, steep)
+
+    # each coarse hit -> 4 full-resolution rows (steep) or columns (flat), along the local tangent
+    k = _FINE[None, :].astype(np.float64)
+    slope = np.where(steep, tu / np.where(steep, tv, 1.0), tv / np.where(steep, 1.0, tu))[:, None]
+    cross0 = (np.where(steep, ui, vi) + sub)[:, None] * _SCALE
+    along = np.where(steep, vi, ui)[:, None] * _SCALE + k
+    cross = cross0 + k * slope
+    st = np.repeat(steep, len(_FINE))
+    base_u = np.where(st, cross.ravel(), along.ravel())
+    base_v = np.where(st, along.ravel(), cross.ravel())
+    nu, nv = np.repeat(-tv, len(_FINE)), np.repeat(tu, len(_FINE))
+    return base_u, base_v, nu, nv, st, np.repeat(chain, len(_FINE))
+
+
+def _label_pieces(shape, vi, ui, steep) -> np.ndarray:
+    """Connected pieces of coarse hits, steep and flat ones labelled apart (chains stay monotone)."""
+    chain = np.zeros(len(vi), np.int64)
+    offset = 0
+    for mode in (True, False):
+        m = steep == mode
+        if not m.any():
+            continue
+        mask = np.zeros(shape, np.uint8)
+        mask[vi[m], ui[m]] = 1
+        # dilating along the scan direction only bridges the one-pixel gaps a noisy ridge leaves,
+        # without merging a parallel reflection a few coarse pixels beside the line
+        kernel = np.ones((3, 1) if mode else (1, 3), np.uint8)
+        count, lab = cv2.connectedComponents(cv2.dilate(mask, kernel), connectivity=8)
+        chain[m] = lab[vi[m], ui[m]] + offset
+        offset += count
+    return chain
+
+
+def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray):
+    """Bilinear samples of ``img`` at float positions, the max of the 4 source pixels, and inside."""
+    h, w = img.shape
+    x0, y0 = np.floor(x), np.floor(y)
+    inside = (x0 >= 0) & (y0 >= 0) & (x0 < w - 1) & (y0 < h - 1)
+    fx, fy = (x - x0).astype(np.float32), (y - y0).astype(np.float32)
+    idx = np.where(inside, y0 * w + x0, 0).astype(np.intp)
+    flat = img.ravel()
+    p00, p01, p10, p11 = flat[idx], flat[idx + 1], flat[idx + w], flat[idx + w + 1]
+    top = p00 + fx * (p01.astype(np.float32) - p00)
+    bot = p10 + fx * (p11.astype(np.float32) - p10)
+    val = top + fy * (bot - top)
+    # only corners that carry weight count: an exact pixel sample is not "saturated" by its neighbour
+    gx, gy = fx > 0, fy > 0
+    corner_max = np.maximum(np.maximum(p00, np.where(gx, p01, p00)),
+                            np.maximum(np.where(gy, p10, p00), np.where(gx & gy, p11, p00)))
+    return val, corner_max, inside
+
+
+def _snap(bu, bv, nu, nv, steep, snap):
+    """Profiles of the ``snap`` points run along the row (steep) / column (flat) through a pixel."""
+    nu2 = np.where(snap, steep.astype(float), nu)
+    nv2 = np.where(snap, (~steep).astype(float), nv)
+    bu2 = np.where(snap & steep, np.round(bu), bu)
+    bv2 = np.where(snap & ~steep, np.round(bv), bv)
+    return bu2, bv2, nu2, nv2
+
+
+def _profiles(frame: Frame, bu, bv, nu, nv, hw: int):
+    """Background-levelled profiles (M, 2*hw+1) across the line, their saturation and validity."""
+    s = np.arange(-hw, hw + 1, dtype=np.float64)
+    X = bu[:, None] + s * nu[:, None]
+    Y = bv[:, None] + s * nv[:, None]
+    P, cmax, inside = _bilinear(frame.image, X, Y)
+    if frame.raw is not frame.image:
+        _, cmax, _ = _bilinear(frame.raw, X, Y)
+    return P - np.float32(frame.level_dn), cmax >= frame.saturated, inside
+
+
+def _fit_profiles(frame: Frame, params: VisionParams, P, sat, inside, bu, bv, nu, nv):
+    """Guo's weighted log-parabola fit of every profile, on its unsaturated contiguous peak."""
+    hw = params.half_window_px
+    s = np.arange(-hw, hw + 1, dtype=np.float64)
+    m, K = P.shape
+    J = np.arange(K)
+    rows = np.arange(m)
+
+    search = np.where((np.abs(s) <= hw // 2)[None, :] & inside, P, -np.inf)
+    j0 = np.argmax(search, axis=1)
+    peak = P[rows, j0]
+    noise = max(frame.noise_dn, 0.5)
+    floor = np.maximum(params.fit_floor * peak, 3 * noise)[:, None]
+    rise = (3 * noise + 0.05 * peak)[:, None]
+    below = (P < floor) | ~inside
+    d = np.diff(P, axis=1)
+    rising_r = np.zeros_like(below)
+    rising_r[:, 1:] = d > rise           # P[j] - P[j-1] > rise: next peak begins at j (right side)
+    rising_l = np.zeros_like(below)
+    rising_l[:, :-1] = -d > rise         # P[j] - P[j+1] > rise (left side)
+    stop_r_mask = (J > j0[:, None]) & (below | rising_r)
+    stop_l_mask = (J < j0[:, None]) & (below | rising_l)
+    stop_r = np.where(stop_r_mask.any(1), np.argmax(stop_r_mask, axis=1), K)
+    stop_l = np.where(stop_l_mask.any(1), K - 1 - np.argmax(stop_l_mask[:, ::-1], axis=1), -1)
+    use = (J > stop_l[:, None]) & (J < stop_r[:, None]) & ~sat & (P > 0) & inside
+
+    with np.errstate(divide="ignore"):
+        y = np.where(use, np.log(np.where(use, P, 1.0)), 0.0).astype(np.float64)
+    wgt = np.where(use, P, 0.0).astype(np.float64) ** 2
+    # power sums as two small matrix products (M, K) @ (K, 5): |s| <= hw keeps them well conditioned
+    powers = s[:, None] ** np.arange(5)
+    S = wgt @ powers
+    wy = wgt * y
+    T = wy @ powers[:, :3]
+    n_use = use.sum(axis=1)
+    fit = n_use >= 3
+    A = S[:, _HANKEL]
+    A[~fit] = np.eye(3)
+    coef = np.linalg.solve(A, T[..., None])[..., 0]
+    a0, b1, c2 = coef[:, 0], coef[:, 1], coef[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        centre = -b1 / (2 * c2)
+        sigma = np.sqrt(-1.0 / (2 * c2))
+        amp = np.exp(np.minimum(a0 - b1 ** 2 / (4 * c2), 700.0))
+        # weighted log residual with weights I^2 is the relative rms residual of the intensities
+        rel_rms = np.sqrt(np.maximum(np.sum(wy * y, axis=1) - np.sum(coef * T, axis=1), 0.0) / S[:, 0])
+    lo, hi = params.sigma_px_range
+    # the centre must be bracketed by fitted samples on both sides: no extrapolated peaks
+    n_left = np.sum(use & (s[None, :] < centre[:, None]), axis=1)
+    n_right = np.sum(use & (s[None, :] > centre[:, None]), axis=1)
+    min_amp = max(params.min_snr * frame.noise_dn, params.min_contrast * frame.full_scale)
+    ok = (fit & (c2 < 0) & (sigma >= lo) & (sigma <= hi) & (amp >= min_amp) & (n_left >= 1)
+          & (n_right >= 1) & (np.abs(centre) < hw - 1) & np.isfinite(centre))
+    snr = np.where(ok, amp, 0.0) / noise
+    weight = np.where(ok, snr ** 2 / (snr ** 2 + 100.0) / (1.0 + (np.where(ok, rel_rms, 0.0) / 0.1) ** 2), 0.0)
+    uv = np.column_stack([bu + centre * nu, bv + centre * nv])
+    return uv, amp, weight, ok
+
+
+def _line_continues(frame: Frame, uv, tangent, peak) -> np.ndarray:
+    """Whether the line is lit 2 px before and after each centre along its tangent.
+
+    At a line's end (an occluding edge) the last profiles cut the lit stripe
+    obliquely and peak at the cut, off the centre line; they are dropped here.
+    """
+    ok = np.isfinite(uv).all(axis=1)
+    p = np.where(ok[:, None], uv, 0.0)
+    lit = np.ones(len(uv), bool)
+    for sign in (-1.0, 1.0):
+        val, _, inside = _bilinear(frame.image, p[:, 0] + sign * _END_PX * tangent[:, 0],
+                                   p[:, 1] + sign * _END_PX * tangent[:, 1])
+        lit &= inside & (val - frame.level_dn >= 0.5 * peak)
+    return ok & lit
+
+
+def _continuity(uv, amp, steep, chain, params: VisionParams) -> np.ndarray:
+    scan = np.where(steep, uv[:, 1], uv[:, 0])
+    cross = np.where(steep, uv[:, 0], uv[:, 1])
+    keep = continuity_filter(scan, cross, chain, params.continuity_px)
+    keep &= _long_enough(chain, keep, params.min_chain_px)
+    if params.conflict_px > 0 and keep.any():
+        keep &= ~_losers(scan, cross, chain, amp, keep, steep, params.conflict_px)
+        keep &= _long_enough(chain, keep, params.min_chain_px)
+    return keep
+
+
+def _long_enough(chain, keep, min_len) -> np.ndarray:
+    counts = np.bincount(chain[keep], minlength=chain.max() + 1)
+    return counts[chain] >= min_len
+
+
+def _losers(scan, cross, chain, amp, keep, steep, conflict_px) -> np.ndarray:
+    """Points of a weaker piece lying beside a stronger one in the same row (steep) / column (flat)."""
+    score = np.bincount(chain[keep], weights=amp[keep], minlength=chain.max() + 1)
+    idx = np.flatnonzero(keep)
+    bins = np.round(scan[idx]).astype(np.int64) * 2 + steep[idx]  # steep and flat pieces never compete
+    order = np.lexsort((-score[chain[idx]], bins))
+    idx, b = idx[order], bins[order]
+    first = np.r_[True, b[1:] != b[:-1]]
+    group = np.cumsum(first) - 1
+    best = idx[first][group]
+    lose = (chain[idx] != chain[best]) & (np.abs(cross[idx] - cross[best]) < conflict_px)
+    out = np.zeros(len(scan), bool)
+    out[idx[lose]] = True
+    return out

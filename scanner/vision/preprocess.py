@@ -1,0 +1,97 @@
+"""Frame preparation shared by both line methods: checks, background, noise, threshold.
+
+Pure functions over numpy arrays. Intensities stay in the frame's own dtype
+(uint8 or uint16) as long as possible: a float copy of a 2560x1920 frame costs
+more than the whole Gaussian extraction.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from scanner.vision.params import VisionError, VisionParams
+
+__all__ = ["Frame", "prepare_frame", "otsu_threshold", "line_threshold"]
+
+_NOISE_STRIDE = 16  # background statistics from every 16th pixel: ~19k samples, robust and cheap
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A checked frame and what the line methods need to know about it.
+
+    ``image`` is background-subtracted (saturating), ``saturated`` the level
+    at and above which a pixel of the *raw* frame is clipped, ``level_dn`` the
+    background median and ``noise_dn`` its robust sigma (1.4826 MAD).
+    ``problem`` is non-empty when the frame cannot hold a line (dark, washed out).
+    """
+
+    image: np.ndarray
+    raw: np.ndarray
+    full_scale: float
+    saturated: float
+    level_dn: float
+    noise_dn: float
+    problem: str
+
+
+def prepare_frame(image: np.ndarray, params: VisionParams, background: np.ndarray | None = None,
+                  size_px: tuple[int, int] | None = None) -> Frame:
+    """Check ``image`` (and ``background``), subtract the background, estimate level and noise.
+
+    Raises :class:`VisionError` for input no frame may be (wrong shape, dtype or
+    size); returns a :class:`Frame` whose ``problem`` says why a valid frame
+    holds no usable line (all dark, all white).
+    """
+    img = np.asarray(image)
+    if img.ndim != 2 or img.dtype not in (np.uint8, np.uint16):
+        raise VisionError(f"frame must be a 2-D uint8 or uint16 array, got {img.dtype} {list(img.shape)}")
+    h, w = img.shape
+    if size_px is not None and (w, h) != tuple(size_px):
+        raise VisionError(f"frame is {w}x{h}, camera size is {size_px[0]}x{size_px[1]}")
+    if min(h, w) < 32:
+        raise VisionError(f"frame {w}x{h} is too small for line extraction")
+    full = float(np.iinfo(img.dtype).max)
+    sat = params.saturation if params.saturation > 0 else full
+    work = img
+    if background is not None:
+        bg = np.asarray(background)
+        if bg.shape != img.shape or bg.dtype != img.dtype:
+            raise VisionError(f"background frame {bg.dtype} {list(bg.shape)} does not match frame "
+                              f"{img.dtype} {list(img.shape)}")
+        work = cv2.subtract(img, bg)
+    sample = work[::_NOISE_STRIDE, ::_NOISE_STRIDE].astype(np.float32)
+    level = float(np.median(sample))
+    noise = 1.4826 * float(np.median(np.abs(sample - level)))
+    problem = ""
+    peak = float(work.max())
+    if peak - level < params.min_contrast * full:
+        problem = (f"no line: frame has no contrast (background {level:.0f}, max {peak:.0f} of {full:.0f})"
+                   if peak > params.min_contrast * full else f"no line: frame is dark (max {peak:.0f} of {full:.0f})")
+    elif float(np.mean(img[::_NOISE_STRIDE, ::_NOISE_STRIDE] >= sat)) > 0.25:
+        problem = "no line: frame is washed out (more than 25% of pixels saturated)"
+    return Frame(work, img, full, sat, level, noise, problem)
+
+
+def otsu_threshold(image: np.ndarray) -> float:
+    """Otsu's threshold of a uint8 or uint16 image (uint16 via a 256-bin histogram)."""
+    if image.dtype == np.uint8:
+        t, _ = cv2.threshold(image, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+        return float(t)
+    # cv2's Otsu takes uint8/uint16 only in some builds; a 256-bin reduction is exact enough for a threshold
+    scale = 256.0 / 65536.0
+    t, _ = cv2.threshold((image * scale).astype(np.uint8), 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+    return float(t) / scale
+
+
+def line_threshold(frame: Frame, params: VisionParams) -> float:
+    """Intensity a line pixel must exceed: above background by ``min_snr`` noise sigmas and
+    by ``min_contrast`` of full scale.
+
+    Used instead of plain Otsu where the line covers well under 1% of the
+    pixels: Otsu then splits the background distribution itself (measured in
+    docs/vision.md).
+    """
+    return frame.level_dn + max(params.min_snr * frame.noise_dn, params.min_contrast * frame.full_scale)
