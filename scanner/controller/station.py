@@ -1,0 +1,184 @@
+"""The station: the machine's devices behind their interfaces, and the scan work on them.
+
+:class:`Station` implements the controller's :class:`~scanner.controller.Work`
+with an :class:`~machine_interface.axis.Axis`, a head link and camera
+backends. It does not know whether they are real or twins; only
+:func:`open_station` (which opens them from the station configuration) does.
+
+Per step: move the axis, arm the cameras, expose (the head lights the laser
+only for the exposure), collect the frames. Frames go to disk as a
+``regrind-scan/1`` folder as they arrive, so a scan is never lost and
+``scanhead analyze`` can redo its analysis; the analysis runs on that folder
+through the same code as ``scanhead analyze``.
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Awaitable, Callable
+
+import numpy as np
+
+from scanner.calibration import HeadCalibration
+from scanner.controller.machine import ScanFailure, ScanRequest
+from scanner.controller.station_config import StationConfig
+from scanner.scan_format import ScanWriter
+
+log = logging.getLogger(__name__)
+
+__all__ = ["Station", "ScanRecord", "FamilyProfile", "load_family_profile", "ERROR_CODES"]
+
+#: ScanFailure codes -> the NC's status error code (the register map's error enum).
+ERROR_CODES = {"internal": 1, "axis": 2, "head": 3, "camera": 4, "analysis": 5, "timeout": 6,
+               "profile": 7, "interlock": 8, "publish": 9}
+
+
+@dataclass(frozen=True)
+class FamilyProfile:
+    """The parts of a tool-family profile the scan needs (validated by its schema)."""
+
+    source: Path
+    data: dict
+
+    @property
+    def thetas_deg(self) -> np.ndarray:
+        s = self.data["scan"]
+        n = int(round(s.get("sweep_deg", 360.0) / s["step_deg"]))
+        return s.get("start_deg", 0.0) + s["step_deg"] * np.arange(n)
+
+
+def load_family_profile(path: Path) -> FamilyProfile:
+    from firmware_host.profiles.schemas import load_family
+
+    return FamilyProfile(path, load_family(path))
+
+
+@dataclass
+class ScanRecord:
+    """What a finished acquisition leaves: the recorded scan and its counts."""
+
+    folder: Path
+    family: FamilyProfile
+    steps: int
+    missed_frames: int
+    seconds: float
+    warnings: list[str] = field(default_factory=list)
+
+
+class Station:
+    """The scan work on one set of devices; see the module docstring."""
+
+    def __init__(self, config: StationConfig, axis, head, cameras: dict[str, Any],
+                 trigger_bits: dict[str, int], calibration: HeadCalibration,
+                 analyse_folder: Callable[..., dict], tool_id: str | None = None):
+        self.config = config
+        self.axis, self.head, self.cameras = axis, head, cameras
+        self.mask = sum(1 << b for b in trigger_bits.values())
+        self.calibration = calibration
+        self._analyse_folder = analyse_folder
+        self.tool_id = tool_id
+        s = config.raw["scan"]
+        self.frame_timeout_s = s["frame_timeout_s"]
+        self.data_dir = Path(s["data_dir"])
+        self.last_record: ScanRecord | None = None
+
+    # -- Work --------------------------------------------------------------
+    async def home(self, request: ScanRequest) -> None:
+        await self._device("axis", self.axis.home)
+
+    async def scan(self, request: ScanRequest, progress: Callable[[float], Awaitable[None]]) -> ScanRecord:
+        try:
+            family = load_family_profile(self.config.family_for(request.profile_number))
+        except (ValueError, OSError) as exc:
+            raise ScanFailure("profile", str(exc)) from None
+        sc = family.data["scan"]
+        exposure_us = sc.get("exposure_us", self.config.raw["scan"]["exposure_us"])
+        power = sc.get("laser_power_pct", self.config.raw["scan"]["laser_power_pct"])
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
+        folder = self.data_dir / "scans" / f"{stamp}-{request.profile_number}"
+        writer = ScanWriter(folder, self.calibration, tool_id=self.tool_id,
+                            extra={"scanhead": {"family": str(family.source), "profile_number": request.profile_number,
+                                                "started_utc": stamp}})
+        t0 = time.monotonic()
+        missed = 0
+        warnings: list[str] = []
+
+        # A laser-off exposure first: the background the analysis subtracts.
+        frames = await self._exposure(exposure_us, power, laser=False)
+        writer.set_background({c: f for c, f in frames.items() if f is not None})
+
+        thetas = family.thetas_deg
+        for i, theta in enumerate(thetas):
+            measured = await self._device("axis", self.axis.move_to, float(theta))
+            frames = await self._exposure(exposure_us, power, laser=True)
+            got = {c: f for c, f in frames.items() if f is not None}
+            if len(got) < len(frames):
+                missed += len(frames) - len(got)
+                warnings.append(f"step {i} (theta {measured:.3f} deg): no frame from "
+                                f"{', '.join(sorted(set(frames) - set(got)))}")
+            writer.add_step(measured, got)
+            await progress(100.0 * (i + 1) / len(thetas))
+        writer.close()
+        if missed > len(thetas):  # more than half the frames of a two-camera head
+            raise ScanFailure("camera", f"{missed} of {len(thetas) * len(self.cameras)} frames missing")
+        rec = ScanRecord(folder, family, len(thetas), missed, time.monotonic() - t0, warnings)
+        self.last_record = rec
+        log.info("scan recorded: %s, %d steps, %d frames missed, %.1f s", folder, rec.steps, missed, rec.seconds)
+        return rec
+
+    async def analyse(self, request: ScanRequest, record: ScanRecord) -> dict:
+        sections = record.family.data.get("sections", {}).get("z_mm")
+        try:
+            result = await asyncio.to_thread(self._analyse_folder, record.folder, sections=sections,
+                                             reference=record.family.source)
+        except Exception as exc:
+            raise ScanFailure("analysis", f"{type(exc).__name__}: {exc}") from exc
+        result.setdefault("warnings", []).extend(record.warnings)
+        if request.strategy:
+            result["selected_strategy"] = request.strategy
+        out = self.data_dir / "results" / f"{record.folder.name}.json"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=1))
+        log.info("result written: %s", out)
+        return result
+
+    async def make_safe(self) -> None:
+        """Laser off, then the axis stopped; never raises (it runs on every failure)."""
+        for what, fn in (("laser off", lambda: self.head.laser(False)), ("axis stop", self.axis.stop)):
+            try:
+                await asyncio.to_thread(fn)
+            except Exception as exc:  # the next one must run anyway
+                log.error("make safe: %s failed: %s", what, exc)
+
+    # -- helpers ----------------------------------------------------------
+    async def _device(self, code: str, fn, *args):
+        try:
+            return await asyncio.to_thread(fn, *args)
+        except ScanFailure:
+            raise
+        except Exception as exc:
+            name = type(exc).__name__
+            if "Interlock" in name:
+                code = "interlock"
+            raise ScanFailure(code, f"{name}: {exc}") from exc
+
+    async def _exposure(self, exposure_us: int, power_pct: float, laser: bool) -> dict[str, np.ndarray | None]:
+        for cam in self.cameras.values():
+            cam.arm()
+        if laser:
+            await self._device("head", self.head.expose, self.mask, exposure_us, power_pct)
+        else:
+            await self._device("head", self.head.fire, self.mask, exposure_us, False)
+        frames: dict[str, np.ndarray | None] = {}
+        for name, cam in self.cameras.items():
+            try:
+                frames[name] = await asyncio.to_thread(cam.grab, self.frame_timeout_s)
+            except Exception as exc:  # a missed trigger costs one frame, not the scan
+                log.warning("camera %s: %s", name, exc)
+                frames[name] = None
+        return frames
