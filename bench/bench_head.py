@@ -9,6 +9,7 @@ well under a minute on the 2-core test machine.
 from __future__ import annotations
 
 import argparse
+import logging
 import statistics
 import tempfile
 import time
@@ -33,6 +34,7 @@ def main() -> int:
     ap.add_argument("--cuts", type=int, default=400, help="power cuts (half profile, half firmware)")
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()
+    logging.basicConfig(level=logging.ERROR)  # the campaigns provoke warnings by the hundred
     keys = profiles_dir() / "keys"
     key, trusted = load_private_key(keys / "TEST-KEY-NOT-SECRET.pem"), load_public_keys(keys)
     fam = profiles_dir() / "families"
