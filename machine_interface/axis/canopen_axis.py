@@ -22,6 +22,7 @@ blocking helpers (which wait for the *next* TPDO) work.
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import logging
 import threading
@@ -114,7 +115,7 @@ class CanopenAxis:
         self._fault: AxisError | None = None
         self._fault_reported = False
         self._last_emcy: int | None = None
-        self._activity = "disabled"
+        self._activity = "idle"
         self._homed = False
         self._abort = False
         self._closed = False
@@ -163,82 +164,71 @@ class CanopenAxis:
 
     def home(self) -> None:
         """Run the profile's homing method; afterwards reported 0 is index mark + offset."""
-        with self._op_lock:
-            self._begin("homing")
-            try:
-                self._homed = False
-                self._set_mode("HOMING")
-                self._enable()
-                seq = self._latest_seq()
-                self._controlword(_CW_ENABLE | _CW_NEW_SETPOINT)
-                st = self._wait(lambda s: s.seq > seq and (
-                    s.statusword & (_SW_TARGET_REACHED | _SW_BIT12) == (_SW_TARGET_REACHED | _SW_BIT12)
-                    or s.statusword & _SW_BIT13), self.profile.homing_timeout_s, moving=True)
-                if st is None:
-                    raise HomingTimeout(f"homing (method {self.profile.homing_method}) not done "
-                                        f"after {self.profile.homing_timeout_s} s")
-                if st.statusword & _SW_BIT13:
-                    raise HomingFailed(f"drive reports a homing error (statusword 0x{st.statusword:04X})")
-                # homing() and our start leave bit 4 set: clear it, or the first
-                # profile-position set-point has no rising edge.
-                self._controlword(_CW_ENABLE)
-                self._set_mode("PROFILED POSITION")
-                self._homed = True
-            except AxisError as exc:
-                self._fail(exc)
-            finally:
-                self._activity = "idle"
+        with self._operation("homing"):
+            self._homed = False
+            self._set_mode("HOMING")
+            self._enable()
+            seq = self._latest_seq()
+            self._controlword(_CW_ENABLE | _CW_NEW_SETPOINT)
+            st = self._wait(lambda s: s.seq > seq and (
+                s.statusword & (_SW_TARGET_REACHED | _SW_BIT12) == (_SW_TARGET_REACHED | _SW_BIT12)
+                or s.statusword & _SW_BIT13), self.profile.homing_timeout_s, moving=True)
+            if st is None:
+                raise HomingTimeout(f"homing (method {self.profile.homing_method}) not done "
+                                    f"after {self.profile.homing_timeout_s} s")
+            if st.statusword & _SW_BIT13:
+                raise HomingFailed(f"drive reports a homing error (statusword 0x{st.statusword:04X})")
+            # homing() and our start leave bit 4 set: clear it, or the first
+            # profile-position set-point has no rising edge.
+            self._controlword(_CW_ENABLE)
+            self._set_mode("PROFILED POSITION")
+            self._homed = True
 
     def move_to(self, theta_deg: float) -> float:
         """Move to ``theta_deg`` (absolute, after homing); return the measured angle, deg."""
         p = self.profile
-        with self._op_lock:
-            self._begin("moving")
+        with self._operation("moving"):
             if not self._homed:
-                self._activity = "idle"
                 raise NotHomed("move_to before home()")
-            try:
-                st = self._status
-                if st is None or self._state_name(st) != "OPERATION ENABLED":
-                    self._enable()
-                target = p.to_counts(theta_deg)
-                planned = move_time_s(theta_deg - p.to_deg(self._status.position_counts),
-                                      p.velocity_deg_s, p.acceleration_deg_s2, p.deceleration_deg_s2)
-                node = self.node
-                node.rpdo_pointers[0x607A].raw = target
-                node.rpdo_pointers[0x6081].raw = p.to_counts(p.velocity_deg_s)
-                seq = self._latest_seq()
-                self._send(node.rpdo_pointers[0x607A].pdo_parent.transmit)
-                self._controlword(_CW_ENABLE | _CW_NEW_SETPOINT)
-                ack = self._wait(lambda s: s.seq > seq and s.statusword & _SW_BIT12,
-                                 p.state_timeout_s, moving=True)
-                if ack is None:
-                    raise TargetNotReached(f"drive did not acknowledge the set-point {theta_deg:.4f} deg")
-                self._controlword(_CW_ENABLE)
-                # The drive clears "target reached" when it accepts the set-point,
-                # so from the acknowledging status on, bit 10 is this move's.
-                done = self._wait(lambda s: s.seq >= ack.seq and
-                                  s.statusword & (_SW_TARGET_REACHED | _SW_BIT13),
-                                  planned + p.settle_timeout_s, moving=True)
-                if done is None:
-                    where = p.to_deg(self._status.position_counts)
-                    raise TargetNotReached(f"target {theta_deg:.4f} deg not reached within "
-                                           f"{planned + p.settle_timeout_s:.3f} s (at {where:.4f} deg)")
-                if done.statusword & _SW_BIT13:
-                    raise FollowingError(f"following error on the way to {theta_deg:.4f} deg",
-                                         self._last_emcy or _EMCY_FOLLOWING_ERROR)
-                measured = p.to_deg(done.position_counts)
-                if abs(measured - theta_deg) > p.in_position_window_deg:
-                    raise TargetNotReached(f"drive reports target reached at {measured:.4f} deg, "
-                                           f"outside the window around {theta_deg:.4f} deg")
-                return measured
-            except AxisError as exc:
-                self._fail(exc)
-            finally:
-                self._activity = "idle"
+            st = self._status
+            if st is None or self._state_name(st) != "OPERATION ENABLED":
+                self._enable()
+            target = p.to_counts(theta_deg)
+            planned = move_time_s(theta_deg - p.to_deg(self._status.position_counts),
+                                  p.velocity_deg_s, p.acceleration_deg_s2, p.deceleration_deg_s2)
+            node = self.node
+            node.rpdo_pointers[0x607A].raw = target
+            node.rpdo_pointers[0x6081].raw = p.to_counts(p.velocity_deg_s)
+            seq = self._latest_seq()
+            self._send(node.rpdo_pointers[0x607A].pdo_parent.transmit)
+            self._controlword(_CW_ENABLE | _CW_NEW_SETPOINT)
+            ack = self._wait(lambda s: s.seq > seq and s.statusword & _SW_BIT12,
+                             p.state_timeout_s, moving=True)
+            if ack is None:
+                raise TargetNotReached(f"drive did not acknowledge the set-point {theta_deg:.4f} deg")
+            self._controlword(_CW_ENABLE)
+            # The drive clears "target reached" when it accepts the set-point,
+            # so from the acknowledging status on, bit 10 is this move's.
+            done = self._wait(lambda s: s.seq >= ack.seq and
+                              s.statusword & (_SW_TARGET_REACHED | _SW_BIT13),
+                              planned + p.settle_timeout_s, moving=True)
+            if done is None:
+                where = p.to_deg(self._status.position_counts)
+                raise TargetNotReached(f"target {theta_deg:.4f} deg not reached within "
+                                       f"{planned + p.settle_timeout_s:.3f} s (at {where:.4f} deg)")
+            if done.statusword & _SW_BIT13:
+                raise FollowingError(f"following error on the way to {theta_deg:.4f} deg",
+                                     self._last_emcy or _EMCY_FOLLOWING_ERROR)
+            measured = p.to_deg(done.position_counts)
+            if abs(measured - theta_deg) > p.in_position_window_deg:
+                raise TargetNotReached(f"drive reports target reached at {measured:.4f} deg, "
+                                       f"outside the window around {theta_deg:.4f} deg")
+            return measured
 
     def stop(self) -> None:
         """Quick stop (the drive ramps down, then disables); a running move raises MoveAborted."""
+        if self._closed:
+            return
         with self._cond:
             self._abort = self._activity in ("homing", "moving")
             self._cond.notify_all()
@@ -271,9 +261,14 @@ class CanopenAxis:
         with self._cond:
             self._hb_armed = False  # leaving OPERATIONAL is intended now
         try:
+            if self._state_name(self._status) in ("OPERATION ENABLED", "QUICK STOP ACTIVE"):
+                # Ramp down rather than drop the power stage in motion.
+                self._controlword(State402.CW_QUICK_STOP)
+                self._wait(lambda s: self._state_name(s) not in ("OPERATION ENABLED", "QUICK STOP ACTIVE"),
+                           self.profile.state_timeout_s, supervised=False)
             self._controlword(State402.CW_DISABLE_VOLTAGE)
-            self.node.nmt.state = "PRE-OPERATIONAL"
-        except (AxisError, can.CanError, RuntimeError) as exc:
+            self._send(setattr, self.node.nmt, "state", "PRE-OPERATIONAL")
+        except AxisError as exc:
             log.warning("axis close: drive not disabled cleanly: %s", exc)
         self._shutdown()
 
@@ -431,6 +426,18 @@ class CanopenAxis:
                 return name
         return "UNKNOWN"
 
+    @contextlib.contextmanager
+    def _operation(self, activity: str):
+        """One operation at a time; any axis error stops the drive and is latched."""
+        with self._op_lock:
+            self._begin(activity)
+            try:
+                yield
+            except AxisError as exc:
+                self._fail(exc)
+            finally:
+                self._activity = "idle"
+
     def _begin(self, activity: str) -> None:
         if self._closed:
             raise AxisError("axis is closed")
@@ -457,14 +464,15 @@ class CanopenAxis:
             self._fault, self._fault_reported, self._last_emcy = None, False, None
 
     def _fail(self, exc: AxisError) -> None:
-        """Stop, latch (a user abort is not latched) and re-raise ``exc``."""
+        """Stop the drive, latch ``exc`` and re-raise it (a user abort or a refused call only re-raise)."""
+        if isinstance(exc, (MoveAborted, NotHomed)):
+            raise exc
         if isinstance(exc, DriveFault) and exc.emcy_code is None:
             exc = type(exc)(str(exc), self._error_code())
-        if not isinstance(exc, MoveAborted):
-            with self._cond:
-                if self._fault is None:
-                    self._fault = exc
-                self._fault_reported = True
+        with self._cond:
+            if self._fault is None:
+                self._fault = exc
+            self._fault_reported = True
         self._quick_stop()
         raise exc
 

@@ -19,7 +19,7 @@ def test_shipped_profile_loads_with_units_converted():
 
 
 def test_test_profile_loads():
-    assert load_drive_profile(FAST_PROFILE).heartbeat_timeout_ms == 60
+    assert load_drive_profile(FAST_PROFILE).heartbeat_timeout_ms == 150
 
 
 def _write(tmp_path, old, new):
@@ -34,7 +34,7 @@ def _write(tmp_path, old, new):
     ("velocity_deg_s = 360.0", "velocity_deg_s = -1.0", "motion.velocity_deg_s: must be > 0, got -1.0"),
     ("method = 34", "method = 1", "homing.method: must be one of [33, 34, 35, 37], got 1"),
     ("node_id = 5", "node_id = 200", "drive.node_id: must be <= 127, got 200"),
-    ("heartbeat_timeout_ms = 60", "heartbeat_timeout_ms = 10", "supervision.heartbeat_timeout_ms: must be >"),
+    ("heartbeat_timeout_ms = 150", "heartbeat_timeout_ms = 20", "supervision.heartbeat_timeout_ms: must be >"),
     ("cia402_rotary.eds", "missing.eds", "drive.eds: file not found"),
     ("settle_timeout_s = 0.25", "settle_timeout_s = 0.25\nsettle_timout_s = 0.3",
      "motion.settle_timout_s: unknown key"),
