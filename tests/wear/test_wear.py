@@ -76,3 +76,16 @@ def test_line_intervals_and_clipping():
     half = clip_convex(notch, [(np.array([1.0, 0.0]), 1.5)])
     assert area(half) == pytest.approx(1.0 + 0.25)
     assert area(notch) == pytest.approx(2.5)
+
+
+def test_plot_writes_png(tmp_path, tooth, two_teeth):
+    from matplotlib.image import imread
+
+    from scanner.wear import stock_removal
+    from scanner.wear.plots import plot_stock_removal
+
+    secs = [two_teeth(tooth(chamfer=(0.1, 0.15)), tooth(round_mm=0.04, phi_deg=210.0), z) for z in (5.0, 10.0)]
+    out = plot_stock_removal(secs, stock_removal(secs, None), wear_per_tooth(secs), tmp_path / "p" / "wear.png")
+    img = imread(out)
+    assert img.shape[0] > 500 and img.shape[1] > 1000
+    assert img[..., :3].std() > 0.05  # something drawn
