@@ -1,0 +1,281 @@
+"""From an organised cloud to every value of ``geometry.md``: sections, teeth, edges, helix.
+
+Flow: coarse sections every ``scan_dz_mm`` find the cutting edges (steep
+falls of the radius) and so the fluted zone and the flute count; the teeth are
+followed along z from the first section (which fixes their indices); at each
+analysed height each tooth's faces are fitted on points gathered from
+neighbouring heights carried along that tooth's helix, and extended to the
+recovered sharp edge; the helix of each tooth is the least-squares slope of
+its recovered edge angle over many heights.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from scanner.cloud import OrganisedCloud
+from scanner.geometry.edges import EdgeParams, ToothFit, fit_tooth
+from scanner.geometry.helix import helix_deg, unwrap_to
+from scanner.geometry.sections import CloudIndex, Section
+from scanner.geometry.teeth import CoarseEdge, Tracks, find_coarse_edges, track_teeth
+from scanner.result_format import TOOTH_KEYS, build_result, section_summary
+
+__all__ = ["GeometryError", "GeometryParams", "SectionFit", "analyse_geometry"]
+
+ANGLE_KEYS = ("rake_deg", "clearance_deg", "wedge_deg")
+
+
+class GeometryError(ValueError):
+    """The cloud cannot be analysed at all (no points, no section possible)."""
+
+
+@dataclass(frozen=True)
+class GeometryParams:
+    edge: EdgeParams = EdgeParams()
+    n_sections: int = 5            # heights chosen over the fluted zone when none are asked
+    scan_dz_mm: float = 0.5        # coarse heights: fluted zone, flute count, tracking
+    helix_heights: int = 12        # recovered edges used per tooth for the helix (at most)
+    carry_steps: float = 3.0       # gather face points over this many laser steps each side, along the helix
+    min_carry_mm: float = 0.15
+    max_carry_mm: float = 1.0      # wear and tilt vary with z: do not carry further than this
+    end_margin_mm: float = 1.0     # chosen heights stay this far inside the fluted zone
+    jump_angle_deg: float = 1.5    # a tooth's angle varying more than this over the sections is warned
+    jump_length_mm: float = 0.03   # ... and its edge distance
+
+
+@dataclass
+class SectionFit:
+    """One analysed section, for wear: the profile and each tooth's recovered edge and faces."""
+
+    z_mm: float
+    profile_xy_mm: np.ndarray          # (N, 2) the section points in polar (theta) order
+    teeth: list[ToothFit]
+    envelope_diameter_mm: float | None
+    closed: bool = True
+    warnings: list[str] = field(default_factory=list)
+
+
+def _modal_count(coarse: dict[float, list[CoarseEdge]]) -> int:
+    counts = Counter(len(v) for v in coarse.values() if v)
+    if not counts:
+        return 0
+    top = max(counts.values())
+    return max(c for c, k in counts.items() if k == top)
+
+
+def _fluted_run(heights: list[float], coarse: dict, n: int) -> tuple[float, float] | None:
+    """The longest run of consecutive coarse heights that show ``n`` edges."""
+    best, cur = None, []
+    for z in heights:
+        if len(coarse[z]) == n:
+            cur.append(z)
+            if best is None or len(cur) > len(best):
+                best = list(cur)
+        else:
+            cur = []
+    return (best[0], best[-1]) if best else None
+
+
+class _Analyser:
+    def __init__(self, cloud: OrganisedCloud, params: GeometryParams):
+        self.p = params
+        self.ix = CloudIndex(cloud)
+        if self.ix.n_lines < 3 or len(self.ix.xyz) < 10:
+            raise GeometryError(f"the cloud has {len(self.ix.xyz)} points on {self.ix.n_lines} laser lines: "
+                                "nothing to section")
+        self.noise = self.ix.noise_mm()
+        if not np.isfinite(self.noise):
+            self.noise = 0.005
+        self.step_rad = math.radians(self.ix.step_deg) if self.ix.step_deg > 0 else math.radians(1.0)
+        self._sections: dict[float, Section] = {}
+
+    def section(self, z: float) -> Section:
+        if z not in self._sections:
+            self._sections[z] = self.ix.section(z)
+        return self._sections[z]
+
+    def fit_height(self, z: float, tracks: Tracks, mean_rho: np.ndarray, depth: float) -> tuple[list[ToothFit], float | None]:
+        """All teeth at height ``z``; also the measured envelope (outermost points near the edges)."""
+        sec = self.section(z)
+        n = tracks.n_teeth
+        fits, env = [], []
+        for i in range(n):
+            rate = tracks.rate_rad_per_mm[i]
+            carry = self.p.carry_steps * self.step_rad / abs(rate) if abs(rate) > 1e-9 else self.p.max_carry_mm
+            q, key = self.ix.gather(z, float(np.clip(carry, self.p.min_carry_mm, self.p.max_carry_mm)), rate)
+            e = tracks.edges.get((z, i))
+            if e is None:
+                phi = tracks.predict_rad(i, z)
+                e0 = mean_rho[i] * np.array([math.cos(phi), math.sin(phi)])
+            else:
+                e0 = e.xy_mm
+            pitch_arc = mean_rho[i] * 2 * math.pi / n
+            reach_c = min(0.35 * pitch_arc, 3.0)
+            reach_r = min(0.6 * depth, 0.35 * pitch_arc, 3.0)
+            near = np.linalg.norm(q - e0, axis=1) <= 1.2 * max(reach_c, reach_r)
+            tf = fit_tooth(q[near], key[near], e0, reach_c, reach_r, self.noise, index=i, params=self.p.edge)
+            fits.append(tf)
+            if near.any():
+                rho = np.sort(np.hypot(*q[near].T))
+                env.append(float(np.median(rho[-5:])))
+        if not env and len(sec):
+            env.append(float(np.median(np.sort(sec.rho_mm)[-5:])))
+        return fits, (2 * max(env) if env else None)
+
+
+def _tooth_entry(tf: ToothFit) -> dict:
+    d = {"index": tf.index, **{k: tf.values.get(k) for k in TOOTH_KEYS}}
+    d["n_rake_points"], d["n_clearance_points"] = tf.n_rake_points, tf.n_clearance_points
+    return d
+
+
+def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None,
+                     params: GeometryParams = GeometryParams(),
+                     progress: Callable[[str, float], None] | None = None) -> tuple[dict, list[SectionFit]]:
+    """The regrind-result/1 document (``stock_removal`` null) and one :class:`SectionFit` per section.
+
+    ``z_list_mm`` are the section heights in the order asked (None: chosen
+    over the measured fluted zone). Values the data does not hold are null,
+    with a warning that says why.
+    """
+    say = progress or (lambda stage, frac: None)
+    an = _Analyser(cloud, params)
+    ix, warnings = an.ix, []
+    z0, z1 = ix.z_range_mm
+    if not ix.closed:
+        warnings.append(f"the scan covers {ix.turn_deg + ix.step_deg:.0f} deg, less than a full turn: "
+                        "teeth outside it are not measured and the flute count may be short")
+    dz = params.scan_dz_mm
+    heights = [float(z) for z in np.arange(z0 + 0.5 * dz, z1, dz)] or [0.5 * (z0 + z1)]
+    coarse = {z: find_coarse_edges(an.section(z)) for z in heights}
+    say("section", 0.2)
+    n = _modal_count(coarse)
+    run = _fluted_run(heights, coarse, n) if n else None
+    if z_list_mm is None:
+        if run is None:
+            lo, hi = z0 + params.end_margin_mm, z1 - params.end_margin_mm
+            if hi <= lo:
+                lo = hi = 0.5 * (z0 + z1)
+        else:
+            lo, hi = run[0] + params.end_margin_mm, run[1] - params.end_margin_mm
+            if hi <= lo:
+                lo = hi = 0.5 * (run[0] + run[1])
+        z_list = [float(z) for z in np.linspace(lo, hi, params.n_sections)] if hi > lo else [float(lo)]
+    else:
+        z_list = [float(z) for z in z_list_mm]
+    if not z_list:
+        raise GeometryError("no section heights to analyse")
+    inside = [z for z in z_list if z0 <= z <= z1]
+    for z in z_list:
+        if z not in inside:
+            warnings.append(f"section z={z:g} mm is outside the scanned length [{z0:.2f}, {z1:.2f}] mm: no values")
+    for z in inside:
+        if z not in coarse:
+            coarse[z] = find_coarse_edges(an.section(z))
+    if n == 0:
+        warnings.append("no teeth found: no cutting edge (steep fall of the profile) in any section; "
+                        "a plain cylinder or not a fluted tool")
+    ref = next((z for z in inside if n and len(coarse[z]) == n), None)
+    if n and ref is None:
+        warnings.append(f"no requested section shows all {n} teeth: teeth not measured")
+    tracks = track_teeth({z: coarse[z] for z in coarse if len(coarse[z]) <= n or z == ref}, ref, n) if ref is not None else None
+    fits_out: list[SectionFit] = []
+    sections_doc: list[dict] = []
+    helix_by_tooth: dict[int, float | None] = {}
+    if tracks is not None:
+        rhos = [[e.rho_mm for (zz, i), e in tracks.edges.items() if i == k] for k in range(n)]
+        mean_rho = np.array([np.median(r) for r in rhos])
+        depth = float(np.median([np.ptp(an.section(z).rho_mm) for z in inside if len(an.section(z))] or [1.0]))
+        per_z: dict[float, list[ToothFit]] = {}
+        env: dict[float, float | None] = {}
+        for j, z in enumerate(inside):
+            per_z[z], env[z] = an.fit_height(z, tracks, mean_rho, depth)
+            say("fit", 0.2 + 0.5 * (j + 1) / len(inside))
+        # Indices by increasing recovered edge angle at the first section (the contract).
+        first = per_z[ref]
+        key = [(tf.values["edge_angle_deg"] if tf.values["edge_angle_deg"] is not None
+                else math.degrees(tracks.predict_rad(tf.index, ref))) for tf in first]
+        perm = {old: new for new, old in enumerate(np.argsort(key))}
+        for fl in per_z.values():
+            for tf in fl:
+                tf.index = perm[tf.index]
+            fl.sort(key=lambda t: t.index)
+        inv = {new: old for old, new in perm.items()}
+        # Helix: recovered edges over many heights between the sections (or the fluted zone).
+        span = (min(inside), max(inside))
+        if run is not None and span[1] - span[0] < 4 * dz:
+            span = (run[0], run[1])
+        hz = [z for z in heights if span[0] <= z <= span[1] and len(coarse[z]) == n]
+        if len(hz) > params.helix_heights:
+            hz = [hz[int(round(k))] for k in np.linspace(0, len(hz) - 1, params.helix_heights)]
+        samples = {i: [] for i in range(n)}
+        for z in sorted(set(hz) | set(inside)):
+            tfs = per_z.get(z)
+            if tfs is None:
+                tfs, _ = an.fit_height(z, tracks, mean_rho, depth)
+                for tf in tfs:
+                    tf.index = perm[tf.index]
+            for tf in tfs:
+                if tf.edge_xy_mm is not None:
+                    samples[tf.index].append((z, math.atan2(tf.edge_xy_mm[1], tf.edge_xy_mm[0]), np.hypot(*tf.edge_xy_mm)))
+        say("helix", 0.9)
+        for i in range(n):
+            if len({s[0] for s in samples[i]}) < 2:
+                helix_by_tooth[i] = None
+                warnings.append(f"tooth {i}: helix not measurable (recovered edge at fewer than two heights)")
+                continue
+            z_, phi_, r_ = (np.array(a) for a in zip(*samples[i]))
+            old = inv[i]
+            pred = np.array([tracks.phi0_rad[old] + tracks.rate_rad_per_mm[old] * (zz - tracks.z_ref_mm) for zz in z_])
+            lam, _ = helix_deg(z_, unwrap_to(phi_, pred), r_)
+            helix_by_tooth[i] = lam
+        for z in inside:
+            for tf in per_z[z]:
+                for r in tf.reasons:
+                    warnings.append(f"section z={z:g} mm, tooth {tf.index}: {r}")
+    for z in z_list:
+        if tracks is not None and z in inside:
+            tfs = per_z[z]
+            teeth = [_tooth_entry(tf) for tf in tfs]
+            sec = an.section(z)
+            sections_doc.append(section_summary(z, teeth, env[z]))
+            fits_out.append(SectionFit(z, sec.xy_mm, tfs, env[z], sec.closed))
+        else:
+            sec = an.section(z) if z in inside else None
+            e = 2 * float(np.median(np.sort(sec.rho_mm)[-5:])) if sec is not None and len(sec) else None
+            sections_doc.append(section_summary(z, [], e))
+            fits_out.append(SectionFit(z, sec.xy_mm if sec is not None else np.zeros((0, 2)), [], e,
+                                       sec.closed if sec is not None else False))
+    warnings += _consistency(sections_doc, params)
+    if len(inside) < 1:
+        warnings.append("no requested section lies in the scanned length: nothing measured")
+    doc = build_result(sections_doc, helix_by_tooth, warnings, None,
+                       analysis={"noise_mm": an.noise, "step_deg": ix.step_deg, "turn_deg": ix.turn_deg,
+                                 "scanned_z_mm": [z0, z1], "fluted_zone_mm": list(run) if run else None})
+    say("done", 1.0)
+    return doc, fits_out
+
+
+def _consistency(sections: list[dict], params: GeometryParams) -> list[str]:
+    """A tooth whose values jump between sections (a chip, wear) is named with the heights."""
+    out = []
+    by_tooth: dict[int, list[tuple[float, dict]]] = {}
+    for s in sections:
+        for t in s["teeth"]:
+            by_tooth.setdefault(t["index"], []).append((s["z_mm"], t))
+    for i, entries in sorted(by_tooth.items()):
+        for k in (*ANGLE_KEYS, "edge_distance_mm"):
+            vals = [(z, t[k]) for z, t in entries if t.get(k) is not None]
+            if len(vals) < 2:
+                continue
+            med = float(np.median([v for _, v in vals]))
+            lim = params.jump_length_mm if k.endswith("_mm") else params.jump_angle_deg
+            off = [(z, v) for z, v in vals if abs(v - med) > lim]
+            if off:
+                where = ", ".join(f"z={z:g} mm ({v:.3f})" for z, v in off)
+                out.append(f"tooth {i}: {k} departs from its median {med:.3f} at {where}: chip or wear?")
+    return out

@@ -1,0 +1,345 @@
+"""Edge recovery: fit the rake and clearance faces of one tooth, extend them to the sharp edge.
+
+The reference paper's procedure: find where the profile turns sharply, drop
+the points next to that corner, fit each face run with a B-spline and extend
+neighbouring fits until they intersect -- the recovered sharp edge. Here the
+face points come from the section and its neighbouring heights carried along
+the helix (``CloudIndex.gather``), so a steep face that spans less than one
+laser step still gets enough points.
+
+Face directions are written as one angle ``psi`` measured at the edge from
+``-e_t`` turning inwards (towards ``-e_r``): the clearance face has
+``psi = alpha``, the rake face ``psi = 90 - gamma``, the wedge is their
+difference (``geometry.md``: ``alpha + beta + gamma = 90``).
+
+Pure functions over numpy arrays; lengths in mm, angles in degrees unless
+``_rad``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import make_splrep
+
+__all__ = ["EdgeParams", "FaceFit", "ToothFit", "fit_tooth", "psi_deg"]
+
+
+@dataclass(frozen=True)
+class EdgeParams:
+    """Tuning of the edge recovery (defaults suit 6-25 mm end mills at 0.5-2 degree steps)."""
+
+    corner_gap_mm: float = 0.03        # points this close to the edge are dropped (the corner zone)
+    min_face_points: int = 4           # fewer points on a face: the face is not observable
+    min_face_span_mm: float = 0.06     # face points must spread at least this far along the face
+    spline_degree: int = 1             # faces of a ground tool are planes; a cubic's end tangent is ~4x noisier
+    iterations: int = 6
+    straightness_sigmas: float = 4.0   # a window stays "straight" while its sag is below this many standard errors
+    min_window_mm: float = 0.08
+
+
+@dataclass
+class FaceFit:
+    """One face near the edge: a B-spline of the offset ``b(t)`` along a frame leaving the edge.
+
+    ``origin`` + ``t * u`` + ``b(t) * n`` traces the face; ``direction`` is
+    its unit tangent at the recovered edge, pointing away from the edge.
+    ``window_mm`` = (first, last) distance from the edge of the points used.
+    """
+
+    origin: np.ndarray
+    u: np.ndarray
+    n: np.ndarray
+    spline: object
+    window_mm: tuple[float, float]
+    n_points: int
+    sigma_mm: float
+    direction: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+    def point(self, t: float) -> np.ndarray:
+        return self.origin + t * self.u + float(self.spline(t)) * self.n
+
+    def tangent(self, t: float) -> np.ndarray:
+        v = self.u + float(self.spline(t, 1)) * self.n
+        return v / np.linalg.norm(v)
+
+
+@dataclass
+class ToothFit:
+    """The recovered edge of one tooth in one section (consumed by geometry and wear).
+
+    ``rake_dir`` is ``r_f`` (unit, leaving the edge inwards along the rake
+    face), ``clearance_dir`` is ``c_f``; either is None when that face was not
+    observable. ``rake_window_mm`` / ``clearance_window_mm`` are the lengths
+    from the edge over which each face was found straight and fitted (0 when
+    not observable). ``values`` holds the contract's per-tooth values (None
+    where not measurable) and ``reasons`` why a value is missing.
+    """
+
+    index: int
+    edge_xy_mm: np.ndarray | None
+    rake_dir: np.ndarray | None
+    clearance_dir: np.ndarray | None
+    rake_window_mm: float
+    clearance_window_mm: float
+    n_rake_points: int
+    n_clearance_points: int
+    values: dict
+    reasons: list[str] = field(default_factory=list)
+    rake: FaceFit | None = None
+    clearance: FaceFit | None = None
+
+
+def psi_deg(direction: np.ndarray, edge_xy: np.ndarray) -> float:
+    """Angle of a face direction at the edge, from ``-e_t`` turning towards ``-e_r`` (degrees)."""
+    er = edge_xy / np.linalg.norm(edge_xy)
+    et = np.array([-er[1], er[0]])
+    return float(np.degrees(np.arctan2(-direction @ er, -direction @ et)))
+
+
+def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, params: EdgeParams) -> float:
+    """The longest window [t0, W] over which the points are straight within their noise.
+
+    First coarsely: the longest of a few growing windows whose best quadratic
+    has a sag not significantly different from zero (the face runs into a
+    flute curve or a secondary clearance where that fails). Then the end is
+    placed where a hinged line (straight, then bent) fits the points past it
+    best, when the bend is significant.
+    """
+    candidates = np.unique(np.clip(np.geomspace(t0 + params.min_window_mm, max(t_max, t0 + params.min_window_mm), 12), None, t_max))
+    best = candidates[0]
+    for w in candidates:
+        m = (t >= t0) & (t <= w)
+        if m.sum() < 15 or np.ptp(t[m]) < 0.5 * (w - t0):  # too few or too bunched to judge a bend: grow
+            best = w
+            continue
+        tm = 0.5 * (t0 + w)
+        A = np.column_stack([np.ones(m.sum()), t[m] - tm, (t[m] - tm) ** 2])
+        coef, *_ = np.linalg.lstsq(A, b[m], rcond=None)
+        res = b[m] - A @ coef
+        sigma = np.sqrt(res @ res / max(m.sum() - 3, 1))
+        cov = np.linalg.pinv(A.T @ A) * sigma ** 2
+        half = 0.5 * (w - t0)
+        sag, se = abs(coef[2]) * half ** 2, np.sqrt(cov[2, 2]) * half ** 2
+        if sag > max(params.straightness_sigmas * se, 0.5 * sigma):
+            break
+        best = w
+    hi = min(2.0 * best, t_max)
+    m = (t >= t0) & (t <= hi)
+    if m.sum() < 12:
+        return float(best)
+    tt, bb = t[m], b[m]
+    A1 = np.column_stack([np.ones(len(tt)), tt])
+    r1 = bb - A1 @ np.linalg.lstsq(A1, bb, rcond=None)[0]
+    rss1, best_tau, best_rss = r1 @ r1, None, np.inf
+    for tau in np.linspace(t0 + params.min_window_mm, hi - 0.05 * (hi - t0), 40):
+        A = np.column_stack([A1, np.maximum(tt - tau, 0.0)])
+        r = bb - A @ np.linalg.lstsq(A, bb, rcond=None)[0]
+        if r @ r < best_rss:
+            best_tau, best_rss = tau, r @ r
+    sigma2 = best_rss / max(len(tt) - 3, 1)
+    if best_tau is not None and rss1 - best_rss > params.straightness_sigmas ** 2 * sigma2:
+        return float(best_tau)
+    return float(best)
+
+
+def _line_fit(t: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
+    """Least-squares ``b = c0 + c1 t`` refitted once without > 3-sigma outliers; (c0, c1, robust sigma)."""
+    keep = np.ones(len(t), bool)
+    for _ in range(2):
+        c1, c0 = np.polyfit(t[keep], b[keep], 1)
+        res = b - (c0 + c1 * t)
+        sigma = float(1.4826 * np.median(np.abs(res[keep])) + 1e-9)
+        new = np.abs(res) <= 3.0 * sigma
+        if new.sum() < 2 or (new == keep).all():
+            break
+        keep = new
+    return float(c0), float(c1), sigma
+
+
+def _tls(p: np.ndarray, sigma0: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Total-least-squares line through points, refitted without > 3-sigma outliers.
+
+    Returns (centroid, unit direction, robust sigma of the distances).
+    """
+    keep = np.ones(len(p), bool)
+    for _ in range(3):
+        c = p[keep].mean(axis=0)
+        d = np.linalg.svd(p[keep] - c, full_matrices=False)[2][0]
+        r = (p - c) @ np.array([-d[1], d[0]])
+        sigma = float(1.4826 * np.median(np.abs(r[keep])) + 1e-9)
+        new = np.abs(r) <= 3.0 * max(sigma, 0.5 * sigma0)
+        if new.sum() < 2 or (new == keep).all():
+            break
+        keep = new
+    return c, d, sigma
+
+
+def _intersect_lines(p1, d1, p2, d2) -> np.ndarray | None:
+    A = np.column_stack([d1, -d2])
+    if abs(np.linalg.det(A)) < 1e-9:
+        return None
+    s = np.linalg.solve(A, p2 - p1)
+    return p1 + s[0] * d1
+
+
+def _spline_face(t: np.ndarray, b: np.ndarray, sigma: float, origin, u, degree: int) -> object:
+    """Smoothing B-spline ``b(t)``; the smoothing target is the chi-square bound of the point noise."""
+    order = np.argsort(t)
+    t, b = t[order], b[order]
+    keep = np.concatenate([[True], np.diff(t) > 1e-9])  # the spline wants strictly increasing t
+    t, b = t[keep], b[keep]
+    m = len(t)
+    k = min(degree, m - 1)
+    s = m + 3.0 * np.sqrt(2.0 * m)
+    return make_splrep(t, b, w=np.full(m, 1.0 / max(sigma, 1e-6)), k=k, s=s)
+
+
+def _spread_window(dist: np.ndarray, start_mm: float, reach_mm: float, span_mm: float) -> float:
+    """The smallest window >= ``start_mm`` whose points spread over ``span_mm`` (sparse data), within reach."""
+    d = np.sort(dist[dist <= reach_mm])
+    if not len(d):
+        return start_mm
+    far = d[d >= d[0] + span_mm]
+    return float(min(max(start_mm, far[0] if len(far) else d[-1]), reach_mm))
+
+
+def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.ndarray,
+              reach_clearance_mm: float, reach_rake_mm: float, noise_mm: float, index: int = 0,
+              params: EdgeParams = EdgeParams()) -> ToothFit:
+    """Recover one tooth's sharp edge from the points near it.
+
+    ``q_xy_mm`` (M, 2) are the points of the section (and carried neighbours)
+    around the tooth; ``key_rad`` (M,) their order along the profile: the
+    sheet direction each was lit from (axis angle, carried along the helix
+    like the point). Ordered so, the points before the edge are the clearance
+    side and those after it the rake side -- no guessing which face a point
+    is on. ``coarse_edge_xy_mm`` is the edge as the section points show it;
+    faces are looked for up to ``reach_*_mm`` from the edge. ``noise_mm`` is
+    the point noise.
+    """
+    sigma0 = max(float(noise_mm) if np.isfinite(noise_mm) else 0.005, 0.0005)
+    e0 = np.asarray(coarse_edge_xy_mm, float)
+    reach = {"c": float(reach_clearance_mm), "r": float(reach_rake_mm)}
+    near = np.linalg.norm(q_xy_mm - e0, axis=1) <= 1.2 * max(reach.values())
+    q, key = q_xy_mm[near], np.asarray(key_rad)[near]
+    close = np.linalg.norm(q - e0, axis=1) <= 0.5 * reach["c"]
+    if not close.any():
+        return _finish(index, q, e0, {}, {}, 0.0, sigma0, params, ["no points near the edge (shadow?)"])
+    # The sharp edge is the outermost point near the coarse edge (the land rises towards it).
+    k = np.flatnonzero(close)[np.argmax(np.hypot(*q[close].T))]
+    edge, corner = q[k].copy(), q[k].copy()
+    rel = (key - key[k] + np.pi) % (2 * np.pi) - np.pi
+    side = {"c": rel < 0, "r": rel > 0}
+    gap = max(params.corner_gap_mm, 3 * sigma0)
+    window: dict[str, float] = {}
+    straight: dict[str, float] = {}
+    lines: dict[str, tuple] = {}
+    for it in range(params.iterations):
+        lines = {}
+        v = q - edge
+        dist = np.linalg.norm(v, axis=1)
+        for f in ("c", "r"):
+            cand = side[f] & (dist >= gap)
+            # At first a quarter of the reach; then as far as the face was found
+            # straight -- but always far enough to hold well-spread points.
+            spread = _spread_window(dist[cand], 0.0, reach[f], 2 * params.min_face_span_mm)
+            window[f] = max(straight.get(f, 0.25 * reach[f]), spread)
+            m = cand & (dist <= window[f])
+            if m.sum() < 2 or np.ptp(dist[m]) < params.min_face_span_mm:
+                continue
+            c, d, s = _tls(q[m], sigma0)
+            if d @ (c - edge) < 0:
+                d = -d
+            lines[f] = (c, d, s)
+            # where the face stops being straight, judged on a band wide enough to see it bend
+            n = np.array([-d[1], d[0]])
+            t, b = v @ d, (q - c) @ n
+            band = side[f] & (np.abs(b) <= max(12.0 * sigma0, 0.05)) & (t >= gap) & (t <= reach[f])
+            straight[f] = _straight_window(t[band], b[band], gap, reach[f], params)
+        if "c" in lines and "r" in lines:
+            e = _intersect_lines(lines["c"][0], lines["c"][1], lines["r"][0], lines["r"][1])
+            if e is not None and np.linalg.norm(e - corner) < 0.5 * reach["c"]:
+                edge = e
+    return _finish(index, q, edge, side, window, gap, sigma0, params, [], lines, corner)
+
+
+def _finish(index, q, edge, side, window, gap, sigma0, params, reasons, lines=None, corner=None) -> ToothFit:
+    """Final B-spline fits of the faces, their intersection, the values and the observability verdicts."""
+    faces: dict[str, FaceFit] = {}
+    names = {"c": "clearance", "r": "rake"}
+    lines = lines or {}
+    for f in ("c", "r"):
+        if f not in lines:
+            if side:
+                reasons.append(f"{names[f]} face not seen (too few points along it near the edge)")
+            continue
+        c, d, s = lines[f]
+        n = np.array([-d[1], d[0]])
+        v = q - edge
+        t, b = v @ d, v @ n
+        b0 = (c - edge) @ n
+        tol = max(4.0 * s, 3.0 * sigma0)
+        m = side[f] & (t >= gap) & (t <= window[f]) & (np.abs(b - b0) <= tol)
+        n_pts = int(m.sum())
+        span = float(np.ptp(t[m])) if n_pts else 0.0
+        if n_pts < params.min_face_points or span < params.min_face_span_mm:
+            reasons.append(f"{names[f]} face has too few well-spread points ({n_pts} over {span:.3f} mm)")
+            continue
+        c0, c1, _ = _line_fit(t[m], b[m])
+        # The smoothing target comes from the scatter about the face line: a
+        # straight face then stays one line, a bent one gets knots.
+        res = b[m] - (c0 + c1 * t[m])
+        sigma = max(float(np.sqrt(np.mean(res ** 2))), 0.3 * sigma0)
+        sp = _spline_face(t[m], b[m], sigma, edge, d, params.spline_degree)
+        faces[f] = FaceFit(edge.copy(), d, n, sp, (float(t[m].min()), float(t[m].max())), n_pts, sigma)
+    if "c" in faces and "r" in faces:
+        edge = _intersect_faces(faces["c"], faces["r"], edge)
+    elif len(faces) == 1:
+        # One face only: the edge is where that face's points end (the outermost
+        # point, where the profile turns) -- measured, not extrapolated.
+        (f, ff), = faces.items()
+        edge = ff.point(_param_at(ff, corner))
+        reasons.append("edge taken where the seen face ends (the other face is not observable)")
+    values = {"edge_angle_deg": None, "edge_distance_mm": None, "rake_deg": None,
+              "clearance_deg": None, "wedge_deg": None}
+    if faces:
+        values["edge_angle_deg"] = float(np.degrees(np.arctan2(edge[1], edge[0])) % 360.0)
+        values["edge_distance_mm"] = float(np.hypot(*edge))
+    for f, ff in faces.items():
+        ff.direction = ff.tangent(_param_at(ff, edge))
+    psi_c = psi_deg(faces["c"].direction, edge) if "c" in faces else None
+    psi_r = psi_deg(faces["r"].direction, edge) if "r" in faces else None
+    if psi_c is not None:
+        values["clearance_deg"] = psi_c
+    if psi_r is not None:
+        values["rake_deg"] = 90.0 - psi_r
+    if psi_c is not None and psi_r is not None:
+        values["wedge_deg"] = psi_r - psi_c
+    return ToothFit(index=index, edge_xy_mm=edge if faces else None,
+                    rake_dir=faces["r"].direction if "r" in faces else None,
+                    clearance_dir=faces["c"].direction if "c" in faces else None,
+                    rake_window_mm=faces["r"].window_mm[1] if "r" in faces else 0.0,
+                    clearance_window_mm=faces["c"].window_mm[1] if "c" in faces else 0.0,
+                    n_rake_points=faces["r"].n_points if "r" in faces else 0,
+                    n_clearance_points=faces["c"].n_points if "c" in faces else 0,
+                    values=values, reasons=reasons, rake=faces.get("r"), clearance=faces.get("c"))
+
+
+def _param_at(ff: FaceFit, p: np.ndarray) -> float:
+    return float((p - ff.origin) @ ff.u)
+
+
+def _intersect_faces(a: FaceFit, b: FaceFit, guess: np.ndarray) -> np.ndarray:
+    """Where the two fitted faces, extended across the corner gap, meet (Newton on both parameters)."""
+    ta, tb = _param_at(a, guess), _param_at(b, guess)
+    for _ in range(20):
+        r = a.point(ta) - b.point(tb)
+        J = np.column_stack([a.u + float(a.spline(ta, 1)) * a.n, -(b.u + float(b.spline(tb, 1)) * b.n)])
+        if abs(np.linalg.det(J)) < 1e-12:
+            break
+        dt = np.linalg.solve(J, -r)
+        ta, tb = ta + dt[0], tb + dt[1]
+        if np.abs(dt).max() < 1e-9:
+            break
+    return a.point(ta)
