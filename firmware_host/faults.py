@@ -67,7 +67,7 @@ def corruption_campaign(flash_path: str | os.PathLike, repeats: int = 1) -> Corr
                             except HeadError:
                                 ok = False
                             if emu.line_faults["flip"] == flips:
-                                emu._injected[direction].clear()  # frame shorter than i: no trial
+                                emu.cancel_injections()  # frame shorter than i: no trial
                                 continue
                             counts.trials += 1
                             counts.by_direction[direction] += 1
@@ -152,6 +152,7 @@ def power_cut_campaign(workdir: str | os.PathLike, cuts: int, key: Ed25519Privat
             except (HeadError, DfuError, FlashError):
                 pass
             counts.laser_left_on += emu.laser_on
+            emu.power_on()  # supply back (the link then closes normally)
         counts.cuts += 1
         with _Head(flash_file, trusted) as (emu, head):  # supply back: a fresh boot from flash
             state = _active_generation(emu, head, name, payloads)
@@ -194,6 +195,5 @@ class _Head:
         return self.emu, self.head
 
     def __exit__(self, *exc):
-        self.head._closed.set()  # after a cut the head does not answer: skip the laser-off round trip
-        self.head._ser.close()
+        self.head.close()
         self.emu.close()

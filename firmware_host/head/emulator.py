@@ -179,6 +179,12 @@ class HeadEmulator:
         with self._lock:
             self._injected[direction].append({"flip": flip_byte, "drop": drop, "duplicate": duplicate})
 
+    def cancel_injections(self) -> None:
+        """Drop injected faults that no frame has consumed yet."""
+        with self._lock:
+            for pending in self._injected.values():
+                pending.clear()
+
     # -- observable and settable physical state --------------------------------
     @property
     def laser_on(self) -> bool:

@@ -6,13 +6,12 @@ kind of tool and what its nominal geometry is; head calibrations
 the terms of ``regrind-scan/1`` (``spec/formats.md``): ``K``, ``dist``, ``R``,
 ``t`` per camera (machine to camera) and ``plane = [nx, ny, nz, d]`` with
 ``n . X = d`` in the machine frame. Drive profiles (``profiles/drives/``)
-belong to ``machine_interface.axis``; :func:`parse_profile` defers to its
-loader when it exists. Keys are documented in ``docs/profiles.md``.
+belong to ``machine_interface.axis``; :func:`parse_profile` runs its loader
+on them when it exists. Keys are documented in ``docs/profiles.md``.
 """
 from __future__ import annotations
 
 import math
-import tempfile
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -171,15 +170,15 @@ def _toml(data: bytes, source: str) -> dict:
 
 
 def _parse_drive(data: bytes, source: str) -> dict:
-    # The drive schema is the axis engineer's; use their loader when it exists.
+    # The drive schema is the axis engineer's; their loader reads the file
+    # itself (it resolves the EDS beside it), so it runs when the bytes are
+    # that file's. Bytes from elsewhere (pulled from the head) get TOML syntax.
+    raw = _toml(data, source)
     try:
         from machine_interface.axis import load_drive_profile
     except ImportError:
-        return _toml(data, source)
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / Path(source).name
-        path.write_bytes(data)
-        try:
-            return load_drive_profile(path)
-        except SchemaError as exc:
-            raise SchemaError(source, exc.key, exc.problem) from None
+        return raw
+    path = Path(source)
+    if path.is_file() and path.read_bytes() == data:
+        load_drive_profile(path)
+    return raw

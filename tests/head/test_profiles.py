@@ -98,3 +98,19 @@ def test_kind_from_folder(tmp_path):
     assert kind_of_path(FAMILY) == "family" and kind_of_path(HEAD) == "head"
     with pytest.raises(SchemaError, match="cannot tell the profile kind"):
         kind_of_path(tmp_path / "x.toml")
+
+
+def test_drive_profile_is_checked_by_the_axis_loader(tmp_path, test_key, trusted):
+    drives = tmp_path / "drives"
+    drives.mkdir()
+    src = profiles_dir() / "drives" / "rotary_axis.toml"
+    for f in (src, profiles_dir() / "drives" / "cia402_rotary.eds"):
+        (drives / f.name).write_bytes(f.read_bytes())
+    path = drives / src.name
+    path.write_bytes(sign_profile(path.read_bytes(), test_key))
+    parse_profile(kind_of_path(path), path.read_bytes(), str(path))
+    verify_profile(path.read_bytes(), trusted)
+    (drives / "cia402_rotary.eds").unlink()  # the axis loader resolves the EDS beside the file
+    with pytest.raises(SchemaError, match="drive.eds: file not found"):
+        parse_profile("drive", path.read_bytes(), str(path))
+    assert parse_profile("drive", b"[drive]\nnode_id = 3\n", "pulled") == {"drive": {"node_id": 3}}
