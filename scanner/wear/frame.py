@@ -5,8 +5,9 @@ coordinates along the rake face and the land). The new faces of a regrind,
 parallel to the unworn ones and offset into the tooth by ``d_r`` (rake) and
 ``d_c`` (clearance), are then the lines ``y = d_r / sin(beta)`` and
 ``x = d_c / sin(beta)``, and the new edge ``E'`` is their crossing. The
-tooth's *window* is the parallelogram ``0 <= x <= L_r``, ``0 <= y <= L_c``
-(``L_r`` the straight rake face, ``L_c`` the land and secondary clearance).
+tooth's *window* is the sharp wedge ``x, y >= 0`` up to the normal of the
+rake face at ``L_r`` from E (the straight rake face, to where the flute curve
+begins) and the normal of the land at ``L_c`` (land and secondary clearance).
 
 A pair of offsets clears the wear in this section when, going from ``E'``
 along each new face to the end of its window, the face runs inside the worn
@@ -81,7 +82,11 @@ class ToothSection:
         lr, lc = float(rake_window_mm), float(clearance_window_mm)
         m = cls.margin(tol_mm) * 2 + 0.02
         crop = clip_convex(q, _box(-m, lr + m, -m, lc + m))
-        window = clip_convex(crop, _box(0.0, lr, 0.0, lc))
+        cos_b = float(r_f @ c_f)
+        # inside the sharp wedge, up to the normals of the rake face and the land at the
+        # window ends ((p - E).r_f <= L_r, (p - E).c_f <= L_c)
+        window = clip_convex(crop, [(np.array([-1.0, 0.0]), 0.0), (np.array([0.0, -1.0]), 0.0),
+                                    (np.array([1.0, cos_b]), lr), (np.array([cos_b, 1.0]), lc)])
         return cls(z_mm, index, edge, r_f, c_f, lr, lc, tol_mm, edge + crop @ basis.T, window,
                    abs(float(r_f[0] * c_f[1] - r_f[1] * c_f[0])))
 

@@ -23,12 +23,18 @@ def _mean_area(ts: list[ToothSection], pair) -> float:
     return float(np.mean([t.removed_area(*pair) for t in ts]))
 
 
-def _chamfer_min_removal(a, b, lr, lc):
-    """Closed form on straight faces (oblique units): on the frontier X = a(1-t), Y = b t the
-    removed area X lc + Y lr - X Y - ab/2 is convex in t."""
-    t = min(max(0.5 * (1.0 - (b * lr - a * lc) / (a * b)), 0.0), 1.0)
+def _chamfer_area(x, y, a, b, lr, lc, c):
+    """Removed area (oblique units) on straight faces: strips along both faces, cut square
+    by the window ends, the corner counted once, less the chamfer's air. c = cos(beta)."""
+    return x * lc - x * x * c / 2 + y * lr - y * y * c / 2 - x * y - a * b / 2
+
+
+def _chamfer_min_removal(a, b, lr, lc, c):
+    """On the frontier X = a(1-t), Y = b t the removed area is convex in t: its stationary point."""
+    t = (a * lc - a * a * c - b * lr + a * b) / (2 * a * b - c * (a * a + b * b))
+    t = min(max(t, 0.0), 1.0)
     x, y = a * (1 - t), b * t
-    return x, y, x * lc + y * lr - x * y - a * b / 2
+    return x, y, _chamfer_area(x, y, a, b, lr, lc, c)
 
 
 @pytest.mark.parametrize("params,tol,tol_mixed,rel", CASES)
@@ -42,16 +48,17 @@ def test_chamfer_closed_form(tooth, params, tol, tol_mixed, rel):
     assert sol["keep_length"][1] == pytest.approx(a * sb, abs=tol)
     assert sol["keep_diameter"][1] == 0.0
     assert sol["keep_diameter"][0] == pytest.approx(b * sb, abs=tol)
-    assert _mean_area(ts, sol["keep_length"]) == pytest.approx(sb * (a * lc - a * b / 2), rel=rel)
-    assert _mean_area(ts, sol["keep_diameter"]) == pytest.approx(sb * (b * lr - a * b / 2), rel=rel)
-    x, y, area_xy = _chamfer_min_removal(a, b, lr, lc)
+    c = math.cos(t.beta_rad)
+    assert _mean_area(ts, sol["keep_length"]) == pytest.approx(sb * _chamfer_area(a, 0, a, b, lr, lc, c), rel=rel)
+    assert _mean_area(ts, sol["keep_diameter"]) == pytest.approx(sb * _chamfer_area(0, b, a, b, lr, lc, c), rel=rel)
+    x, y, area_xy = _chamfer_min_removal(a, b, lr, lc, c)
     d_r, d_c = sol["min_removal"]
     assert d_c == pytest.approx(x * sb, abs=tol_mixed)
     assert d_r == pytest.approx(y * sb, abs=tol_mixed)
     mr = _mean_area(ts, sol["min_removal"])
     assert mr == pytest.approx(sb * area_xy, rel=rel)
     # the corner is ground once: a mixed pair beats either single face here
-    assert mr < 0.97 * min(_mean_area(ts, sol["keep_length"]), _mean_area(ts, sol["keep_diameter"]))
+    assert mr < 0.985 * min(_mean_area(ts, sol["keep_length"]), _mean_area(ts, sol["keep_diameter"]))
 
 
 def test_sharp_tooth_needs_nothing(tooth):
@@ -71,7 +78,9 @@ def test_removed_area_matches_raster(tooth, raster):
 
         def removed(p, d_r=d_r, d_c=d_c):
             xy = (p - e) @ inv.T
-            inside = (xy[:, 0] >= 0) & (xy[:, 0] <= ts.rake_window_mm) & (xy[:, 1] >= 0) & (xy[:, 1] <= ts.clearance_window_mm)
+            q = p - e
+            inside = ((xy[:, 0] >= 0) & (xy[:, 1] >= 0) & (q @ r_f <= ts.rake_window_mm)
+                      & (q @ c_f <= ts.clearance_window_mm))
             return inside & ((xy[:, 0] < d_c / sb) | (xy[:, 1] < d_r / sb))
 
         window = e + np.array([[0, 0], [ts.rake_window_mm, 0], [0, ts.clearance_window_mm],
