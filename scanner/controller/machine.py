@@ -151,17 +151,17 @@ class ScanController:
     # -- state entries: start the work as a task, come back with a trigger --
     async def on_enter_homing(self, *_: Any) -> None:
         await self.status.invalidate_result()
-        self._spawn(self._home())
+        self._spawn(self.work.home(self.request), self.homed)
 
     async def on_enter_scanning(self, *_: Any) -> None:
-        self._spawn(self._scan())
+        self._spawn(self.work.scan(self.request, self._progress), self.scanned)
 
     async def on_enter_analysing(self, *_: Any) -> None:
-        self._spawn(self._analyse(self._payload))
+        self._spawn(self.work.analyse(self.request, self._payload), self.analysed)
 
     async def on_enter_publishing(self, *_: Any) -> None:
         self.result = self._payload
-        self._spawn(self._publish(self._payload))
+        self._spawn(self._publish(self._payload), self.published)
 
     def on_enter_idle(self, *_: Any) -> None:
         self.error_code, self.error_message = 0, ""
@@ -177,40 +177,33 @@ class ScanController:
                                                f"{getattr(self.timeouts, f'{self.state}_s')} s"))
 
     # -- the work ----------------------------------------------------------
-    def _spawn(self, coro: Awaitable[None]) -> None:
-        self._task = asyncio.get_running_loop().create_task(self._guard(coro))
+    def _spawn(self, work: Awaitable[Any], then: Callable[..., Awaitable[Any]]) -> None:
+        """Run ``work`` as a task; its outcome is reported by a trigger fired from a
+        new task, never from inside the work (whose task may be cancelled by it)."""
+        loop = asyncio.get_running_loop()
+        task = loop.create_task(work)
+        self._task = task
 
-    async def _guard(self, coro: Awaitable[None]) -> None:
-        try:
-            await coro
-        except asyncio.CancelledError:
-            raise
-        except Exception as exc:  # any failure of the work is a fault of the scan
-            await self.fail(exc)
+        def done(t: asyncio.Task) -> None:
+            if t.cancelled() or t is not self._task:
+                return  # aborted, failed or superseded: the machine has moved on
+            exc = t.exception()
+            loop.create_task(self.fail(exc) if exc is not None else
+                             (then(t.result()) if t.result() is not None else then()))
 
-    async def _home(self) -> None:
-        await self.work.home(self.request)
-        await self.homed()
+        task.add_done_callback(done)
 
-    async def _scan(self) -> None:
-        async def progress(pct: float) -> None:
-            self.progress_pct = pct
-            await self.status.set_status(self.state, 0, pct, self.scan_seq)
-
-        payload = await self.work.scan(self.request, progress)
-        await self.scanned(payload)
-
-    async def _analyse(self, payload: Any) -> None:
-        await self.analysed(await self.work.analyse(self.request, payload))
+    async def _progress(self, pct: float) -> None:
+        self.progress_pct = pct
+        await self.status.set_status(self.state, 0, pct, self.scan_seq)
 
     async def _publish(self, result: dict) -> None:
         await self.status.publish_result(result)
         self.progress_pct = 100.0
-        await self.published()
 
     async def _cancel_and_make_safe(self) -> None:
         task, self._task = self._task, None
-        if task is not None and task is not asyncio.current_task() and not task.done():
+        if task is not None and not task.done():
             task.cancel()
             try:
                 await task

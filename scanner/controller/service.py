@@ -96,7 +96,8 @@ class Service:
         if cmd.kind == "start":
             if not ctl.can_start():
                 raise CommandRefused("not_allowed_in_state")
-            if not self.station.config.family_for(cmd.profile_number).exists():
+            family = self.station.config.family_for(cmd.profile_number)
+            if family is None or not family.exists():
                 raise CommandRefused("unknown_profile")
             self._later(ctl.start(ScanRequest(cmd.profile_number, self.strategy)))
         elif cmd.kind == "abort":

@@ -92,8 +92,11 @@ class Station:
         await self._device("axis", self.axis.home)
 
     async def scan(self, request: ScanRequest, progress: Callable[[float], Awaitable[None]]) -> ScanRecord:
+        path = self.config.family_for(request.profile_number)
+        if path is None:
+            raise ScanFailure("profile", f"no tool family for profile number {request.profile_number}")
         try:
-            family = load_family_profile(self.config.family_for(request.profile_number))
+            family = load_family_profile(path)
         except (ValueError, OSError) as exc:
             raise ScanFailure("profile", str(exc)) from None
         sc = family.data["scan"]

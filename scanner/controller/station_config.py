@@ -36,7 +36,6 @@ _SCHEMA = Table({
         "frame_timeout_s": Field(float, gt=0, max=60),
         "data_dir": Field(str, doc="where scans and results are kept (relative: to the working directory)"),
         "record_frames": Field(bool, default=True, doc="keep raw frames as a regrind-scan/1 folder"),
-        "default_family": Field(str, doc="tool family used when the NC's profile number is unknown"),
     }),
     "families": Table({}, allow_extra=True, doc="NC profile number -> tool family profile"),
     "sim": Table({
@@ -63,9 +62,10 @@ class StationConfig:
     def simulated(self) -> bool:
         return "sim" in self.raw
 
-    def family_for(self, profile_number: int) -> Path:
+    def family_for(self, profile_number: int) -> Path | None:
+        """The tool-family profile the NC selects by number; None if the station has none."""
         rel = self.raw["families"].get(str(profile_number))
-        return self.path(rel if rel is not None else self.raw["scan"]["default_family"])
+        return None if rel is None else self.path(rel)
 
 
 def load_station(path: str | Path) -> StationConfig:

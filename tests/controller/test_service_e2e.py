@@ -1,0 +1,139 @@
+"""The service end to end through the real stacks: NC twin over Modbus TCP on
+loopback, CanopenAxis on a python-can virtual bus against the simulated drive,
+HeadLink on a pseudo-terminal against the emulated head, twin cameras.
+
+These tests stop, abort or fault scans while they run; the full scan with its
+analysis is in test_scan_e2e.py.
+"""
+import asyncio
+import socket
+from pathlib import Path
+
+import pytest
+
+from machine_interface.nc.sim_nc import SimulatedNc
+from scanner.controller.service import running_service
+from scanner.controller.sim_machine import SimulatedMachine
+from scanner.controller.station import ERROR_CODES
+from scanner.controller.station_config import load_station
+from scanner.paths import profiles_dir
+
+FAMILY = """
+[family]
+name = "e2e"
+[scan]
+step_deg = {step}
+sweep_deg = {sweep}
+exposure_us = 1000
+laser_power_pct = 50.0
+[sections]
+z_mm = [45.0]
+[extraction]
+method = "gaussian"
+threshold = 0.15
+[thresholds]
+edge_angle_deg = 20.0
+worn_zone_mm = 0.2
+max_fit_residual_mm = 0.02
+[strategy]
+default = "min_removal"
+[nominal]
+flutes = 4
+diameter_mm = 12.0
+rake_deg = 8.0
+clearance_deg = 8.0
+wedge_deg = 74.0
+helix_deg = 30.0
+[tolerance]
+diameter_mm = 0.05
+angle_deg = 1.0
+"""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def station(tmp_path: Path, request):
+    (tmp_path / "slow.toml").write_text(FAMILY.format(step=10.0, sweep=360.0))
+    cfg = load_station(profiles_dir() / "stations" / "sim.toml")
+    cfg.raw["scan"]["data_dir"] = str(tmp_path / "data")
+    cfg.raw["families"] = {"1": str(tmp_path / "slow.toml")}
+    cfg.raw["sim"]["rig"] = "head_1280"
+    cfg.raw["axis"]["channel"] = f"e2e-{request.node.name}"
+    return cfg
+
+
+async def _run(cfg, scenario):
+    with SimulatedMachine(cfg, render_workers=1) as world:
+        async with running_service(cfg, world, nc_port=free_port()) as service:
+            async with SimulatedNc("127.0.0.1", service.nc.config.port) as nc:
+                return await scenario(world, service, nc)
+
+
+def test_abort_from_the_nc_mid_scan_stops_everything(station):
+    async def scenario(world, service, nc):
+        await nc.command("start", profile_number=1)
+        await nc.wait_state("scanning", timeout_s=20)
+        await asyncio.sleep(0.5)
+        await nc.command("abort")
+        st = await nc.wait_state("aborted", timeout_s=10)
+        assert st.error_code == 0
+        assert not world.head.laser_on
+        angle = world.drive.true_position_deg
+        await asyncio.sleep(0.5)
+        assert abs(world.drive.true_position_deg - angle) < 1e-3, "axis still moving after abort"
+        assert (await nc.result()) is None  # no result is published for an aborted scan
+        await nc.command("reset")
+        assert (await nc.wait_state("idle", timeout_s=5)).state == "idle"
+    asyncio.run(_run(station, scenario))
+
+
+def test_start_while_scanning_is_refused_and_the_scan_goes_on(station):
+    async def scenario(world, service, nc):
+        await nc.command("start", profile_number=1)
+        await nc.wait_state("scanning", timeout_s=20)
+        await nc.command("start", profile_number=1)
+        st = await nc.status()
+        assert st.command_error == "not_allowed_in_state" and st.state == "scanning"
+        await nc.command("abort")
+        await nc.wait_state("aborted", timeout_s=10)
+    asyncio.run(_run(station, scenario))
+
+
+def test_unknown_profile_number_is_refused(station):
+    async def scenario(world, service, nc):
+        await nc.command("start", profile_number=77)
+        st = await nc.status()
+        assert st.command_error == "unknown_profile" and st.state == "idle"
+    asyncio.run(_run(station, scenario))
+
+
+def test_drive_fault_mid_scan_is_a_fault_with_the_axis_code(station):
+    async def scenario(world, service, nc):
+        await nc.command("start", profile_number=1)
+        await nc.wait_state("scanning", timeout_s=20)
+        world.drive.inject("fault_mid_move", code=0x2310)
+        st = await nc.wait_state("fault", timeout_s=20)
+        assert st.error_code == ERROR_CODES["axis"]
+        assert "0x2310" in service.controller.error_message.lower() or "2310" in service.controller.error_message
+        assert not world.head.laser_on
+        assert not world.drive.power_on
+    asyncio.run(_run(station, scenario))
+
+
+def test_interlock_opening_mid_scan_is_a_fault_and_the_laser_stays_off(station):
+    async def scenario(world, service, nc):
+        await nc.command("start", profile_number=1)
+        await nc.wait_state("scanning", timeout_s=20)
+        world.head.interlock_open = True
+        st = await nc.wait_state("fault", timeout_s=20)
+        assert st.error_code == ERROR_CODES["interlock"], service.controller.error_message
+        assert not world.head.laser_on
+        angle = world.drive.true_position_deg
+        await asyncio.sleep(0.3)
+        assert abs(world.drive.true_position_deg - angle) < 1e-3
+    asyncio.run(_run(station, scenario))
