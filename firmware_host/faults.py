@@ -152,7 +152,6 @@ def power_cut_campaign(workdir: str | os.PathLike, cuts: int, key: Ed25519Privat
             except (HeadError, DfuError, FlashError):
                 pass
             counts.laser_left_on += emu.laser_on
-            emu.power_on()  # supply back (the link then closes normally)
         counts.cuts += 1
         with _Head(flash_file, trusted) as (emu, head):  # supply back: a fresh boot from flash
             state = _active_generation(emu, head, name, payloads)
@@ -184,14 +183,14 @@ def _active_generation(emu: HeadEmulator, head: HeadLink, name: str, payloads: l
 
 
 class _Head:
-    """A head booted from ``flash_file`` with a link on it (no heartbeat, short timeouts)."""
+    """A head booted from ``flash_file`` with a link on it (no heartbeat)."""
 
     def __init__(self, flash_file: Path, trusted: TrustedKeys):
         self.emu = HeadEmulator(flash_file, trusted_keys=trusted)
         self.head: HeadLink | None = None
 
     def __enter__(self):
-        self.head = HeadLink(self.emu.start(), timeout_s=0.03, retries=1, heartbeat_period_s=0)
+        self.head = HeadLink(self.emu.start(), timeout_s=0.1, retries=2, heartbeat_period_s=0)
         return self.emu, self.head
 
     def __exit__(self, *exc):

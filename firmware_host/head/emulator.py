@@ -4,8 +4,10 @@ The emulator implements the firmware side of ``docs/head_protocol.md`` on the
 master end of an ``os.openpty()`` pair; the host opens the slave's device
 path with pyserial exactly like ``/dev/ttyACM0``. Its persistent state (A/B
 profile and firmware slots, boot record) lives in a file-backed
-:class:`~.flash.Flash`, so a power cut at any byte can be followed by a boot
-from what the file then holds.
+:class:`~firmware_host.flash.Flash`, so a power cut at any byte can be
+followed by a boot from what the file then holds. Losing the supply also
+removes the port, as a USB CDC-ACM head leaves the bus; :meth:`power_on` then
+:meth:`start` bring it back.
 
 Faults are injected where they happen on a real head: on the wire (flipped,
 dropped and duplicated bytes/frames, disconnect), in the MCU (reset), in the
@@ -152,7 +154,8 @@ class HeadEmulator:
             self._reset_after = after_requests
 
     def cut_power_after(self, flash_bytes: int) -> None:
-        """Cut the supply at the ``flash_bytes``-th next byte written to flash."""
+        """Cut the supply at the ``flash_bytes``-th next byte written to flash
+        (0: now). The laser goes dark and the port disappears."""
         self.flash.cut_power_after(flash_bytes)
 
     @property
@@ -160,7 +163,8 @@ class HeadEmulator:
         return self.flash.powered
 
     def power_on(self) -> None:
-        """Restore the supply after a cut and boot the application from flash."""
+        """Restore the supply after a cut and boot the application from flash;
+        :meth:`start` then gives the port's new path."""
         with self._lock:
             self.flash.restore_power()
             self.usb.power_on()
@@ -276,6 +280,7 @@ class HeadEmulator:
     def _tick(self, now: float) -> None:
         if not self.flash.powered:
             self._laser_off()
+            self.disconnect()
             return
         if self._host_alive and now - self._last_rx > self.watchdog_s:
             self._host_alive = False
@@ -308,6 +313,7 @@ class HeadEmulator:
                 if self._bootloader or not self.flash.powered:
                     continue
                 self._raw += data
+                del self._raw[:-4096]  # a line of garbage without delimiters is dropped
                 while (end := self._raw.find(0)) >= 0:
                     raw = bytes(self._raw[:end + 1])
                     del self._raw[:end + 1]
@@ -355,13 +361,14 @@ class HeadEmulator:
         if item.cmd != Cmd.IDENTIFY and not lo <= item.version <= hi:  # IDENTIFY: any version
             self._reply(item, version, ErrorCode.VERSION, f"version {item.version} not in {lo}..{hi}")
             return
-        elif self._dedupe is not None and self._dedupe[0] == key:
+        if self._dedupe is not None and self._dedupe[0] == key:
             self._write_raw(self._dedupe[1])  # retransmission: answer again, do not execute again
             return
         try:
             payload = self._execute(Cmd(item.cmd), item.payload)
         except PowerCut:
             self._laser_off()
+            self.disconnect()
             log.warning("head emulator: power cut during a flash write")
             return
         except _Nak as nak:

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from firmware_host.flash import Kind, SlotState
-from firmware_host.head import ErrorCode, HeadLink, HeadRefused, HeadTimeout
+from firmware_host.head import ErrorCode, HeadDisconnected, HeadLink, HeadRefused
 from firmware_host.head.protocol import Cmd
 from firmware_host.profiles.flashing import FlashError, activate_slot, flash_profile, list_slots, pull_profile
 from firmware_host.profiles.signing import SignatureError, sign_profile, split_signed
@@ -128,10 +128,10 @@ def test_reset_without_retry_gives_up_with_previous_active(emu, trusted):
 
 def test_power_cut_mid_transfer_keeps_previous(make_emulator, trusted):
     emu = make_emulator()
-    with HeadLink(emu.start(), timeout_s=0.05, retries=1) as head:
+    with HeadLink(emu.start()) as head:
         flash_profile(head, "family", D20, trusted)
         emu.cut_power_after(700)
-        with pytest.raises(HeadTimeout):
+        with pytest.raises(HeadDisconnected):
             flash_profile(head, "family", D12, trusted)
         assert not emu.laser_on
     emu.close()
