@@ -100,7 +100,7 @@ class PowerCutCounts:
     took_new: int = 0                # the cut came after the activation completed
     no_valid_profile: int = 0        # a head that boots without a valid active profile
     no_valid_firmware: int = 0
-    laser_left_on: int = 0
+    laser_left_on: int = 0           # after a failed write (the laser is on when it starts)
     by_phase: Counter = field(default_factory=Counter)
 
 
@@ -146,12 +146,12 @@ def power_cut_campaign(workdir: str | os.PathLike, cuts: int, key: Ed25519Privat
         phase = "data" if at < total - tail else "commit" if at < total - 276 else "activate" if at < total else "after"
         counts.by_phase[f"{name}:{phase}"] += 1
         with _Head(flash_file, trusted) as (emu, head):
+            head.laser(True, 5.0, max_on_s=5)  # alignment laser on while flashing: the cut must darken it
             emu.cut_power_after(at)
             try:
                 run(emu, head, payloads[new])
             except (HeadError, DfuError, FlashError):
-                pass
-            counts.laser_left_on += emu.laser_on
+                counts.laser_left_on += emu.laser_on
         counts.cuts += 1
         with _Head(flash_file, trusted) as (emu, head):  # supply back: a fresh boot from flash
             state = _active_generation(emu, head, name, payloads)
