@@ -282,7 +282,6 @@ class CanopenAxis:
     def _bring_up(self) -> None:
         p, node = self.profile, self.node
         self._hb_armed = self._hb_operational = False
-        self._status = None
         self._booted.clear()
         self._send(setattr, node.nmt, "state", "RESET COMMUNICATION")
         if not self._booted.wait(p.boot_timeout_s):
@@ -310,6 +309,10 @@ class CanopenAxis:
         ):
             self._sdo_write(index, sub, value)
         self._map_pdos()
+        # A status sent before the drive saw RESET COMMUNICATION may have been
+        # received meanwhile; only statuses of the new mapping count.
+        with self._cond:
+            self._status = None
         self._sdo_write(0x1017, 0, p.heartbeat_period_ms)
         self._send(setattr, node.nmt, "state", "OPERATIONAL")
         with self._cond:

@@ -521,6 +521,7 @@ class SimulatedDrive:
         if self._fault_at is not None and now >= self._fault_at[0]:
             self._fire(*self._fault_at[1:])
         omega = self._omega / self._settle_factor
+        fe_window, fe_timeout_s = self._param(0x6065), self._param(0x6066) / 1000.0
         steps = max(1, math.ceil(dt_total / 2.5e-4))
         h = dt_total / steps
         x_prev = self._x
@@ -536,10 +537,20 @@ class SimulatedDrive:
             self._x += self._xd * h
             if self._block is not None and self._block[1] * (self._x - self._block[0]) > 0:
                 self._x, self._xd = self._block[0], 0.0
+            # Following-error monitor, every control cycle as in a drive.
+            if abs(err) <= fe_window:
+                self._fe_since = None
+            elif self._fe_since is None:
+                self._fe_since = t
+            elif t - self._fe_since >= fe_timeout_s:
+                if self._mode == _MODE_PP:
+                    self._bits |= _SW_BIT13
+                self._fault(EMCY_FOLLOWING_ERROR)
+                return
         if self._homing == "search" and "no_index" not in self._faults:
             self._check_index(x_prev, now)
         self._end_of_trajectory(now)
-        self._supervise_following(now)
+        self._target_reached(now)
 
     def _fire(self, name: str, kw: dict) -> None:
         self._fault_at = None
@@ -588,20 +599,9 @@ class SimulatedDrive:
             self._pending = None
             self._begin_move(target, record, now)
 
-    def _supervise_following(self, now: float) -> None:
+    def _target_reached(self, now: float) -> None:
+        """Trajectory done and the actual inside the window for the window time: bit 10."""
         enc = self._enc()
-        fe = abs(self._pd - enc)
-        window = self._param(0x6065)
-        if fe > window:
-            self._fe_since = now if self._fe_since is None else self._fe_since
-            if now - self._fe_since >= self._param(0x6066) / 1000.0:
-                if self._mode == _MODE_PP:
-                    self._bits |= _SW_BIT13
-                self._fault(EMCY_FOLLOWING_ERROR)
-                return
-        else:
-            self._fe_since = None
-        # Target reached: trajectory done and the actual inside the window long enough.
         if self._traj is not None or self._target is None or self._state != "OPERATION ENABLED" \
                 or self._bits & _SW_TARGET_REACHED or self._homing is not None:
             return
