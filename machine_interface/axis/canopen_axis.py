@@ -196,6 +196,11 @@ class CanopenAxis:
             target = p.to_counts(theta_deg)
             planned = move_time_s(theta_deg - p.to_deg(self._status.position_counts),
                                   p.velocity_deg_s, p.acceleration_deg_s2, p.deceleration_deg_s2)
+            # Handshake: the previous set-point's acknowledge must be low, else a
+            # late status still carrying it would pass for this move's.
+            if self._wait(lambda s: not s.statusword & _SW_BIT12, p.state_timeout_s,
+                          moving=True) is None:
+                raise TargetNotReached("drive still acknowledges the previous set-point")
             node = self.node
             node.rpdo_pointers[0x607A].raw = target
             node.rpdo_pointers[0x6081].raw = p.to_counts(p.velocity_deg_s)

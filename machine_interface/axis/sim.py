@@ -259,6 +259,7 @@ class SimulatedDrive:
                 mode = od.decode_raw(data)
                 if mode != self._mode:
                     self._mode = mode
+                    self._bits &= ~(_SW_BIT12 | _SW_BIT13)  # their meaning is the mode's
                     self._transmit(force=True)
 
     def _on_read(self, index, subindex, od):
@@ -320,7 +321,6 @@ class SimulatedDrive:
         self._pd = self._enc()
         self._vd = self._ad = 0.0
         self._target: int | None = None
-        self._pending: tuple[int, MoveRecord] | None = None
         self._move: MoveRecord | None = None
         self._in_window_since: float | None = None
         self._fe_since: float | None = None
@@ -341,7 +341,6 @@ class SimulatedDrive:
             self._xd = 0.0
             self._traj = None
             self._homing = None
-            self._pending = None
             self._block = None
             self._pd, self._vd, self._ad = self._enc(), 0.0, 0.0
         if state == "OPERATION ENABLED" and not was_powered:
@@ -417,7 +416,6 @@ class SimulatedDrive:
 
     def _stop_ramp(self) -> None:
         self._homing = None
-        self._pending = None
         self._start_traj(ramp_to_velocity(self._pd, self._vd, 0.0,
                                           self._param(0x6085) or 1.0, hold=False))
 
@@ -432,33 +430,22 @@ class SimulatedDrive:
         self._in_window_since = None
 
     def _new_setpoint(self, cw: int) -> None:
-        target = self._param(0x607A)
-        if cw & 0x40:  # relative
-            target += self._target if self._target is not None else round(self._pd)
-        now = time.monotonic()
-        record = MoveRecord(target, now, 0.0)
-        self._bits = (self._bits | _SW_BIT12) & ~_SW_TARGET_REACHED
-        if self._traj is not None and not cw & 0x20:
-            self._pending = (target, record)  # single set-point: after the running move
-        else:
-            self._begin_move(target, record, now)
-        self._transmit(force=True)
-        self._wake.set()
-
-    def _begin_move(self, target: int, record: MoveRecord, now: float) -> None:
-        v = self._param(0x6081) or 1.0
-        traj = trapezoid(self._pd, target, v, self._param(0x6083) or 1.0,
-                         self._param(0x6084) or 1.0)
-        if self._vd != 0.0:  # change immediately while moving: stop first, then go
-            stop = ramp_to_velocity(self._pd, self._vd, 0.0, self._param(0x6084) or 1.0, hold=False)
-            self._pending = (target, record)
-            self._start_traj(stop, now)
+        # This drive takes no set-point while a trajectory runs (no buffer, no
+        # change-immediately): bit 12 stays low and the master's handshake times out.
+        if self._traj is not None:
             return
-        record.accepted_s, record.planned_s = now, traj.duration_s
-        self._target, self._move = target, record
-        self.moves.append(record)
+        target = self._param(0x607A)  # absolute (this drive ignores bit 6, relative)
+        now = time.monotonic()
+        traj = trapezoid(self._pd, target, self._param(0x6081) or 1.0,
+                         self._param(0x6083) or 1.0, self._param(0x6084) or 1.0)
+        self._bits = (self._bits | _SW_BIT12) & ~_SW_TARGET_REACHED
+        self._target = target
+        self._move = MoveRecord(target, now, traj.duration_s)
+        self.moves.append(self._move)
         self._start_traj(traj, now)
         self._arm_move_faults(now, traj.duration_s, target)
+        self._transmit(force=True)
+        self._wake.set()
 
     def _arm_move_faults(self, now: float, duration_s: float, target: int) -> None:
         for name in ("fault_mid_move", "heartbeat_lost", "encoder_jump"):
@@ -594,10 +581,6 @@ class SimulatedDrive:
             self._homing = None
             self._bits |= _SW_BIT12  # attained; target reached follows when settled
             self._transmit(now, force=True)
-        elif self._pending is not None:
-            target, record = self._pending
-            self._pending = None
-            self._begin_move(target, record, now)
 
     def _target_reached(self, now: float) -> None:
         """Trajectory done and the actual inside the window for the window time: bit 10."""
