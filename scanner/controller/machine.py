@@ -198,7 +198,10 @@ class ScanController:
         await self.status.set_status(self.state, 0, pct, self.scan_seq)
 
     async def _publish(self, result: dict) -> None:
-        await self.status.publish_result(result)
+        try:
+            await self.status.publish_result(result)
+        except Exception as exc:  # e.g. a value the register map cannot encode
+            raise ScanFailure("publish", f"{type(exc).__name__}: {exc}") from exc
         self.progress_pct = 100.0
 
     async def _cancel_and_make_safe(self) -> None:

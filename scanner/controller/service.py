@@ -18,7 +18,7 @@ from firmware_host.cameras import V4l2Camera
 from firmware_host.head import HeadLink
 from scanner.calibration import HeadCalibration
 from scanner.controller.machine import ScanController, ScanRequest, Timeouts, Work
-from scanner.controller.station import ERROR_CODES, Station
+from scanner.controller.station import Station
 from scanner.controller.station_config import StationConfig
 
 log = logging.getLogger(__name__)
@@ -81,9 +81,14 @@ class Service:
         self.nc = NcServer(nc_config, self.map, self._on_command)
         self.controller = ScanController(
             Work(station.home, station.scan, station.analyse, station.make_safe), self.nc,
-            timeouts or Timeouts(), error_code_of=lambda code: ERROR_CODES.get(code, ERROR_CODES["internal"]))
+            timeouts or Timeouts(), error_code_of=self._fault_code)
         self.strategy: str | None = None
         self._tasks: set[asyncio.Task] = set()
+
+    def _fault_code(self, failure_code: str) -> int:
+        """A ScanFailure code as the register map's ``fault`` enum value."""
+        faults = self.map.enums["fault"]
+        return faults.get(failure_code, faults["internal"])
 
     def _later(self, coro) -> None:
         task = asyncio.get_running_loop().create_task(coro)

@@ -31,11 +31,7 @@ from scanner.scan_format import ScanWriter
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Station", "ScanRecord", "FamilyProfile", "load_family_profile", "ERROR_CODES"]
-
-#: ScanFailure codes -> the NC's status error code (the register map's error enum).
-ERROR_CODES = {"internal": 1, "axis": 2, "head": 3, "camera": 4, "analysis": 5, "timeout": 6,
-               "profile": 7, "interlock": 8, "publish": 9}
+__all__ = ["Station", "ScanRecord", "FamilyProfile", "load_family_profile"]
 
 
 @dataclass(frozen=True)

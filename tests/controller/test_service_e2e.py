@@ -14,7 +14,6 @@ import pytest
 from machine_interface.nc.sim_nc import SimulatedNc
 from scanner.controller.service import running_service
 from scanner.controller.sim_machine import SimulatedMachine
-from scanner.controller.station import ERROR_CODES
 from scanner.controller.station_config import load_station
 from scanner.paths import profiles_dir
 
@@ -118,7 +117,7 @@ def test_drive_fault_mid_scan_is_a_fault_with_the_axis_code(station):
         await nc.wait_state("scanning", timeout_s=20)
         world.drive.inject("fault_mid_move", code=0x2310)
         st = await nc.wait_state("fault", timeout_s=20)
-        assert st.error_code == ERROR_CODES["axis"]
+        assert st.error_code == service.map.code("fault", "axis")
         assert "0x2310" in service.controller.error_message.lower() or "2310" in service.controller.error_message
         assert not world.head.laser_on
         assert not world.drive.power_on
@@ -131,7 +130,7 @@ def test_interlock_opening_mid_scan_is_a_fault_and_the_laser_stays_off(station):
         await nc.wait_state("scanning", timeout_s=20)
         world.head.interlock_open = True
         st = await nc.wait_state("fault", timeout_s=20)
-        assert st.error_code == ERROR_CODES["interlock"], service.controller.error_message
+        assert st.error_code == service.map.code("fault", "interlock"), service.controller.error_message
         assert not world.head.laser_on
         angle = world.drive.true_position_deg
         await asyncio.sleep(0.3)
