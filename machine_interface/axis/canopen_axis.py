@@ -268,7 +268,7 @@ class CanopenAxis:
         try:
             if self._state_name(self._status) in ("OPERATION ENABLED", "QUICK STOP ACTIVE"):
                 # Ramp down rather than drop the power stage in motion.
-                self._controlword(State402.CW_QUICK_STOP)
+                self.stop()
                 self._wait(lambda s: self._state_name(s) not in ("OPERATION ENABLED", "QUICK STOP ACTIVE"),
                            self.profile.state_timeout_s, supervised=False)
             self._controlword(State402.CW_DISABLE_VOLTAGE)
