@@ -65,7 +65,7 @@ def main() -> int:
     phases = ", ".join(f"{k} {v}" for k, v in sorted(p.by_phase.items()))
     print(f"power-cut campaign: {p.cuts} cuts ({phases}): kept previous {p.kept_previous}, took new "
           f"{p.took_new}, heads without a valid active profile {p.no_valid_profile}, without valid firmware "
-          f"{p.no_valid_firmware}, laser left on {p.laser_left_on} ({time.monotonic() - t0:.1f} s)")
+          f"{p.no_valid_firmware}, unexpected content {p.unexpected}, laser left on {p.laser_left_on} ({time.monotonic() - t0:.1f} s)")
 
     emu = HeadEmulator(work / "timing.bin")
     with HeadLink(emu.start()) as head:

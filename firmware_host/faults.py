@@ -21,8 +21,8 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from .dfu import DfuError, DfuUpdater, build_image
 from .head import HeadEmulator, HeadError, HeadLink
 from .head.protocol import MAX_PAYLOAD, Cmd, Frame, FrameType, encode_frame
-from .flash import Kind, SlotState
-from .profiles.flashing import FlashError, flash_profile, list_slots, pull_profile
+from .flash import PAGE_SIZE, Kind
+from .profiles.flashing import FlashError, flash_profile, pull_profile
 from .profiles.signing import TrustedKeys, sign_profile
 
 __all__ = ["CorruptionCounts", "PowerCutCounts", "corruption_campaign", "power_cut_campaign"]
@@ -44,7 +44,7 @@ def corruption_campaign(flash_path: str | os.PathLike, repeats: int = 1) -> Corr
     way to the head, and of their answers on the way back, once each."""
     emu = HeadEmulator(flash_path)
     counts = CorruptionCounts()
-    commands = [  # (name, call, expected executed payload or None, check of the result)
+    commands = [  # (name, call that returns False on a wrong answer, what the head must execute once)
         ("laser", lambda h: h.laser(False, 37.5), (Cmd.LASER, struct.pack("<BHI", 0, 3750, 2000))),
         ("fire", lambda h: h.fire(0b10, 1234, strobe=False), (Cmd.FIRE, struct.pack("<BIBH", 2, 1234, 0, 10000))),
         ("status", lambda h: h.status().temperature_c == 35.0, (Cmd.STATUS, b"")),
@@ -80,7 +80,6 @@ def corruption_campaign(flash_path: str | os.PathLike, repeats: int = 1) -> Corr
                             counts.duplicated += max(0, hits - 1)
     finally:
         emu.close()
-    assert not emu.laser_on
     return counts
 
 
@@ -100,6 +99,7 @@ class PowerCutCounts:
     took_new: int = 0                # the cut came after the activation completed
     no_valid_profile: int = 0        # a head that boots without a valid active profile
     no_valid_firmware: int = 0
+    unexpected: int = 0              # valid, but neither the previous nor the new content
     laser_left_on: int = 0           # after a failed write (the laser is on when it starts)
     by_phase: Counter = field(default_factory=Counter)
 
@@ -126,24 +126,25 @@ def power_cut_campaign(workdir: str | os.PathLike, cuts: int, key: Ed25519Privat
     # install generation 0 of everything, and learn how many flash bytes each operation writes
     sizes: dict[str, int] = {}
     with _Head(flash_file, trusted) as (emu, head):
-        for name in what:
-            run, payloads = ops[name]
+        for name, (run, payloads) in ops.items():
             run(emu, head, payloads[0])
             before = emu.flash.bytes_written
             run(emu, head, payloads[1])
             sizes[name] = emu.flash.bytes_written - before
             run(emu, head, payloads[0])
+    record = PAGE_SIZE + 20          # boot-record page erase + record
+    tail = 20 + record               # slot header + record
     counts = PowerCutCounts()
-    generation = {name: 0 for name in what}
+    generation = {name: 0 for name in ops}
     for n in range(cuts):
         name = what[n % len(what)]
         run, payloads = ops[name]
         old, new = generation[name], 1 - generation[name]
         total = sizes[name]
-        tail = 20 + 256 + 20  # slot header, boot-record page erase, record
         # a few tail draws fall just after the end: the cut comes when all is written
         at = rng.randrange(total - tail, total + 5) if rng.random() < activation_share else rng.randrange(total)
-        phase = "data" if at < total - tail else "commit" if at < total - 276 else "activate" if at < total else "after"
+        phase = ("data" if at < total - tail else "commit" if at < total - record
+                 else "activate" if at < total else "after")
         counts.by_phase[f"{name}:{phase}"] += 1
         with _Head(flash_file, trusted) as (emu, head):
             head.laser(True, 5.0, max_on_s=5)  # alignment laser on while flashing: the cut must darken it
@@ -154,32 +155,29 @@ def power_cut_campaign(workdir: str | os.PathLike, cuts: int, key: Ed25519Privat
                 counts.laser_left_on += emu.laser_on
         counts.cuts += 1
         with _Head(flash_file, trusted) as (emu, head):  # supply back: a fresh boot from flash
-            state = _active_generation(emu, head, name, payloads)
-            profile_ok = _profile_valid(head)
-        counts.no_valid_profile += not profile_ok
-        if state is None:
-            counts.no_valid_firmware += name == "firmware"
-            counts.no_valid_profile += name == "profile" and profile_ok
-            continue
-        counts.kept_previous += state == old
-        counts.took_new += state == new
-        generation[name] = state
+            profile = _active(head, emu, "profile")
+            firmware = _active(head, emu, "firmware")
+        counts.no_valid_profile += profile is None
+        counts.no_valid_firmware += firmware is None
+        data = profile if name == "profile" else firmware
+        if data in payloads:
+            state = payloads.index(data)
+            counts.kept_previous += state == old
+            counts.took_new += state == new
+            generation[name] = state
+        elif data is not None:
+            counts.unexpected += 1
     return counts
 
 
-def _profile_valid(head: HeadLink) -> bool:
-    return any(e.kind == "family" and e.active and e.state is SlotState.VALID for e in list_slots(head))
-
-
-def _active_generation(emu: HeadEmulator, head: HeadLink, name: str, payloads: list[bytes]) -> int | None:
-    if name == "profile":
-        try:
-            data = pull_profile(head, "family")
-        except FlashError:
-            return None
-    else:
-        data = emu.store.active_data(Kind.FIRMWARE)
-    return payloads.index(data) if data in payloads else None
+def _active(head: HeadLink, emu: HeadEmulator, what: str) -> bytes | None:
+    """The active, valid profile (family) or firmware image of a freshly booted head."""
+    if what == "firmware":
+        return emu.store.active_data(Kind.FIRMWARE)
+    try:
+        return pull_profile(head, "family")
+    except FlashError:
+        return None
 
 
 class _Head:

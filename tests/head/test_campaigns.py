@@ -20,7 +20,7 @@ def test_every_byte_flipped_once_no_wrong_command(tmp_path):
 def test_power_cuts_profile_and_firmware(tmp_path, test_key, trusted):
     c = power_cut_campaign(tmp_path, 100, test_key, trusted, PROFILES, seed=11)
     assert c.cuts == 100 and c.kept_previous + c.took_new == 100
-    assert c.no_valid_profile == 0 and c.no_valid_firmware == 0 and c.laser_left_on == 0
+    assert c.no_valid_profile == 0 and c.no_valid_firmware == 0 and c.laser_left_on == 0 and c.unexpected == 0
     assert {k.split(":")[0] for k in c.by_phase} == {"profile", "firmware"}
 
 
