@@ -40,29 +40,47 @@ def order_along_sheet(xyz_mm: np.ndarray) -> np.ndarray:
     return np.lexsort((np.hypot(xyz_mm[:, 0], xyz_mm[:, 1]), xyz_mm[:, 2]))
 
 
-def _foot_on_line(p: np.ndarray, line: np.ndarray):
-    """Nearest point on the polyline ``line`` (ordered) for each of ``p``: foot, distance, segment, t."""
+def _foot_on_line(p: np.ndarray, line: np.ndarray, gap_mm: float):
+    """Nearest point on the ordered polyline ``line`` for each of ``p``: foot, distance, segment, t.
+
+    A segment longer than ``gap_mm`` is a gap in what the camera sees, not
+    line. At the ends of the seen runs the line is extended by up to
+    ``gap_mm / 2``: just past an occlusion edge the other camera's point is
+    compared with where this line is heading, not with its last point.
+    """
     _, j = cKDTree(line).query(p)
+    n = len(line)
+    seg_len = np.linalg.norm(np.diff(line, axis=0), axis=1)
+    gap_after = np.r_[seg_len > gap_mm, True]              # vertex v ends a run (last one always)
+    run_start = np.r_[True, gap_after[:-1]]
     best_d = np.full(len(p), np.inf)
     foot = np.zeros_like(p)
     seg_a = np.zeros(len(p), np.int64)
     seg_t = np.zeros(len(p))
-    n = len(line)
-    for a, b in ((j - 1, j), (j, j + 1)):
-        a, b = np.clip(a, 0, n - 1), np.clip(b, 0, n - 1)
+    for a in (j - 1, j):
+        valid = (a >= 0) & (a < n - 1)
+        a = np.clip(a, 0, max(n - 2, 0))
+        b = np.minimum(a + 1, n - 1)
         d_ab = line[b] - line[a]
         ll = np.sum(d_ab * d_ab, axis=1)
+        valid &= (ll > 0) & (ll <= gap_mm ** 2)
         with np.errstate(invalid="ignore", divide="ignore"):
-            t = np.where(ll > 0, np.sum((p - line[a]) * d_ab, axis=1) / ll, 0.0)
-        # a gap in the other line is no segment to project on: only its vertices count there
-        t = np.clip(t, 0.0, 1.0)
+            t = np.where(valid, np.sum((p - line[a]) * d_ab, axis=1) / ll, 0.0)
+            ext = np.where(valid, 0.5 * gap_mm / np.sqrt(ll), 0.0)
+        t = np.clip(t, np.where(run_start[a], -ext, 0.0), 1.0 + np.where(gap_after[b], ext, 0.0))
         f = line[a] + t[:, None] * d_ab
-        d = np.linalg.norm(p - f, axis=1)
+        d = np.where(valid, np.linalg.norm(p - f, axis=1), np.inf)
         better = d < best_d
         best_d = np.where(better, d, best_d)
         foot[better] = f[better]
         seg_a = np.where(better, a, seg_a)
-        seg_t = np.where(better, t, seg_t)
+        seg_t = np.where(better, np.clip(t, 0.0, 1.0), seg_t)
+    # a point whose nearest vertex stands alone (between gaps) is compared with that vertex
+    alone = ~np.isfinite(best_d)
+    foot[alone] = line[j[alone]]
+    best_d[alone] = np.linalg.norm(p[alone] - foot[alone], axis=1)
+    seg_a[alone] = np.minimum(j[alone], max(n - 2, 0))
+    seg_t[alone] = np.where(j[alone] > seg_a[alone], 1.0, 0.0)
     return foot, best_d, seg_a, seg_t
 
 
@@ -76,22 +94,10 @@ def _match(a: LaserLine, b: LaserLine, tol_mm: float, cover_mm: float):
     k = np.searchsorted(zb, za)
     near = np.minimum(np.abs(za - zb[np.clip(k - 1, 0, len(zb) - 1)]), np.abs(zb[np.clip(k, 0, len(zb) - 1)] - za))
     covered = near <= cover_mm
-    if len(b) == 1:
-        foot = np.repeat(b.xyz_mm, n, axis=0)
-        dist = np.linalg.norm(a.xyz_mm - foot, axis=1)
-        wb = np.repeat(b.weight, n)
-    else:
-        foot, dist, seg, t = _foot_on_line(a.xyz_mm, b.xyz_mm)
-        # a segment longer than the cover distance bridges a gap of b: measure to its vertices only
-        seg_len = np.linalg.norm(b.xyz_mm[np.minimum(seg + 1, len(b) - 1)] - b.xyz_mm[seg], axis=1)
-        gap = seg_len > 2 * cover_mm
-        if gap.any():
-            v_idx = np.where(t < 0.5, seg, np.minimum(seg + 1, len(b) - 1))
-            foot[gap] = b.xyz_mm[v_idx[gap]]
-            dist[gap] = np.linalg.norm(a.xyz_mm[gap] - foot[gap], axis=1)
-        wb = (1 - t) * b.weight[seg] + t * b.weight[np.minimum(seg + 1, len(b) - 1)]
-    agree = covered & (dist <= tol_mm)
-    return covered, agree, foot, wb
+    foot, dist, seg, t = _foot_on_line(a.xyz_mm, b.xyz_mm, 2 * cover_mm)
+    nxt = np.minimum(seg + 1, len(b) - 1)
+    wb = (1 - t) * b.weight[seg] + t * b.weight[nxt]
+    return covered, covered & (dist <= tol_mm), foot, wb
 
 
 def fuse_lines(lines: list[LaserLine], tol_mm: float = 0.03, cover_mm: float = 0.05) -> tuple[LaserLine, FusionCounts]:

@@ -4,9 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
-__all__ = ["LineCentres", "order_along_line", "continuity_filter"]
+__all__ = ["LineCentres", "order_along_line"]
 
 
 @dataclass
@@ -43,25 +42,3 @@ def order_along_line(uv_px: np.ndarray) -> np.ndarray:
     _, _, vt = np.linalg.svd(c, full_matrices=False)
     key = c @ vt[0]
     return np.argsort(key, kind="stable")
-
-
-def continuity_filter(scan: np.ndarray, cross: np.ndarray, chain: np.ndarray, tol_px: float,
-                      half_window: int = 4) -> np.ndarray:
-    """Mask of points whose ``cross`` coordinate follows the running median of their chain.
-
-    ``scan`` is the coordinate the chain advances along (row for a steep line),
-    ``cross`` the centre across it, ``chain`` the chain label of each point. A
-    point that jumps from its neighbours (a double peak the fit locked onto, a
-    glint) is rejected; the median of a monotone run is its middle value, so a
-    smooth line passes untouched.
-    """
-    keep = np.zeros(len(scan), bool)
-    order = np.lexsort((scan, chain))
-    ch = chain[order]
-    starts = np.flatnonzero(np.r_[True, ch[1:] != ch[:-1]])
-    ends = np.r_[starts[1:], len(ch)]
-    for a, b in zip(starts, ends):  # one iteration per chain (a handful per frame), not per pixel
-        idx = order[a:b]
-        med = ndimage.median_filter(cross[idx], size=2 * half_window + 1, mode="nearest")
-        keep[idx] = np.abs(cross[idx] - med) <= tol_px
-    return keep

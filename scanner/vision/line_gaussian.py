@@ -31,18 +31,24 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
-from scanner.vision.line import LineCentres, continuity_filter, order_along_line
+from scanner.vision.line import LineCentres, order_along_line
 from scanner.vision.params import VisionParams
-from scanner.vision.preprocess import Frame, line_threshold
+from scanner.vision.preprocess import Frame
 
 __all__ = ["extract_gaussian"]
 
 _SCALE = 4        # two pyrDown levels
 _FINE = np.arange(-_SCALE // 2, _SCALE // 2)  # full-res rows/cols one coarse pixel stands for
+_PYR2_NOISE_GAIN = 0.1236
 _DIAGONAL_MARGIN = np.tan(np.radians(40.0))
 _HANKEL = np.array([[0, 1, 2], [1, 2, 3], [2, 3, 4]])  # normal equations of a parabola from power sums
 _END_PX = 2.0     # a centre needs lit line this far on both sides along the line
+_SAME_LINE_PX = 3.0   # centres closer than this across the scan direction are the same line
+_CONFLICT_RATIO = 1.3
 
 
 def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
@@ -52,7 +58,7 @@ def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
     seeds = _coarse_seeds(frame, params)
     if seeds is None:
         return LineCentres.empty("no line: nothing above the noise threshold")
-    bu, bv, nu, nv, steep, chain = seeds
+    bu, bv, nu, nv, steep, chain, piece = seeds
     hw = params.half_window_px
     # close to the pixel axis: read the profile straight along the row/column (exact pixel values)
     tangent = np.column_stack([nv, -nu])
@@ -69,8 +75,8 @@ def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
     ok &= _line_continues(frame, uv, tangent, P.max(axis=1))
     if not ok.any():
         return LineCentres.empty("no line: no profile across the bright pixels is a peak")
-    uv, amp, weight, steep, chain = uv[ok], amp[ok], weight[ok], steep[ok], chain[ok]
-    keep = _continuity(uv, amp, steep, chain, params)
+    uv, amp, weight, steep, chain, piece = uv[ok], amp[ok], weight[ok], steep[ok], chain[ok], piece[ok]
+    keep = _continuity(uv, amp, steep, chain, piece, params)
     if not keep.any():
         return LineCentres.empty(f"no line: only pieces shorter than {params.min_chain_px} px or jumping")
     uv, weight = uv[keep], weight[keep]
@@ -80,9 +86,10 @@ def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
 
 def _coarse_seeds(frame: Frame, params: VisionParams):
     c = cv2.pyrDown(cv2.pyrDown(frame.image)).astype(np.float32)
-    sample = c[::4, ::4]
-    level = float(np.median(sample))
-    noise = 1.4826 * float(np.median(np.abs(sample - level)))
+    level = float(np.median(c[::4, ::4]))
+    # white noise through two pyrDowns keeps 0.1236 of its sigma (measured); the coarse frame is
+    # quantised again (1/12 DN^2): estimating it from the coarse pixels would see mostly quantisation
+    noise = float(np.hypot(_PYR2_NOISE_GAIN * frame.noise_dn, np.sqrt(1 / 12)))
     # the smoothing roughly halves a thin line's peak: half the contrast demanded at full resolution
     thr = level + max(params.min_snr * noise, 0.5 * params.min_contrast * frame.full_scale)
     inner = c[1:-1, 1:-1]
@@ -100,13 +107,16 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     hxy = 0.25 * (c[vi + 1, ui + 1] - c[vi + 1, ui - 1] - c[vi - 1, ui + 1] + c[vi - 1, ui - 1])
     phi = 0.5 * np.arctan2(2 * hxy, hxx - hyy)  # direction of the largest eigenvalue: along the ridge
     tu, tv = np.cos(phi), np.sin(phi)
-    lam_min = 0.5 * (hxx + hyy) - np.sqrt(0.25 * (hxx - hyy) ** 2 + hxy ** 2)
+    root = np.sqrt(0.25 * (hxx - hyy) ** 2 + hxy ** 2)
+    lam_min, lam_max = 0.5 * (hxx + hyy) - root, 0.5 * (hxx + hyy) + root
+    # a ridge: curved down across much more than along (a line's flank is not, whatever its noise)
+    ridge = lam_min < -np.abs(lam_max)
     # steep pieces keep row maxima, flat ones column maxima; within +-5 deg of the diagonal both,
     # so that a 45 deg line does not fall apart into alternating short pieces
     steep_ok = np.abs(tv) >= np.abs(tu) * _DIAGONAL_MARGIN
     flat_ok = np.abs(tu) >= np.abs(tv) * _DIAGONAL_MARGIN
-    take_row = steep_ok & is_row & (lam_min < 0)
-    take_col = flat_ok & is_col & (lam_min < 0)
+    take_row = steep_ok & is_row & ridge
+    take_col = flat_ok & is_col & ridge
     sel = np.concatenate([np.flatnonzero(take_row), np.flatnonzero(take_col)])
     if len(sel) == 0:
         return None
@@ -117,7 +127,7 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     den = a - 2 * cc + b
     with np.errstate(divide="ignore", invalid="ignore"):
         sub = np.clip(np.where(den < 0, 0.5 * (a - b) / den, 0.0), -0.5, 0.5)
-    chain = _label_pieces(c.shape, vi, ui, steep)
+    chain, piece = _label_pieces(c.shape, vi, ui, steep)
 
     # each coarse hit -> 4 full-resolution rows (steep) or columns (flat), along the local tangent
     k = _FINE[None, :].astype(np.float64)
@@ -129,11 +139,19 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     base_u = np.where(st, cross.ravel(), along.ravel())
     base_v = np.where(st, along.ravel(), cross.ravel())
     nu, nv = np.repeat(-tv, len(_FINE)), np.repeat(tu, len(_FINE))
-    return base_u, base_v, nu, nv, st, np.repeat(chain, len(_FINE))
+    return base_u, base_v, nu, nv, st, np.repeat(chain, len(_FINE)), np.repeat(piece, len(_FINE))
 
 
-def _label_pieces(shape, vi, ui, steep) -> np.ndarray:
-    """Connected pieces of coarse hits, steep and flat ones labelled apart (chains stay monotone)."""
+def _label_pieces(shape, vi, ui, steep):
+    """Labels of coarse hits: ``chain`` (connected, steep and flat apart, so each is monotone in
+    its scan direction) and ``piece`` (chains joined where their hits touch: the length test).
+
+    Chains dilate their hits along the scan direction only: that bridges the
+    one-pixel gaps a noisy ridge leaves, without merging a parallel reflection a
+    few coarse pixels beside the line. Pieces join chains only through hits
+    that touch undilated, so a stray hit between a line and its reflection
+    does not glue them together.
+    """
     chain = np.zeros(len(vi), np.int64)
     offset = 0
     for mode in (True, False):
@@ -142,13 +160,20 @@ def _label_pieces(shape, vi, ui, steep) -> np.ndarray:
             continue
         mask = np.zeros(shape, np.uint8)
         mask[vi[m], ui[m]] = 1
-        # dilating along the scan direction only bridges the one-pixel gaps a noisy ridge leaves,
-        # without merging a parallel reflection a few coarse pixels beside the line
-        kernel = np.ones((3, 1) if mode else (1, 3), np.uint8)
-        count, lab = cv2.connectedComponents(cv2.dilate(mask, kernel), connectivity=8)
+        mask = cv2.dilate(mask, np.ones((3, 1) if mode else (1, 3), np.uint8))
+        count, lab = cv2.connectedComponents(mask, connectivity=8)
         chain[m] = lab[vi[m], ui[m]] + offset
         offset += count
-    return chain
+    mask = np.zeros(shape, np.uint8)
+    mask[vi, ui] = 1
+    count, lab = cv2.connectedComponents(mask, connectivity=8)
+    touch = lab[vi, ui].astype(np.int64) + offset
+    n = len(vi)
+    # graph: hit -- its chain, hit -- its touching group; pieces are its connected components
+    graph = coo_matrix((np.ones(2 * n), (np.r_[np.arange(n), np.arange(n)], np.r_[chain, touch] + n)),
+                       shape=(n + offset + count, n + offset + count))
+    _, comp = connected_components(graph, directed=False)
+    return chain, comp[:n].astype(np.int64)
 
 
 def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray):
@@ -187,7 +212,9 @@ def _profiles(frame: Frame, bu, bv, nu, nv, hw: int):
     P, cmax, inside = _bilinear(frame.image, X, Y)
     if frame.raw is not frame.image:
         _, cmax, _ = _bilinear(frame.raw, X, Y)
-    return P - np.float32(frame.level_dn), cmax >= frame.saturated, inside
+    # local background: the darker end of the profile (ambient light and vignetting vary over a frame)
+    ends = np.minimum(P[:, :3].mean(axis=1), P[:, -3:].mean(axis=1))
+    return P - ends[:, None], cmax >= frame.saturated, inside
 
 
 def _fit_profiles(frame: Frame, params: VisionParams, P, sat, inside, bu, bv, nu, nv):
@@ -265,33 +292,63 @@ def _line_continues(frame: Frame, uv, tangent, peak) -> np.ndarray:
     return ok & lit
 
 
-def _continuity(uv, amp, steep, chain, params: VisionParams) -> np.ndarray:
+def _continuity(uv, amp, steep, chain, piece, params: VisionParams) -> np.ndarray:
     scan = np.where(steep, uv[:, 1], uv[:, 0])
     cross = np.where(steep, uv[:, 0], uv[:, 1])
-    keep = continuity_filter(scan, cross, chain, params.continuity_px)
-    keep &= _long_enough(chain, keep, params.min_chain_px)
+    keep, amp_med = _follow_chains(scan, cross, amp, chain, params.continuity_px)
+    keep &= _long_enough(piece, keep, params.min_chain_px)
     if params.conflict_px > 0 and keep.any():
-        keep &= ~_losers(scan, cross, chain, amp, keep, steep, params.conflict_px)
-        keep &= _long_enough(chain, keep, params.min_chain_px)
+        keep &= ~_losers(uv, steep, amp_med, keep, params.conflict_px)
+        keep &= _long_enough(piece, keep, params.min_chain_px)
     return keep
 
 
-def _long_enough(chain, keep, min_len) -> np.ndarray:
-    counts = np.bincount(chain[keep], minlength=chain.max() + 1)
-    return counts[chain] >= min_len
+def _follow_chains(scan, cross, amp, chain, tol_px: float, half_window: int = 4):
+    """Points that follow the running median of their chain, and the chain's running median amplitude.
+
+    A point that jumps from its neighbours (a double peak the fit locked onto,
+    a glint) is rejected; the median of a monotone run is its middle value, so
+    a smooth line passes untouched.
+    """
+    keep = np.zeros(len(scan), bool)
+    amp_med = np.zeros(len(scan))
+    order = np.lexsort((scan, chain))
+    ch = chain[order]
+    starts = np.flatnonzero(np.r_[True, ch[1:] != ch[:-1]])
+    ends = np.r_[starts[1:], len(ch)]
+    size = 2 * half_window + 1
+    for a, b in zip(starts, ends):  # one iteration per chain (a handful per frame), not per pixel
+        idx = order[a:b]
+        med = ndimage.median_filter(cross[idx], size=size, mode="nearest")
+        keep[idx] = np.abs(cross[idx] - med) <= tol_px
+        amp_med[idx] = ndimage.median_filter(amp[idx], size=size, mode="nearest")
+    return keep, amp_med
 
 
-def _losers(scan, cross, chain, amp, keep, steep, conflict_px) -> np.ndarray:
-    """Points of a weaker piece lying beside a stronger one in the same row (steep) / column (flat)."""
-    score = np.bincount(chain[keep], weights=amp[keep], minlength=chain.max() + 1)
-    idx = np.flatnonzero(keep)
-    bins = np.round(scan[idx]).astype(np.int64) * 2 + steep[idx]  # steep and flat pieces never compete
-    order = np.lexsort((-score[chain[idx]], bins))
-    idx, b = idx[order], bins[order]
-    first = np.r_[True, b[1:] != b[:-1]]
-    group = np.cumsum(first) - 1
-    best = idx[first][group]
-    lose = (chain[idx] != chain[best]) & (np.abs(cross[idx] - cross[best]) < conflict_px)
-    out = np.zeros(len(scan), bool)
-    out[idx[lose]] = True
+def _long_enough(piece, keep, min_len) -> np.ndarray:
+    counts = np.bincount(piece[keep], minlength=piece.max() + 1)
+    return counts[piece] >= min_len
+
+
+def _losers(uv, steep, amp, keep, conflict_px) -> np.ndarray:
+    """Points beside a clearly brighter line across their scan direction (a reflection).
+
+    A steep point competes with the brightest point of its row, a flat one with
+    that of its column, whatever its direction: farther than the line's own
+    width, closer than ``conflict_px`` and dimmer by ``_CONFLICT_RATIO`` (both
+    amplitudes smoothed along their chains), it loses. Comparable lines are both
+    kept: the other camera settles that in fusion.
+    """
+    out = np.zeros(len(uv), bool)
+    idx0 = np.flatnonzero(keep)
+    for mode, scan_col in ((True, 1), (False, 0)):
+        bins = np.round(uv[idx0, scan_col]).astype(np.int64)
+        order = np.lexsort((-amp[idx0], bins))
+        idx, b = idx0[order], bins[order]
+        first = np.r_[True, b[1:] != b[:-1]]
+        best = idx[first][np.cumsum(first) - 1]
+        gap = np.abs(uv[idx, 1 - scan_col] - uv[best, 1 - scan_col])
+        lose = ((steep[idx] == mode) & (gap > _SAME_LINE_PX) & (gap < conflict_px)
+                & (amp[best] > _CONFLICT_RATIO * amp[idx]))
+        out[idx[lose]] = True
     return out

@@ -13,7 +13,7 @@ import numpy as np
 
 from scanner.vision.params import VisionError, VisionParams
 
-__all__ = ["Frame", "prepare_frame", "otsu_threshold", "line_threshold"]
+__all__ = ["Frame", "prepare_frame", "background_stats", "otsu_threshold", "line_threshold"]
 
 _NOISE_STRIDE = 16  # background statistics from every 16th pixel: ~19k samples, robust and cheap
 
@@ -62,17 +62,26 @@ def prepare_frame(image: np.ndarray, params: VisionParams, background: np.ndarra
             raise VisionError(f"background frame {bg.dtype} {list(bg.shape)} does not match frame "
                               f"{img.dtype} {list(img.shape)}")
         work = cv2.subtract(img, bg)
-    sample = work[::_NOISE_STRIDE, ::_NOISE_STRIDE].astype(np.float32)
-    level = float(np.median(sample))
-    noise = 1.4826 * float(np.median(np.abs(sample - level)))
+    level, noise = background_stats(work)
     problem = ""
     peak = float(work.max())
-    if peak - level < params.min_contrast * full:
+    if float(np.mean(img[::_NOISE_STRIDE, ::_NOISE_STRIDE] >= sat)) > 0.25:
+        problem = "no line: frame is washed out (more than 25% of pixels saturated)"
+    elif peak - level < params.min_contrast * full:
         problem = (f"no line: frame has no contrast (background {level:.0f}, max {peak:.0f} of {full:.0f})"
                    if peak > params.min_contrast * full else f"no line: frame is dark (max {peak:.0f} of {full:.0f})")
-    elif float(np.mean(img[::_NOISE_STRIDE, ::_NOISE_STRIDE] >= sat)) > 0.25:
-        problem = "no line: frame is washed out (more than 25% of pixels saturated)"
     return Frame(work, img, full, sat, level, noise, problem)
+
+
+def background_stats(image: np.ndarray, stride: int = _NOISE_STRIDE) -> tuple[float, float]:
+    """Background median and noise sigma of an image from every ``stride``-th pixel.
+
+    The noise comes from differences of neighbouring samples (1.4826 MAD / sqrt 2),
+    so that vignetting or an ambient gradient is not mistaken for noise.
+    """
+    sample = image[::stride, ::stride].astype(np.float32)
+    diff = sample[:, 1:] - sample[:, :-1]
+    return float(np.median(sample)), 1.4826 / np.sqrt(2.0) * float(np.median(np.abs(diff)))
 
 
 def otsu_threshold(image: np.ndarray) -> float:

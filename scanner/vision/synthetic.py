@@ -12,7 +12,23 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["curve_px", "stripe_image", "distance_to_polyline_px"]
+from scanner.calibration import Camera
+
+__all__ = ["curve_px", "stripe_image", "distance_to_polyline_px", "look_at_camera"]
+
+
+def look_at_camera(name: str, centre_mm, target_mm, up_mm, f_px: float, size_px: tuple[int, int],
+                   dist=(0.0, 0.0, 0.0, 0.0, 0.0)) -> Camera:
+    """A pinhole camera at ``centre_mm`` looking at ``target_mm``, image "up" towards ``up_mm``."""
+    c, target, up = (np.asarray(v, float) for v in (centre_mm, target_mm, up_mm))
+    z = (target - c) / np.linalg.norm(target - c)
+    y = -up + np.dot(up, z) * z           # image rows run down
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
+    R = np.vstack([x, y, z])
+    w, h = size_px
+    K = np.array([[f_px, 0.0, (w - 1) / 2], [0.0, f_px, (h - 1) / 2], [0.0, 0.0, 1.0]])
+    return Camera(name, (w, h), K, np.asarray(dist, float), R, -R @ c)
 
 
 def curve_px(kind: str, size_px: tuple[int, int], step_px: float = 0.05) -> np.ndarray:
