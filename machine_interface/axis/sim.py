@@ -19,7 +19,6 @@ shaft angle for the optical twin.
 """
 from __future__ import annotations
 
-import logging
 import math
 import random
 import struct
@@ -34,7 +33,6 @@ from .profile import DriveProfile
 
 __all__ = ["SimulatedDrive", "MoveRecord", "FAULTS"]
 
-log = logging.getLogger(__name__)
 
 # Statusword of each CiA 402 state (bit 9 "remote" is added always).
 _SW = {
@@ -107,7 +105,6 @@ class SimulatedDrive:
         # Physical shaft (counts from the index mark) and encoder reading = x + offset.
         start = self._rng.uniform(0.0, 360.0) if start_deg is None else start_deg
         self._x = start * self._cpd
-        self._xd = 0.0
         self._enc_offset = -self._x  # an incremental encoder reads 0 at power-up
         self._power_up_state()
         self._faults: dict[str, dict] = {}
@@ -215,6 +212,8 @@ class SimulatedDrive:
         if node_id not in (0, self.profile.node_id):
             return
         with self._lock:
+            if self._state == "OPERATION ENABLED" and self.node.nmt.state != "OPERATIONAL":
+                self._quick_stop()  # PDO communication ends: stop safely (0x6007 reaction)
             if cmd in (0x81, 0x82):  # reset node / reset communication
                 self.node.nmt.stop_heartbeat()
                 keep = (lambda i: i >= 0x2000) if cmd == 0x82 else (lambda i: False)
@@ -228,8 +227,6 @@ class SimulatedDrive:
                 self.node.tpdo.read()
                 self.node.rpdo.read()
                 self._tpdo_sent.clear()
-            elif self._state == "OPERATION ENABLED":
-                self._quick_stop()  # communication lost its PDOs: stop safely
 
     def _on_rpdo(self, pdo_map) -> None:
         if self.node.nmt.state != "OPERATIONAL":
@@ -311,6 +308,7 @@ class SimulatedDrive:
     # ------------------------------------------------------------------ CiA 402 state machine
     def _power_up_state(self) -> None:
         self._state = "SWITCH ON DISABLED"
+        self._xd = 0.0
         self._mode = 0
         self._cw = 0
         self._bits = _SW_TARGET_REACHED  # mode-specific statusword bits 10, 12, 13

@@ -2,6 +2,7 @@
 error names the cause, and the shaft makes no further motion."""
 from __future__ import annotations
 
+import threading
 import time
 
 import can
@@ -136,4 +137,17 @@ def test_bus_off_stops_the_axis(homed_rig, channel):
         other.send(can.Message(arbitration_id=0x40, is_error_frame=True, data=bytes(8)))
     assert wait_until(lambda: axis.state == "fault")
     assert isinstance(axis.fault, BusError)
+    assert_no_further_motion(sim)
+
+
+def test_drive_reboot_during_a_move_is_a_fault(homed_rig, channel, profile):
+    sim, axis = homed_rig
+
+    def reset_node():
+        with can.Bus(interface="virtual", channel=channel) as other:
+            other.send(can.Message(arbitration_id=0, is_extended_id=False, data=[0x81, profile.node_id]))
+
+    threading.Timer(0.1, reset_node).start()
+    with pytest.raises(DriveFault, match="left NMT OPERATIONAL"):
+        axis.move_to(150.0)
     assert_no_further_motion(sim)

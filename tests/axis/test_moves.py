@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import threading
 
 import pytest
 
@@ -75,7 +76,6 @@ def test_move_before_homing_is_refused_without_motion(rig):
 
 
 def test_stop_aborts_a_move_and_the_axis_moves_again(homed_rig, profile):
-    import threading
     sim, axis = homed_rig
     threading.Timer(0.15, axis.stop).start()
     with pytest.raises(MoveAborted):
