@@ -67,13 +67,15 @@ class ToothSection:
     rake_window_mm: float
     clearance_window_mm: float
     tol_mm: float
+    min_gap_mm: float        # shorter excursions out of the body along a face are noise, not wear
     local: np.ndarray        # worn polygon cropped around the window, tool frame
     window_xy: np.ndarray    # worn polygon inside the window, oblique (x, y)
     sin_beta: float
 
     @classmethod
     def build(cls, z_mm: float, index: int, profile_xy_mm: np.ndarray, edge: np.ndarray, r_f: np.ndarray,
-              c_f: np.ndarray, rake_window_mm: float, clearance_window_mm: float, tol_mm: float) -> "ToothSection":
+              c_f: np.ndarray, rake_window_mm: float, clearance_window_mm: float, tol_mm: float,
+              min_gap_mm: float = 0.0) -> "ToothSection":
         edge, r_f, c_f = (np.asarray(v, float) for v in (edge, r_f, c_f))
         r_f, c_f = r_f / np.linalg.norm(r_f), c_f / np.linalg.norm(c_f)
         basis = np.stack([r_f, c_f], axis=1)          # p - E = basis @ (x, y)
@@ -87,7 +89,7 @@ class ToothSection:
         # window ends ((p - E).r_f <= L_r, (p - E).c_f <= L_c)
         window = clip_convex(crop, [(np.array([-1.0, 0.0]), 0.0), (np.array([0.0, -1.0]), 0.0),
                                     (np.array([1.0, cos_b]), lr), (np.array([cos_b, 1.0]), lc)])
-        return cls(z_mm, index, edge, r_f, c_f, lr, lc, tol_mm, edge + crop @ basis.T, window,
+        return cls(z_mm, index, edge, r_f, c_f, lr, lc, tol_mm, min_gap_mm, edge + crop @ basis.T, window,
                    abs(float(r_f[0] * c_f[1] - r_f[1] * c_f[0])))
 
     @staticmethod
@@ -104,6 +106,10 @@ class ToothSection:
         else:
             origin, direction, length = self.edge + k * self.r_f, self.c_f, self.clearance_window_mm
         iv = line_intervals(self.local, origin, direction, self.tol_mm, (-self.margin(self.tol_mm), length))
+        if len(iv) > 1:  # bridge gaps shorter than min_gap_mm (an outlier point, not a chip)
+            keep = np.r_[True, iv[1:, 0] - iv[:-1, 1] >= self.min_gap_mm]
+            ends = np.r_[np.flatnonzero(keep)[1:] - 1, len(iv) - 1]
+            iv = np.stack([iv[keep, 0], iv[ends, 1]], axis=1)
         last = last_interval(iv)
         return None if last is None or last[1] < 0 else (max(last[0], 0.0), last[1])
 

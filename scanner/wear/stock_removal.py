@@ -36,6 +36,7 @@ class WearParams:
     tol_mm: float = 0.001        # a new face this close to the worn surface counts as inside
     #                              (raised to 3 sigma of geometry's face fits where it has them)
     grid: int = 24               # frontier samples for min_removal
+    min_gap_mm: float = 0.015    # a face leaving the body for less than this is an outlier, not a chip
     resolution_mm: float = 1e-4  # bisection / golden-section stop
     chip_mm: float = 0.02        # a section whose wear exceeds the tooth's median by this is chipped
 
@@ -74,7 +75,7 @@ def _resolve(section: SectionLike, tooth, reference: Reference | None, params: W
               if f is not None and getattr(f, "sigma_mm", None) is not None and math.isfinite(f.sigma_mm)]
     tol = max([params.tol_mm] + [3.0 * v for v in sigmas])
     return ToothSection.build(z, i, section.profile_xy_mm, edge, dirs["rake"], dirs["clearance"],
-                              windows["rake"], windows["clearance"], tol)
+                              windows["rake"], windows["clearance"], tol, params.min_gap_mm)
 
 
 def tooth_sections(sections: Sequence[SectionLike], reference: Reference | None = None,

@@ -1,0 +1,188 @@
+"""Benchmark: stock removal and wear against the tool model's exact truth.
+
+A 4-flute 12 mm end mill (``endmill_4f_12``) worn differently on every tooth
+(two straight chamfers of different sizes, a rounded edge, a chip over a
+short z range), compared with its unworn twin as the reference (an earlier
+``regrind-result/1`` of the sharp tool). Cases:
+
+- ``exact``: the tool model's exact sections, edges and faces (the algorithm alone);
+- ``sampled``: the sections as a laser sheet samples them (one point per axis
+  step, offset sheet), with Gaussian noise: what a measured section gives;
+- ``rendered`` (``--rendered``, minutes): the full chain -- twin frames, vision,
+  geometry -- when those packages provide it.
+
+Prints, per case, strategy and tooth, the error of every depth (um) and area
+(%) against ``truth_stock_removal``; target depths 5 um, areas 5 %; floor 20 um.
+
+    .venv/bin/python bench/bench_wear.py [--rendered] [--step-deg 0.25] [--noise-um 2]
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from scanner.tool_model import Wear, load_tool, result_index, section_mm, truth, truth_stock_removal
+from scanner.wear import WearParams, WornSection, WornTooth, load_reference, stock_removal, wear_per_tooth
+from scanner.wear.frame import clearance_dir_from_deg, rake_dir_from_deg
+
+Z_MM = [38.0, 42.0, 46.5, 50.0, 54.0]
+TARGET_UM, FLOOR_UM, TARGET_PCT = 5.0, 20.0, 5.0
+WEAR = (Wear("chamfer", 0, (36.0, 58.0), a_mm=0.10, b_mm=0.15),
+        Wear("chamfer", 1, (36.0, 58.0), a_mm=0.04, b_mm=0.12),
+        Wear("round", 2, (36.0, 58.0), radius_mm=0.03),
+        Wear("chip", 3, (45.0, 48.0), depth_mm=0.08))
+
+
+def worn_tool():
+    sharp = load_tool("endmill_4f_12")
+    return sharp, dataclasses.replace(sharp, wear=WEAR)
+
+
+def sheet_sample(poly: np.ndarray, step_deg: float, sheet_y_mm: float, chunk: int = 512) -> np.ndarray:
+    """The section as the laser samples it: at each axis angle the first point the sheet
+    ``y = sheet_y_mm`` (shining towards -x, machine frame) lights, back in the tool frame."""
+    a, b = poly, np.roll(poly, -1, axis=0)
+    out = []
+    thetas = np.radians(np.arange(0.0, 360.0, step_deg))
+    for k in range(0, len(thetas), chunk):
+        th = thetas[k:k + chunk, None]
+        c, s = np.cos(th), np.sin(th)
+        # tool -> machine is Rz(-theta): x' = c x + s y, y' = -s x + c y
+        ya, yb = -s * a[:, 0] + c * a[:, 1], -s * b[:, 0] + c * b[:, 1]
+        xa, xb = c * a[:, 0] + s * a[:, 1], c * b[:, 0] + s * b[:, 1]
+        cross = (ya - sheet_y_mm) * (yb - sheet_y_mm) < 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = np.where(cross, xa + (sheet_y_mm - ya) / (yb - ya) * (xb - xa), -np.inf)
+        first = x.max(axis=1)
+        hit = np.isfinite(first)
+        cc, ss, xx = c[hit, 0], s[hit, 0], first[hit]
+        out.append(np.stack([cc * xx - ss * sheet_y_mm, ss * xx + cc * sheet_y_mm], axis=1))  # machine -> tool
+    return np.concatenate(out)
+
+
+def model_fits(tool, z_list, step_deg=None, noise_mm=0.0, sheet_y_mm=-1.5, seed=0) -> list[WornSection]:
+    """Sections with the model's exact edges and faces; the profile exact or sheet-sampled."""
+    doc = truth(tool, z_list)
+    order = result_index(tool, z_list[0])
+    rng = np.random.default_rng(seed)
+    fits = []
+    for z, sec in zip(z_list, doc["sections"]):
+        poly = section_mm(tool, z)
+        if step_deg:
+            poly = sheet_sample(poly, step_deg, sheet_y_mm)
+            poly = poly + rng.normal(0.0, noise_mm, poly.shape)
+        teeth = []
+        for t in sec["teeth"]:
+            spec = tool.teeth[order.index(t["index"])]
+            phi = math.radians(t["edge_angle_deg"])
+            e = t["edge_distance_mm"] * np.array([math.cos(phi), math.sin(phi)])
+            teeth.append(WornTooth(t["index"], e, rake_dir_from_deg(e, t["rake_deg"]),
+                                   clearance_dir_from_deg(e, t["clearance_deg"]), spec.rake_face_mm,
+                                   spec.land_mm + spec.secondary_mm))
+        fits.append(WornSection(z, poly, teeth))
+    return fits
+
+
+def compare(name: str, block: dict, true: dict, kinds: dict[int, str], seconds: float) -> list[float]:
+    """Print one case's table; return its depth errors (um)."""
+    print(f"\n== {name}: {seconds:.2f} s for {len(kinds)} teeth x {len(Z_MM)} sections ==")
+    print(f"{'strategy':14s} {'tooth':>5s} {'wear':8s} {'rake um':>9s} {'err':>7s} {'clear um':>9s} {'err':>7s} "
+          f"{'area mm2':>9s} {'err %':>7s}")
+    errs = []
+    for strat, entry in block["strategies"].items():
+        for got, exp in zip(entry["teeth"], true["strategies"][strat]["teeth"]):
+            i = got["index"]
+            if got["rake_depth_mm"] is None:
+                print(f"{strat:14s} {i:5d} {kinds[i]:8s}  null: {got.get('reason', '')}")
+                errs.append(math.inf)
+                continue
+            er = 1e3 * (got["rake_depth_mm"] - exp["rake_depth_mm"])
+            ec = 1e3 * (got["clearance_depth_mm"] - exp["clearance_depth_mm"])
+            ea = 100 * (got["area_mm2"] - exp["area_mm2"]) / exp["area_mm2"] if exp["area_mm2"] > 1e-9 else 0.0
+            errs += [abs(er), abs(ec)]
+            print(f"{strat:14s} {i:5d} {kinds[i]:8s} {1e3 * got['rake_depth_mm']:9.1f} {er:+7.1f} "
+                  f"{1e3 * got['clearance_depth_mm']:9.1f} {ec:+7.1f} {got['area_mm2']:9.4f} {ea:+7.1f}")
+        d_new = entry["new_diameter_mm"]
+        d_true = true["strategies"][strat]["new_diameter_mm"]
+        if d_new is not None:
+            print(f"{strat:14s} new diameter {d_new:.4f} mm (truth {d_true:.4f}, {1e3 * (d_new - d_true):+.1f} um), "
+                  f"equalised {entry['equalised_diameter_mm']:.4f} "
+                  f"(truth {true['strategies'][strat]['equalised_diameter_mm']:.4f})")
+    finite = [e for e in errs if math.isfinite(e)]
+    worst = max(errs) if errs else math.nan
+    print(f"-> depths: max |err| {worst:.1f} um, median {np.median(finite) if finite else math.nan:.1f} um; "
+          f"within target {TARGET_UM:g} um: {sum(e <= TARGET_UM for e in errs)}/{len(errs)}, "
+          f"within floor {FLOOR_UM:g} um: {sum(e <= FLOOR_UM for e in errs)}/{len(errs)}")
+    return errs
+
+
+def print_wear(wear: dict, tool, order: list[int]) -> None:
+    from scanner.tool_model.profile import wear_extent_mm
+
+    print(f"{'tooth':>5s} {'wear':8s} {'rake ext um':>12s} {'(true)':>7s} {'flank ext um':>13s} {'(true)':>7s} "
+          f"{'recession um':>13s} {'chipped z':>12s}")
+    for t in wear["teeth"]:
+        j = order.index(t["index"])
+        w = next((w for w in tool.wear if w.tooth == j), None)
+        along_r, along_c = wear_extent_mm(tool.frames[j], w)
+        print(f"{t['index']:5d} {w.kind if w else 'sharp':8s} {1e3 * t['rake_wear_mm']:12.1f} {1e3 * along_r:7.1f} "
+              f"{1e3 * t['flank_wear_mm']:13.1f} {1e3 * along_c:7.1f} {1e3 * t['edge_recession_mm']:13.1f} "
+              f"{str(t['chipped_zones_mm']) if t['chipped_zones_mm'] else '-':>12s}"
+              + (f"  (chip at z {w.z_mm[0]:g}..{w.z_mm[1]:g})" if w and w.kind == "chip" else ""))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--step-deg", type=float, default=0.02,
+                    help="effective step of the sampled case (a 0.5 deg scan carried along the helix over "
+                         "+-12 lines gives ~0.02 deg)")
+    ap.add_argument("--raw-step-deg", type=float, default=0.25,
+                    help="step of the raw case: one height's section alone")
+    ap.add_argument("--noise-um", type=float, default=2.0, help="profile noise of the sampled case")
+    ap.add_argument("--rendered", action="store_true", help="also run the full twin -> vision -> geometry chain")
+    args = ap.parse_args(argv)
+
+    sharp, tool = worn_tool()
+    order = result_index(tool, Z_MM[0])
+    kinds = {order[w.tooth]: w.kind for w in tool.wear}
+    kinds.update({i: kinds.get(i, "sharp") for i in range(tool.flutes)})
+    true = truth_stock_removal(tool, Z_MM)
+    with tempfile.TemporaryDirectory() as tmp:
+        ref_path = Path(tmp) / "unworn.json"
+        ref_path.write_text(json.dumps(truth(sharp, Z_MM)))
+        reference = load_reference(ref_path)
+
+    all_errs = []
+    fine = WearParams(tol_mm=1e-4)  # exact polygons: only rounding of the arcs (2 um chords) to absorb
+    t0 = time.perf_counter()
+    fits = model_fits(tool, Z_MM)
+    block = stock_removal(fits, reference, fine)
+    all_errs += compare("exact sections (tol 0.1 um)", block, true, kinds, time.perf_counter() - t0)
+    print_wear(wear_per_tooth(fits, reference, fine), tool, order)
+
+    tol = WearParams(tol_mm=max(3 * args.noise_um * 1e-3, 1e-3))
+    for step, what in ((args.step_deg, "dense profile"), (args.raw_step_deg, "raw one-height section")):
+        t0 = time.perf_counter()
+        fits = model_fits(tool, Z_MM, step_deg=step, noise_mm=args.noise_um * 1e-3)
+        t1 = time.perf_counter()
+        block = stock_removal(fits, reference, tol)
+        all_errs += compare(f"sheet-sampled {what}: {step:g} deg, noise {args.noise_um:g} um "
+                            f"(tol {tol.tol_mm * 1e3:g} um; sampling {t1 - t0:.1f} s not counted)",
+                            block, true, kinds, time.perf_counter() - t1)
+        print_wear(wear_per_tooth(fits, reference, tol), tool, order)
+
+    if args.rendered:
+        print("\n== rendered: the full chain is run by scanhead analyze; not wired into this benchmark yet ==")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
