@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from scanner.tool_model import Wear, load_tool, result_index, section_mm, truth, truth_stock_removal
-from scanner.wear import WearParams, WornSection, WornTooth, load_reference, stock_removal, wear_per_tooth
-from scanner.wear.frame import clearance_dir_from_deg, rake_dir_from_deg
+from scanner.tool_model import Wear, load_tool, result_index, truth, truth_stock_removal
+from scanner.wear import WearParams, WornSection, load_reference, stock_removal, wear_per_tooth
+from scanner.wear.model_inputs import model_sections
 
 Z_MM = [38.0, 42.0, 46.5, 50.0, 54.0]
 TARGET_UM, FLOOR_UM, TARGET_PCT = 5.0, 20.0, 5.0
@@ -69,26 +69,14 @@ def sheet_sample(poly: np.ndarray, step_deg: float, sheet_y_mm: float, chunk: in
 
 
 def model_fits(tool, z_list, step_deg=None, noise_mm=0.0, sheet_y_mm=-1.5, seed=0) -> list[WornSection]:
-    """Sections with the model's exact edges and faces; the profile exact or sheet-sampled."""
-    doc = truth(tool, z_list)
-    order = result_index(tool, z_list[0])
+    """The model's exact sections, or as the sheet samples them plus Gaussian noise."""
     rng = np.random.default_rng(seed)
-    fits = []
-    for z, sec in zip(z_list, doc["sections"]):
-        poly = section_mm(tool, z)
-        if step_deg:
-            poly = sheet_sample(poly, step_deg, sheet_y_mm)
-            poly = poly + rng.normal(0.0, noise_mm, poly.shape)
-        teeth = []
-        for t in sec["teeth"]:
-            spec = tool.teeth[order.index(t["index"])]
-            phi = math.radians(t["edge_angle_deg"])
-            e = t["edge_distance_mm"] * np.array([math.cos(phi), math.sin(phi)])
-            teeth.append(WornTooth(t["index"], e, rake_dir_from_deg(e, t["rake_deg"]),
-                                   clearance_dir_from_deg(e, t["clearance_deg"]), spec.rake_face_mm,
-                                   spec.land_mm + spec.secondary_mm))
-        fits.append(WornSection(z, poly, teeth))
-    return fits
+
+    def sampled(poly):
+        pts = sheet_sample(poly, step_deg, sheet_y_mm)
+        return pts + rng.normal(0.0, noise_mm, pts.shape)
+
+    return model_sections(tool, z_list, sampled if step_deg else None)
 
 
 def compare(name: str, block: dict, true: dict, kinds: dict[int, str], seconds: float) -> list[float]:

@@ -200,7 +200,7 @@ def test_hidden_rake_face_taken_from_the_reference(tooth):
 
 
 def test_wear_beyond_the_window_is_null_with_reason(tooth):
-    t = tooth(chamfer=(0.1, 0.9), land_mm=0.8, clearance_window_mm=0.8)  # wear past the land's end
+    t = tooth(chamfer=(0.1, 0.2), clearance_window_mm=0.15)  # flank wear longer than the window
     block = stock_removal([t.section()], None, FINE)
     kd = block["strategies"]["keep_diameter"]
     assert kd["teeth"][0]["rake_depth_mm"] is None and "keep_diameter" in kd["reason"]
