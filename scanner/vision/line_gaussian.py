@@ -58,7 +58,7 @@ def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
     seeds = _coarse_seeds(frame, params)
     if seeds is None:
         return LineCentres.empty("no line: nothing above the noise threshold")
-    bu, bv, nu, nv, steep, chain, piece = seeds
+    bu, bv, nu, nv, steep, chain, piece, bright = seeds
     hw = params.half_window_px
     # close to the pixel axis: read the profile straight along the row/column (exact pixel values)
     tangent = np.column_stack([nv, -nu])
@@ -75,8 +75,8 @@ def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
     ok &= _line_continues(frame, uv, tangent, P.max(axis=1))
     if not ok.any():
         return LineCentres.empty("no line: no profile across the bright pixels is a peak")
-    uv, amp, weight, steep, chain, piece = uv[ok], amp[ok], weight[ok], steep[ok], chain[ok], piece[ok]
-    keep = _continuity(uv, amp, steep, chain, piece, params)
+    uv, weight, steep, chain, piece, bright = uv[ok], weight[ok], steep[ok], chain[ok], piece[ok], bright[ok]
+    keep = _continuity(uv, bright, steep, chain, piece, params)
     if not keep.any():
         return LineCentres.empty(f"no line: only pieces shorter than {params.min_chain_px} px or jumping")
     uv, weight = uv[keep], weight[keep]
@@ -139,7 +139,8 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     base_u = np.where(st, cross.ravel(), along.ravel())
     base_v = np.where(st, along.ravel(), cross.ravel())
     nu, nv = np.repeat(-tv, len(_FINE)), np.repeat(tu, len(_FINE))
-    return base_u, base_v, nu, nv, st, np.repeat(chain, len(_FINE)), np.repeat(piece, len(_FINE))
+    bright = np.repeat(cc - level, len(_FINE))  # smoothed brightness of the line there (for conflicts)
+    return base_u, base_v, nu, nv, st, np.repeat(chain, len(_FINE)), np.repeat(piece, len(_FINE)), bright
 
 
 def _label_pieces(shape, vi, ui, steep):
@@ -292,37 +293,34 @@ def _line_continues(frame: Frame, uv, tangent, peak) -> np.ndarray:
     return ok & lit
 
 
-def _continuity(uv, amp, steep, chain, piece, params: VisionParams) -> np.ndarray:
+def _continuity(uv, bright, steep, chain, piece, params: VisionParams) -> np.ndarray:
+    keep = np.ones(len(uv), bool)
+    if params.conflict_px > 0:
+        keep &= ~_losers(uv, steep, bright, keep, params.conflict_px)
     scan = np.where(steep, uv[:, 1], uv[:, 0])
     cross = np.where(steep, uv[:, 0], uv[:, 1])
-    keep, amp_med = _follow_chains(scan, cross, amp, chain, params.continuity_px)
-    keep &= _long_enough(piece, keep, params.min_chain_px)
-    if params.conflict_px > 0 and keep.any():
-        keep &= ~_losers(uv, steep, amp_med, keep, params.conflict_px)
-        keep &= _long_enough(piece, keep, params.min_chain_px)
-    return keep
+    keep &= _follow_chains(scan, cross, chain, keep, params.continuity_px)
+    return keep & _long_enough(piece, keep, params.min_chain_px)
 
 
-def _follow_chains(scan, cross, amp, chain, tol_px: float, half_window: int = 4):
-    """Points that follow the running median of their chain, and the chain's running median amplitude.
+def _follow_chains(scan, cross, chain, keep, tol_px: float, half_window: int = 4) -> np.ndarray:
+    """Points (of ``keep``) that follow the running median of their chain.
 
     A point that jumps from its neighbours (a double peak the fit locked onto,
     a glint) is rejected; the median of a monotone run is its middle value, so
     a smooth line passes untouched.
     """
-    keep = np.zeros(len(scan), bool)
-    amp_med = np.zeros(len(scan))
-    order = np.lexsort((scan, chain))
+    out = np.zeros(len(scan), bool)
+    idx0 = np.flatnonzero(keep)
+    order = idx0[np.lexsort((scan[idx0], chain[idx0]))]
     ch = chain[order]
     starts = np.flatnonzero(np.r_[True, ch[1:] != ch[:-1]])
     ends = np.r_[starts[1:], len(ch)]
-    size = 2 * half_window + 1
     for a, b in zip(starts, ends):  # one iteration per chain (a handful per frame), not per pixel
         idx = order[a:b]
-        med = ndimage.median_filter(cross[idx], size=size, mode="nearest")
-        keep[idx] = np.abs(cross[idx] - med) <= tol_px
-        amp_med[idx] = ndimage.median_filter(amp[idx], size=size, mode="nearest")
-    return keep, amp_med
+        med = ndimage.median_filter(cross[idx], size=2 * half_window + 1, mode="nearest")
+        out[idx] = np.abs(cross[idx] - med) <= tol_px
+    return out
 
 
 def _long_enough(piece, keep, min_len) -> np.ndarray:
@@ -335,9 +333,9 @@ def _losers(uv, steep, amp, keep, conflict_px) -> np.ndarray:
 
     A steep point competes with the brightest point of its row, a flat one with
     that of its column, whatever its direction: farther than the line's own
-    width, closer than ``conflict_px`` and dimmer by ``_CONFLICT_RATIO`` (both
-    amplitudes smoothed along their chains), it loses. Comparable lines are both
-    kept: the other camera settles that in fusion.
+    width, closer than ``conflict_px`` and dimmer by ``_CONFLICT_RATIO`` (the
+    brightness of the smoothed coarse frame there, robust to speckle), it
+    loses. Comparable lines are both kept: the other camera settles that in fusion.
     """
     out = np.zeros(len(uv), bool)
     idx0 = np.flatnonzero(keep)

@@ -1,8 +1,9 @@
 """The reference paper's robust route: threshold, then Zhang-Suen thinning to a 1-px line.
 
-OpenCV contrib's ``ximgproc.thinning`` (Zhang-Suen) is used rather than
-scikit-image's ``skeletonize``: same skeleton, several times faster on a
-full frame and already a runtime dependency (numbers in docs/vision.md).
+scikit-image's ``skeletonize`` (Zhang-Suen, its 2-D default) is used rather
+than OpenCV contrib's ``ximgproc.thinning``: measured on the same full-frame
+masks it gives the same skeleton (RMS to the true line within 0.01 px of
+each other) about 5x faster (bench/bench_vision.py, docs/vision.md).
 Centres are the skeleton's pixel centres: integer positions, so the
 accuracy is bounded by the pixel grid and the stripe's threshold shape.
 """
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+from skimage.morphology import skeletonize
 
 from scanner.vision.line import LineCentres, order_along_line
 from scanner.vision.params import VisionParams
@@ -37,7 +39,7 @@ def extract_thinning(frame: Frame, params: VisionParams) -> LineCentres:
     if frame.problem:
         return LineCentres.empty(frame.problem)
     mask = threshold_mask(frame, params)
-    skel = cv2.ximgproc.thinning(mask, thinningType=cv2.ximgproc.THINNING_ZHANGSUEN)
+    skel = skeletonize(mask > 0).view(np.uint8)
     count, lab, stats, _ = cv2.connectedComponentsWithStats(skel, connectivity=8)
     if count <= 1:
         return LineCentres.empty("no line: nothing above the threshold")

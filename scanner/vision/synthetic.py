@@ -59,10 +59,13 @@ def curve_px(kind: str, size_px: tuple[int, int], step_px: float = 0.05) -> np.n
     return pts
 
 
-def distance_to_polyline_px(points: np.ndarray, curve: np.ndarray, beyond_ends: bool = False):
+def distance_to_polyline_px(points: np.ndarray, curve: np.ndarray, beyond_ends: bool = False,
+                            max_segment_px: float = np.inf):
     """Distance (N,) of points to a dense polyline (nearest vertex, then its two segments).
 
-    With ``beyond_ends`` also a mask of points whose foot lies past either end.
+    Segments longer than ``max_segment_px`` are gaps of the curve (a shadow):
+    only their end vertices count. With ``beyond_ends`` also a mask of points
+    whose foot lies past either end.
     """
     points = np.asarray(points, float).reshape(-1, 2)
     best = np.full(len(points), np.inf)
@@ -74,6 +77,7 @@ def distance_to_polyline_px(points: np.ndarray, curve: np.ndarray, beyond_ends: 
             pa, seg = curve[a], curve[b] - curve[a]
             ll = np.maximum(np.sum(seg * seg, axis=1), 1e-300)
             t = np.sum((points - pa) * seg, axis=1) / ll
+            t = np.where(ll > max_segment_px ** 2, np.round(np.clip(t, 0, 1)), t)
             d = np.linalg.norm(points - pa - np.clip(t, 0, 1)[:, None] * seg, axis=1)
             past = ((a == 0) & (t < 0)) | ((b == len(curve) - 1) & (t > 1))
             beyond = np.where(d < best, past, beyond)

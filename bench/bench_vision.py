@@ -1,0 +1,255 @@
+"""Benchmark: laser-line extraction, triangulation and fusion against ground truth.
+
+Sections (issue 3):
+
+1. **Centre line, px** -- RMS and 99th percentile of the distance of the
+   extracted centres to the true centre line, per method and condition:
+   on analytic stripes (exact sub-pixel curves in five directions) and on twin
+   frames (``true_stripe_px``) of the 1280x960 rig with its optics changed for
+   the condition (unsaturated, saturated x5, low SNR, false reflection).
+   Coverage: share of the true line with a centre within 1.5 px.
+2. **3-D error, um** -- a twin scan of ``endmill_4f_12`` on the 1280x960 rig
+   (``render_scan``, every ``--step-deg``), ``build_cloud``, then the tool
+   model's signed distance of every fused point: median and p99 of |d|.
+3. **Speed** -- one core (``cv2.setNumThreads(1)``), 2560x1920 frames:
+   extraction + triangulation per frame (median CPU and wall ms), Gaussian
+   versus full-frame Otsu + Zhang-Suen thinning on the same frames, their
+   ratio; PNG decoding; the 720-frame budget on 2 workers.
+4. **Thinning implementations** -- OpenCV ximgproc.thinning vs scikit-image
+   skeletonize on the same full-frame masks: time and centre error.
+
+Targets: Gaussian <= 0.05 px RMS unsaturated, <= 0.1 px saturated; 3-D median
+<= 3 um on the 1280x960 rig; <= 10 ms per 2560x1920 frame.
+
+    .venv/bin/python bench/bench_vision.py [--quick] [--no-twin] [--step-deg 30]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from scanner.calibration import HeadCalibration, LaserPlane
+from scanner.scan_format import open_scan
+from scanner.vision import VisionParams, build_cloud, extract_line, triangulate_line
+from scanner.vision.line_thinning import threshold_mask
+from scanner.vision.preprocess import prepare_frame
+from scanner.vision.synthetic import curve_px, distance_to_polyline_px, look_at_camera, stripe_image
+
+SYNTH_SIZE = (1280, 960)
+SYNTH_CONDITIONS = {
+    "unsaturated": {},
+    "saturated": {"amplitude_dn": 1000.0},
+    "low SNR": {"amplitude_dn": 30.0, "noise_dn": 5.0},
+    "reflection": {"ghosts": ((14.0, 0.5, 0.2, 0.6),)},
+    "double peak": {"ghosts": ((5.0, 0.45, 0.3, 0.7),)},
+    "speckle 30%": {"speckle": 0.3},
+}
+KINDS = ("steep", "slant30", "slant45", "flat", "corner")
+METHODS = ("gaussian", "thinning")
+
+
+def line_errors(uv, truth, max_segment_px=3.0):
+    d = distance_to_polyline_px(uv, truth, max_segment_px=max_segment_px)
+    cov = (cKDTree(uv).query(truth)[0] <= 1.5).mean() if len(uv) else 0.0
+    return d, cov
+
+
+def row(cells, widths):
+    return "  ".join(str(c).ljust(w) if i < 3 else str(c).rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
+
+
+WIDTHS = (9, 12, 16, 8, 8, 9, 9)
+HEADER = ("method", "condition", "source", "points", "cover", "RMS px", "p99 px")
+
+
+def print_row(method, cond, source, d, cov):
+    rms = np.sqrt(np.mean(d ** 2)) if len(d) else float("nan")
+    p99 = np.percentile(d, 99) if len(d) else float("nan")
+    print(row((method, cond, source, len(d), f"{cov:.2f}", f"{rms:.4f}", f"{p99:.3f}"), WIDTHS), flush=True)
+
+
+def centre_line_synthetic(quick):
+    kinds = KINDS[:2] + KINDS[3:4] if quick else KINDS
+    for cond, kw in SYNTH_CONDITIONS.items():
+        for method in METHODS:
+            ds, covs = [], []
+            for i, kind in enumerate(kinds):
+                curve = curve_px(kind, SYNTH_SIZE)
+                img = stripe_image(curve, SYNTH_SIZE, seed=i, **kw)
+                lc = extract_line(img, method)
+                d, cov = line_errors(lc.uv_px, curve, np.inf)
+                ds.append(d)
+                covs.append(cov)
+            print_row(method, cond, f"analytic x{len(kinds)}", np.concatenate(ds), float(np.mean(covs)))
+
+
+def twin_conditions(rig):
+    o = rig.optics
+    return {
+        "unsaturated": rig,
+        "saturated": rig.with_optics(laser_e=5 * o.laser_e),
+        "low SNR": rig.with_optics(laser_e=o.laser_e / 6, read_noise_e=200.0),
+        "reflection": rig.with_optics(false_reflection_gain=0.5, false_reflection_offset_px=(14.0, 0.0)),
+    }
+
+
+def centre_line_twin(tool, rig, thetas):
+    from scanner.twin import render_frame, true_stripe_px
+    for cond, r in twin_conditions(rig).items():
+        frames = []
+        for th in thetas:
+            for k, cam in enumerate(r.calibration.cameras):
+                frames.append((render_frame(tool, r, cam, th, seed=11 + k), true_stripe_px(tool, r, cam, th)))
+        for method in METHODS:
+            ds, covs = [], []
+            for img, truth in frames:
+                lc = extract_line(img, method)
+                d, cov = line_errors(lc.uv_px, truth)
+                ds.append(d)
+                covs.append(cov)
+            print_row(method, cond, f"twin {rig.name} x{len(frames)}", np.concatenate(ds), float(np.mean(covs)))
+
+
+def cloud_3d(tool, rig, step_deg, folder):
+    from scanner.tool_model import signed_distance_mm
+    from scanner.twin.scan import render_scan
+    t0 = time.perf_counter()
+    render_scan(tool, rig, folder, step_deg=step_deg, seed=5, workers=2)
+    print(f"  rendered {int(round(360 / step_deg))} steps x {len(rig.calibration.cameras)} cameras "
+          f"in {time.perf_counter() - t0:.0f} s", flush=True)
+    scan = open_scan(folder)
+    print(row(("method", "points", "", "median um", "p99 um", "max um", "disagreed", "s/frame"),
+              (9, 8, 0, 10, 8, 8, 10, 8)))
+    for method in METHODS:
+        cloud = build_cloud(scan, VisionParams(method=method, workers=2))
+        for label, pts in (("fused", cloud.points_mm()),
+                           *[(f"  {c}", np.concatenate([ln.xyz_mm for ln in cloud.per_camera if ln.camera == c]))
+                             for c in scan.cameras]):
+            d = np.abs(signed_distance_mm(tool, pts)) * 1e3
+            t = cloud.stats["timing_s"]
+            per = (t["read"] + t["extract"] + t["triangulate"]) / max(cloud.stats["frames"], 1)
+            print(row((f"{method} {label}", len(pts), "", f"{np.median(d):.2f}", f"{np.percentile(d, 99):.1f}",
+                       f"{d.max():.0f}", cloud.stats["fusion"]["disagreed"] if label == "fused" else "",
+                       f"{per:.3f}" if label == "fused" else ""), (9, 8, 0, 10, 8, 8, 10, 8)), flush=True)
+        print(f"  {method}: stats {cloud.stats['fusion']}, empty lines {cloud.stats['empty_lines']}")
+
+
+def timed(fn, repeat):
+    cpu, wall = [], []
+    for _ in range(repeat):
+        c0, w0 = time.process_time(), time.perf_counter()
+        fn()
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    return statistics.median(cpu) * 1e3, statistics.median(wall) * 1e3
+
+
+def speed(frames, calib, repeat):
+    cv2.setNumThreads(1)
+    cam = next(iter(calib.cameras.values()))
+
+    def gaussian(img):
+        lc = extract_line(img, "gaussian", size_px=cam.size_px)
+        triangulate_line(lc.uv_px, cam, calib.laser, 0.0)
+
+    def thinning(img):
+        lc = extract_line(img, "thinning", size_px=cam.size_px)
+        triangulate_line(lc.uv_px, cam, calib.laser, 0.0)
+
+    res = {}
+    for name, fn in (("gaussian", gaussian), ("thinning", thinning)):
+        cpu, wall = zip(*(timed(lambda: fn(img), repeat if name == "gaussian" else max(2, repeat // 5))
+                          for img in frames))
+        res[name] = (statistics.median(cpu), statistics.median(wall))
+        print(f"  {name:9s} extraction + triangulation: {res[name][0]:7.1f} ms CPU, {res[name][1]:7.1f} ms wall "
+              f"(median over {len(frames)} frames)", flush=True)
+    print(f"  ratio thinning / gaussian: {res['thinning'][0] / res['gaussian'][0]:.1f}x (CPU)")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "f.png"
+        cv2.imwrite(str(path), frames[0], [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        dec, _ = timed(lambda: cv2.imread(str(path), cv2.IMREAD_UNCHANGED), repeat)
+    per = dec + res["gaussian"][0]
+    print(f"  PNG decode {dec:.1f} ms; decode + gaussian {per:.1f} ms/frame -> 720 frames on 2 workers "
+          f"~ {720 * per / 2 / 1e3:.1f} s (budget 10 s)")
+
+
+def thinning_implementations(frames_and_truth):
+    from skimage.morphology import skeletonize
+    params = VisionParams()
+    t_cv, t_sk, e_cv, e_sk = [], [], [], []
+    for img, truth in frames_and_truth:
+        mask = threshold_mask(prepare_frame(img, params), params)
+        t_cv.append(timed(lambda: cv2.ximgproc.thinning(mask, thinningType=cv2.ximgproc.THINNING_ZHANGSUEN), 3)[0])
+        t_sk.append(timed(lambda: skeletonize(mask > 0), 3)[0])
+        for skel, errs in ((cv2.ximgproc.thinning(mask, thinningType=cv2.ximgproc.THINNING_ZHANGSUEN) > 0, e_cv),
+                           (skeletonize(mask > 0), e_sk)):
+            vv, uu = np.nonzero(skel)
+            errs.append(distance_to_polyline_px(np.column_stack([uu, vv]).astype(float), truth))
+    for name, t, e in (("cv2.ximgproc.thinning", t_cv, e_cv), ("skimage skeletonize", t_sk, e_sk)):
+        e = np.concatenate(e)
+        print(f"  {name:22s} {statistics.median(t):7.1f} ms CPU/frame   RMS {np.sqrt(np.mean(e ** 2)):.3f} px  "
+              f"points {len(e)}")
+
+
+def synthetic_big_frames(n):
+    size = (2560, 1920)
+    return [(stripe_image(curve_px(k, size), size, seed=i), curve_px(k, size)) for i, k in enumerate(KINDS[:n])]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer frames (a smoke run)")
+    ap.add_argument("--no-twin", action="store_true", help="analytic stripes only")
+    ap.add_argument("--step-deg", type=float, default=30.0, help="axis step of the 3-D twin scan")
+    args = ap.parse_args(argv)
+    t_start = time.perf_counter()
+    twin = not args.no_twin
+    if twin:
+        try:
+            from scanner.tool_model import load_tool
+            from scanner.twin import load_rig, render_frame
+        except ImportError as exc:
+            print(f"twin not available ({exc}); analytic stripes only")
+            twin = False
+
+    print("== 1. centre line (px): distance of the centres to the true line ==")
+    print(row(HEADER, WIDTHS))
+    centre_line_synthetic(args.quick)
+    if twin:
+        tool, rig = load_tool("endmill_4f_12"), load_rig("head_1280")
+        centre_line_twin(tool, rig, [10.0] if args.quick else [10.0, 55.0])
+
+    if twin:
+        print(f"\n== 2. 3-D error (um): |signed distance| of the cloud to the tool, {rig.name}, "
+              f"step {args.step_deg} deg ==")
+        with tempfile.TemporaryDirectory() as tmp:
+            cloud_3d(tool, rig, args.step_deg, Path(tmp) / "scan")
+
+    print("\n== 3. speed, one core, 2560x1920 ==")
+    if twin:
+        big_rig = load_rig("paper_2560")
+        frames = [render_frame(tool, big_rig, "cam0", th, seed=3) for th in ([10.0] if args.quick else [10.0, 100.0])]
+        calib = big_rig.calibration
+    else:
+        frames = [f for f, _ in synthetic_big_frames(2 if args.quick else 3)]
+        s2 = np.sqrt(0.5)
+        cam = look_at_camera("cam0", [5 + 100 * s2, 100 * s2, 47.5], [5, 0, 47.5], [0, 0, 1], 3370.0, (2560, 1920))
+        calib = HeadCalibration({"cam0": cam}, LaserPlane(np.array([0.0, 1.0, 0.0]), 0.0))
+    speed(frames, calib, 5 if args.quick else 15)
+
+    print("\n== 4. Zhang-Suen thinning: OpenCV contrib vs scikit-image, 2560x1920 analytic frames ==")
+    thinning_implementations(synthetic_big_frames(1 if args.quick else 2))
+    print(f"\nbench_vision: {time.perf_counter() - t_start:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
