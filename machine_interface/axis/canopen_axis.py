@@ -124,6 +124,7 @@ class CanopenAxis:
         self._hb_last = 0.0
         self._hb_armed = False
         self._hb_operational = False
+        self._master_heartbeat = None  # our heartbeat, which the drive watches (0x1016)
 
         self.node.nmt.add_heartbeat_callback(self._on_heartbeat)
         self.node.emcy.add_callback(self._on_emcy)
@@ -272,6 +273,7 @@ class CanopenAxis:
                 self._wait(lambda s: self._state_name(s) not in ("OPERATION ENABLED", "QUICK STOP ACTIVE"),
                            self.profile.state_timeout_s, supervised=False)
             self._controlword(State402.CW_DISABLE_VOLTAGE)
+            self._sdo_write(0x1016, 1, 0)  # an orderly end is no lost controller
             self._send(setattr, self.node.nmt, "state", "PRE-OPERATIONAL")
         except AxisError as exc:
             log.warning("axis close: drive not disabled cleanly: %s", exc)
@@ -319,6 +321,12 @@ class CanopenAxis:
         with self._cond:
             self._status = None
         self._sdo_write(0x1017, 0, p.heartbeat_period_ms)
+        if self._master_heartbeat is None:
+            self._master_heartbeat = self._send(
+                self.network.send_periodic, 0x700 + p.master_node_id, [_NMT_OPERATIONAL],
+                p.master_heartbeat_period_ms / 1000.0)
+        # The drive's own safe state if this controller dies: FAULT without our heartbeat.
+        self._sdo_write(0x1016, 1, p.master_node_id << 16 | p.master_heartbeat_timeout_ms)
         self._send(setattr, node.nmt, "state", "OPERATIONAL")
         with self._cond:
             self._hb_last = time.monotonic()
@@ -561,9 +569,9 @@ class CanopenAxis:
         except AxisError as exc:
             log.error("quick stop not sent: %s", exc)
 
-    def _send(self, fn, *args) -> None:
+    def _send(self, fn, *args):
         try:
-            fn(*args)
+            return fn(*args)
         except can.CanError as exc:
             raise BusError(f"CAN send failed: {exc}") from None
         except RuntimeError as exc:  # "Not connected to CAN bus"
@@ -588,6 +596,8 @@ class CanopenAxis:
         self._watchdog_stop.set()
         if self._watchdog.is_alive():
             self._watchdog.join(2.0)
+        if self._master_heartbeat is not None:
+            self._master_heartbeat.stop()
         try:
             self.network.disconnect()
         except (can.CanError, OSError) as exc:

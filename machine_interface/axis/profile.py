@@ -50,6 +50,11 @@ DRIVE_PROFILE_SCHEMA = Table({
         "heartbeat_period_ms": Field(int, min=1, max=65535, unit="ms"),
         "heartbeat_timeout_ms": Field(int, min=1, unit="ms"),
         "status_event_timer_ms": Field(int, min=1, max=65535, unit="ms"),
+        "master_node_id": Field(int, min=1, max=127, default=127,
+                                doc="heartbeat id of this controller"),
+        "master_heartbeat_period_ms": Field(int, min=1, max=65535, unit="ms"),
+        "master_heartbeat_timeout_ms": Field(int, min=1, max=65535, unit="ms",
+                                             doc="drive faults (0x8130) without our heartbeat"),
         "boot_timeout_s": Field(float, gt=0, unit="s"),
         "state_timeout_s": Field(float, gt=0, unit="s"),
         "mode_timeout_s": Field(float, gt=0, unit="s"),
@@ -83,6 +88,9 @@ class DriveProfile:
     heartbeat_period_ms: int
     heartbeat_timeout_ms: int
     status_event_timer_ms: int
+    master_node_id: int
+    master_heartbeat_period_ms: int
+    master_heartbeat_timeout_ms: int
     boot_timeout_s: float
     state_timeout_s: float
     mode_timeout_s: float
@@ -117,6 +125,12 @@ def load_drive_profile(path: str | Path) -> DriveProfile:
         raise SchemaError(str(path), "supervision.heartbeat_timeout_ms",
                           f"must be > heartbeat_period_ms ({sup['heartbeat_period_ms']}),"
                           f" got {sup['heartbeat_timeout_ms']}")
+    if sup["master_heartbeat_timeout_ms"] <= sup["master_heartbeat_period_ms"]:
+        raise SchemaError(str(path), "supervision.master_heartbeat_timeout_ms",
+                          f"must be > master_heartbeat_period_ms ({sup['master_heartbeat_period_ms']}),"
+                          f" got {sup['master_heartbeat_timeout_ms']}")
+    if sup["master_node_id"] == drive["node_id"]:
+        raise SchemaError(str(path), "supervision.master_node_id", "must differ from drive.node_id")
     if motion["in_position_window_deg"] >= motion["following_error_window_deg"]:
         raise SchemaError(str(path), "motion.in_position_window_deg",
                           "must be smaller than following_error_window_deg")

@@ -53,6 +53,7 @@ _MODE_PP, _MODE_HOMING = 1, 6
 EMCY_OVERCURRENT = 0x2310
 EMCY_TEMPERATURE = 0x4310
 EMCY_FOLLOWING_ERROR = 0x8611
+EMCY_HEARTBEAT = 0x8130  # heartbeat of the consumed node (the controller) lost
 _ERROR_REGISTER = {0x2: 0x03, 0x4: 0x09, 0x8: 0x21}  # by the code's first digit
 
 FAULTS = ("fault_mid_move", "fault_now", "heartbeat_lost", "refuse_enable",
@@ -121,6 +122,8 @@ class SimulatedDrive:
             rpdo.add_callback(self._on_rpdo)
         self.network.subscribe(0, self._on_nmt)  # after NmtSlave's own handler
         self._tpdo_sent: dict[int, float] = {}
+        self._consumer: tuple[int, float] | None = None  # (COB-ID, timeout s) per 0x1016:1
+        self._consumer_seen: float | None = None  # monitoring starts with the first heartbeat
         self._in_pdo = False
         self._cw_pending: int | None = None
 
@@ -216,6 +219,7 @@ class SimulatedDrive:
                 self._quick_stop()  # PDO communication ends: stop safely (0x6007 reaction)
             if cmd in (0x81, 0x82):  # reset node / reset communication
                 self.node.nmt.stop_heartbeat()
+                self._consume_heartbeat(0)
                 keep = (lambda i: i >= 0x2000) if cmd == 0x82 else (lambda i: False)
                 self.node.data_store = {i: v for i, v in self.node.data_store.items() if keep(i)}
                 if cmd == 0x81:
@@ -252,12 +256,28 @@ class SimulatedDrive:
                     self._cw_pending = value  # after the whole PDO is stored
                 else:
                     self._controlword(value)
+            elif index == 0x1016:
+                self._consume_heartbeat(od.decode_raw(data))
             elif index == 0x6060 and "mode_not_confirmed" not in self._faults:
                 mode = od.decode_raw(data)
                 if mode != self._mode:
                     self._mode = mode
                     self._bits &= ~(_SW_BIT12 | _SW_BIT13)  # their meaning is the mode's
                     self._transmit(force=True)
+
+    def _consume_heartbeat(self, entry: int) -> None:
+        """0x1016:1 = node id << 16 | time ms; 0 ends the monitoring."""
+        node_id, time_ms = entry >> 16 & 0x7F, entry & 0xFFFF
+        if self._consumer is not None:
+            self.network.unsubscribe(self._consumer[0], self._on_consumed_heartbeat)
+        self._consumer, self._consumer_seen = None, None
+        if node_id and time_ms:
+            self._consumer = (0x700 + node_id, time_ms / 1000.0)
+            self.network.subscribe(0x700 + node_id, self._on_consumed_heartbeat)
+
+    def _on_consumed_heartbeat(self, can_id, data, timestamp) -> None:
+        with self._lock:
+            self._consumer_seen = time.monotonic()
 
     def _on_read(self, index, subindex, od):
         with self._lock:
@@ -490,6 +510,9 @@ class SimulatedDrive:
         while not self._stop.is_set():
             with self._lock:
                 now = time.monotonic()
+                if self._consumer_seen is not None and now - self._consumer_seen > self._consumer[1]:
+                    self._consumer_seen = None
+                    self._fault(EMCY_HEARTBEAT)
                 self._advance(now)
                 self._transmit(now)
                 active = self._state in _POWERED

@@ -11,7 +11,8 @@ import pytest
 from machine_interface.axis import (AxisFaulted, BusError, DriveFault, EnableFailed,
                                     FollowingError, HeartbeatLost, HomingTimeout,
                                     ModeNotConfirmed, TargetNotReached)
-from machine_interface.axis.sim import EMCY_FOLLOWING_ERROR, EMCY_OVERCURRENT, EMCY_TEMPERATURE
+from machine_interface.axis.sim import (EMCY_FOLLOWING_ERROR, EMCY_HEARTBEAT, EMCY_OVERCURRENT,
+                                        EMCY_TEMPERATURE)
 
 from .conftest import assert_no_further_motion, wait_until
 
@@ -151,3 +152,14 @@ def test_drive_reboot_during_a_move_is_a_fault(homed_rig, channel, profile):
     with pytest.raises(DriveFault, match="left NMT OPERATIONAL"):
         axis.move_to(150.0)
     assert_no_further_motion(sim)
+
+
+def test_drive_stops_by_itself_when_the_controller_heartbeat_stops(homed_rig):
+    sim, axis = homed_rig
+    # The controller's process dying ends its heartbeat; the drive must not run on.
+    threading.Timer(0.1, axis._master_heartbeat.stop).start()
+    with pytest.raises(DriveFault) as info:
+        axis.move_to(250.0)
+    assert info.value.emcy_code == EMCY_HEARTBEAT
+    assert_no_further_motion(sim)
+    assert sim.state == "FAULT"

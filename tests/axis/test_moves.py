@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 import pytest
 
@@ -88,13 +89,16 @@ def test_stop_aborts_a_move_and_the_axis_moves_again(homed_rig, profile):
     assert axis.move_to(20.0) == pytest.approx(20.0, abs=profile.in_position_window_deg)
 
 
-def test_close_disables_the_drive_and_is_idempotent(homed_rig):
+def test_close_disables_the_drive_and_is_idempotent(homed_rig, profile):
     sim, axis = homed_rig
     axis.move_to(5.0)
     axis.close()
     axis.close()
     assert axis.state == "closed"
     assert wait_until(lambda: sim.state == "SWITCH ON DISABLED")
+    # The drive stopped watching our heartbeat: an orderly close leaves no fault behind.
+    time.sleep(2 * profile.master_heartbeat_timeout_ms / 1000.0)
+    assert sim.state == "SWITCH ON DISABLED"
 
 
 def test_no_drive_on_the_bus_is_a_boot_timeout(channel, profile):
