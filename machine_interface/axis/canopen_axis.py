@@ -195,6 +195,8 @@ class CanopenAxis:
             if st is None or self._state_name(st) != "OPERATION ENABLED":
                 self._enable()
             target = p.to_counts(theta_deg)
+            if not -2**31 <= target < 2**31:
+                raise ValueError(f"theta_deg {theta_deg} is beyond the drive's 32-bit position range")
             planned = move_time_s(theta_deg - p.to_deg(self._status.position_counts),
                                   p.velocity_deg_s, p.acceleration_deg_s2, p.deceleration_deg_s2)
             # Handshake: the previous set-point's acknowledge must be low, else a

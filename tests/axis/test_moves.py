@@ -112,3 +112,10 @@ def test_context_managers(channel, profile):
         assert axis.move_to(1.0) == pytest.approx(1.0, abs=profile.in_position_window_deg)
     assert axis.state == "closed"
     assert sim.network.bus is None
+
+
+def test_angles_beyond_the_position_range_are_refused(homed_rig):
+    sim, axis = homed_rig
+    with pytest.raises(ValueError, match="32-bit"):
+        axis.move_to(1e9)
+    assert axis.state == "ready"
