@@ -79,13 +79,24 @@ class Wear:
     depth_mm: float = 0.0
 
 
+class _Profile:
+    """One distinct section profile (own untwisted frame, CCW) and, built on first use, its field."""
+
+    def __init__(self, polygon: np.ndarray, circle_radius_mm: float | None = None):
+        self.polygon = polygon
+        self._circle = circle_radius_mm
+
+    @cached_property
+    def field(self):
+        return CircleField(self._circle) if self._circle is not None else PolygonField(self.polygon)
+
+
 @dataclass(frozen=True)
 class _Piece:
     z_lo: float
     z_hi: float
     wear: tuple          # per tooth: Wear or None
-    polygon: np.ndarray  # own untwisted frame, CCW
-    field: object
+    profile: _Profile
 
 
 @dataclass(frozen=True)
@@ -171,11 +182,11 @@ class EndMill:
             state = tuple(self.wear_at(i, mid) for i in range(self.flutes))
             if state not in cache:
                 if self.flutes == 0:
-                    cache[state] = (circle_points(self.radius_mm), CircleField(self.radius_mm))
+                    cache[state] = _Profile(circle_points(self.radius_mm), self.radius_mm)
                 else:
-                    poly = fluted_profile(list(self.frames), list(state), self.core_radius_mm, self.name)
-                    cache[state] = (poly, PolygonField(poly))
-            pieces.append(_Piece(lo, hi, state, *cache[state]))
+                    cache[state] = _Profile(fluted_profile(list(self.frames), list(state),
+                                                           self.core_radius_mm, self.name))
+            pieces.append(_Piece(lo, hi, state, cache[state]))
         return tuple(pieces)
 
     @cached_property
@@ -190,13 +201,13 @@ class EndMill:
             return self._shank_polygon
         for p in self._pieces:
             if z_own_mm < p.z_hi:
-                return p.polygon
-        return self._pieces[-1].polygon
+                return p.profile.polygon
+        return self._pieces[-1].profile.polygon
 
     @cached_property
     def _own_radius_max_mm(self) -> float:
         radii = [self.shank_radius_mm if self.flute_start_mm > 0 else 0.0]
-        radii += [float(np.hypot(*p.polygon.T).max()) for p in self._pieces]
+        radii += [float(np.hypot(*p.profile.polygon.T).max()) for p in self._pieces]
         return max(radii)
 
     @property
@@ -265,17 +276,18 @@ class EndMill:
 
 
 def _halfplane_clip(poly: np.ndarray, value: np.ndarray) -> np.ndarray:
-    """Keep the part of a closed polygon where the affine ``value`` (given per vertex) is <= 0."""
-    out = []
-    n = len(poly)
-    for i in range(n):
-        j = (i + 1) % n
-        vi, vj = value[i], value[j]
-        if vi <= 0:
-            out.append(poly[i])
-        if (vi <= 0) != (vj <= 0):
-            out.append(poly[i] + (vi / (vi - vj)) * (poly[j] - poly[i]))
-    return np.array(out).reshape(-1, 2)
+    """Keep the part of a closed polygon where the affine ``value`` (given per vertex) is <= 0.
+
+    One Sutherland-Hodgman pass, vectorised: each vertex emits itself if kept and
+    then the crossing of its outgoing edge if the edge crosses the line.
+    """
+    inside = value <= 0
+    cross = inside != np.roll(inside, -1)
+    v_next, p_next = np.roll(value, -1), np.roll(poly, -1, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(cross, value / (value - v_next), 0.0)
+    crossing = poly + t[:, None] * (p_next - poly)
+    return np.stack([poly, crossing], axis=1)[np.stack([inside, cross], axis=1)]
 
 
 def section_mm(tool: EndMill, z_mm: float) -> np.ndarray:
@@ -339,5 +351,5 @@ def _sdf_chunk(tool: EndMill, p: np.ndarray) -> np.ndarray:
         c, s = np.cos(k * zc), np.sin(k * zc)
         x, y = own[idx, 0], own[idx, 1]
         q = np.stack([c * x + s * y, -s * x + c * y], axis=1)   # untwist into the base profile
-        best[idx] = np.minimum(best[idx], _capped(piece.field.signed(q), dz[idx]))
+        best[idx] = np.minimum(best[idx], _capped(piece.profile.field.signed(q), dz[idx]))
     return best

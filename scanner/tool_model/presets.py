@@ -29,6 +29,12 @@ Layout (all lengths mm, angles deg)::
     tilt_deg = 0.02
     tilt_angle_deg = 0.0
 
+A worn variant names its unworn tool and adds only what differs (tables and
+lists it gives replace the base's)::
+
+    base = "endmill_4f_12"
+    description = "endmill_4f_12 with chamfered edges"
+
     [[wear]]                    # optional, any number
     kind = "chamfer"            # chamfer (a_mm, b_mm) | round (radius_mm) | chip (depth_mm)
     tooth = 0
@@ -38,10 +44,11 @@ Layout (all lengths mm, angles deg)::
 """
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 from ..paths import profiles_dir
-from ..toml_schema import Field, ListOf, SchemaError, Table, load_toml
+from ..toml_schema import Field, ListOf, SchemaError, Table, validate
 from .model import WEAR_KINDS, EndMill, Runout, ToolModelError, ToothSpec, Wear
 
 __all__ = ["load_tool", "list_tools", "tool_from_dict", "TOOL_SCHEMA"]
@@ -126,11 +133,37 @@ def list_tools() -> list[str]:
     return sorted(p.stem for p in _tools_dir().glob("*.toml"))
 
 
+def _resolve(name_or_path: str | Path) -> Path:
+    path = Path(name_or_path)
+    if path.suffix == ".toml":
+        return path
+    path = _tools_dir() / f"{name_or_path}.toml"
+    if not path.exists():
+        raise SchemaError(str(path), "", f"no tool preset {str(name_or_path)!r}; known: {', '.join(list_tools())}")
+    return path
+
+
+def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict:
+    """The file's TOML with its ``base`` merged in (not validated yet)."""
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SchemaError(str(path), "", "file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SchemaError(str(path), "", f"not valid TOML ({exc})") from None
+    base = raw.pop("base", None)
+    if base is None:
+        return raw
+    if not isinstance(base, str):
+        raise SchemaError(str(path), "base", f"must be a tool name or file, got {base!r}")
+    base_path = _resolve(path.parent / base if base.endswith(".toml") else base)
+    if base_path.resolve() in chain:
+        raise SchemaError(str(path), "base", f"{base!r} leads back to this file")
+    return {**_read(base_path, (*chain, path.resolve())), **raw}
+
+
 def load_tool(name_or_path: str | Path) -> EndMill:
     """A preset by name (``profiles/tools/NAME.toml``) or a TOML file by path."""
-    path = Path(name_or_path)
-    if path.suffix != ".toml":
-        path = _tools_dir() / f"{name_or_path}.toml"
-        if not path.exists():
-            raise SchemaError(str(path), "", f"no tool preset {name_or_path!r}; known: {', '.join(list_tools())}")
-    return tool_from_dict(load_toml(path, TOOL_SCHEMA), path.stem, str(path))
+    path = _resolve(name_or_path)
+    doc = validate(_read(path), TOOL_SCHEMA, str(path))
+    return tool_from_dict(doc, path.stem, str(path))

@@ -106,9 +106,10 @@ def _window_area(poly: np.ndarray, tf, apex: np.ndarray) -> float:
     """Area of the worn polygon inside the tooth's window and inside the wedge at ``apex``.
 
     The window: the sharp wedge at ``E`` between the rake face and the land, up to
-    the normal of the rake face at the flute start ``F`` and the normal of the
-    secondary clearance at the heel ``H``. The wedge at ``apex`` has faces parallel
-    to the unworn ones (the reground tooth).
+    the normal of the rake face at the flute start ``F`` and the normal of the land
+    through the heel ``H`` (``(p - E).c_f <= (H - E).c_f``; the wear package's
+    convention). The wedge at ``apex`` has faces parallel to the unworn ones (the
+    reground tooth).
     """
     e, r_f, c_f = tf.edge_xy_mm, tf.rake_dir, tf.clearance_dir
     n_rake = np.array([-r_f[1], r_f[0]])     # left normal of r_f: into the body, which lies towards c_f
@@ -119,7 +120,7 @@ def _window_area(poly: np.ndarray, tf, apex: np.ndarray) -> float:
     for point, inward in ((e, n_rake), (e, n_land), (apex, n_rake), (apex, n_land)):
         if len(clipped):
             clipped = _halfplane_clip(clipped, -(clipped - point) @ inward)
-    for point, outward in ((tf.rake_end_xy_mm, r_f), (tf.heel_xy_mm, tf.secondary_dir)):
+    for point, outward in ((tf.rake_end_xy_mm, r_f), (e + ((tf.heel_xy_mm - e) @ c_f) * c_f, c_f)):
         if len(clipped):
             clipped = _halfplane_clip(clipped, (clipped - point) @ outward)
     return signed_area(clipped) if len(clipped) >= 3 else 0.0
@@ -184,11 +185,13 @@ def truth_stock_removal(tool: EndMill, z_list_mm) -> dict | None:
         best = minimize_scalar(mean_area, bounds=(lo, hi), method="bounded", options={"xatol": 1e-10})
         psi_min = best.x if best.fun < areas[k] else grid[k]
         for name, psi in (("keep_length", beta), ("keep_diameter", 0.0), ("min_removal", psi_min)):
-            apex = new_edge(psi)
-            u, v = np.linalg.solve(np.column_stack([tf.rake_dir, tf.clearance_dir]), apex - tf.edge_xy_mm)
-            strategies[name].append({"index": index[j], "rake_depth_mm": max(float(v), 0.0) * math.sin(beta),
-                                     "clearance_depth_mm": max(float(u), 0.0) * math.sin(beta),
+            rho = _frontier_distance(tf, [w for w in wears if w], direction(psi))
+            # E' = E + rho dir(psi): oblique parts u = rho sin(psi)/sin(beta) along r_f and
+            # v = rho sin(beta - psi)/sin(beta) along c_f; depths are those times sin(beta)
+            strategies[name].append({"index": index[j], "rake_depth_mm": rho * math.sin(beta - psi),
+                                     "clearance_depth_mm": rho * math.sin(psi),
                                      "area_mm2": mean_area(psi)})
+            apex = tf.edge_xy_mm + rho * direction(psi)
             new_edges[name].append(float(np.linalg.norm(tool.place_in_section(apex[None, :], z_list[0])[0][0])))
     return {"reference": f"tool model {tool.name}: its unworn faces (exact)",
             "strategies": {name: {"new_diameter_mm": 2.0 * max(new_edges[name]),

@@ -51,33 +51,35 @@ def test_distance_exact_near_the_surface(name):
     assert np.all(np.abs(d[~near]) >= exact[~near] - 0.15)
 
 
-@pytest.mark.parametrize("name", ["endmill_4f_12", "paper_table1"])
-def test_lipschitz_bound_never_overshoots(name):
-    """d / lipschitz <= distance to densely sampled surface points (+ their spacing)."""
+@pytest.mark.parametrize("name, z_mm", [("endmill_6f_25", 60.0), ("paper_table1", 50.0),
+                                       ("endmill_4f_12_worn", 52.0)])   # the last: a chip's end face
+def test_lipschitz_bound_never_overshoots(name, z_mm):
+    """d / lipschitz <= distance to densely sampled surface points (+ their spacing), near an edge."""
     tool = load_tool(name)
     rng = np.random.default_rng(3)
-    zc = float(np.mean(tool.fluted_zone_mm))
-    zs = np.arange(zc - 1.0, zc + 1.0, 0.004)
+    j = next((w.tooth for w in tool.wear if w.kind == "chip"), 0)
+    edge = tool.place_in_section(tool.frames[j].edge_xy_mm[None, :], z_mm)[0][0]
+    step = 0.004
     pts = []
-    for z in zs:
+    for z in np.arange(z_mm - 0.6, z_mm + 0.6, step):
         poly = section_mm(tool, z)
         seg = np.roll(poly, -1, axis=0) - poly
-        n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / 0.004).astype(int))
-        f = np.concatenate([np.arange(k) / k for k in n])
+        near = np.linalg.norm(poly - edge, axis=1) < 1.5
+        n = np.where(near, np.ceil(np.linalg.norm(seg, axis=1) / step).astype(int), 0)
+        f = np.concatenate([np.arange(k) / k for k in n if k])
         base = np.repeat(np.arange(len(poly)), n)
         xy = poly[base] + f[:, None] * seg[base]
         pts.append(np.column_stack([xy, np.full(len(xy), z)]))
     tree = cKDTree(np.vstack(pts))
-    r = tool.bounds_mm[0]
-    q = np.column_stack([rng.uniform(-r - 0.5, r + 0.5, (4000, 2)), rng.uniform(zc - 0.5, zc + 0.5, 4000)])
+    q = np.column_stack([edge + rng.uniform(-0.3, 0.3, (4000, 2)), rng.uniform(z_mm - 0.3, z_mm + 0.3, 4000)])
     d = signed_distance_mm(tool, q)
     out = d > 0
+    assert out.sum() > 1000
     true_upper, _ = tree.query(q[out])
-    spacing = 0.004 * np.sqrt(2)          # a surface point is within this of a sample
+    spacing = step * np.sqrt(2)          # a surface point is within this of a sample
     assert np.all(d[out] / tool.lipschitz <= true_upper + spacing)
-    # and the bound is not useless: in-plane distances near the surface are close to 3-D ones
-    near = true_upper < 0.2
-    assert np.median(d[out][near] / tool.lipschitz / true_upper[near]) > 0.6
+    # and the bound is useful: not far below the true distance
+    assert np.median(d[out] / tool.lipschitz / true_upper) > 0.6
 
 
 def test_vectorised_speed_is_reasonable():

@@ -44,8 +44,10 @@ def test_truth_document_is_complete_and_consistent(name):
         for t in s["teeth"]:
             assert all(t[k] is not None for k in TOOTH_KEYS)
             assert t["rake_deg"] + t["clearance_deg"] + t["wedge_deg"] == pytest.approx(90.0, abs=1e-6)
-        if s["teeth"]:
-            assert s["envelope_diameter_mm"] >= s["diameter_mm"] - 1e-9
+        if s["teeth"] and not tool.wear:
+            assert s["envelope_diameter_mm"] == pytest.approx(s["diameter_mm"], abs=1e-9)
+        elif s["teeth"]:   # worn: the actual envelope is inside the recovered sharp edges
+            assert s["envelope_diameter_mm"] <= s["diameter_mm"] + 1e-9
     if tool.flutes == 0:
         assert doc["teeth"] == [] and doc["tool"]["diameter_mm"] is None
 
