@@ -156,14 +156,14 @@ def main(argv=None) -> int:
     all_errs += compare("exact sections (tol 0.1 um)", block, true, kinds, time.perf_counter() - t0)
     print_wear(wear_per_tooth(fits, reference, fine), tool, order)
 
-    tol = WearParams(tol_mm=max(3 * args.noise_um * 1e-3, 1e-3))
+    tol = WearParams(noise_mm=args.noise_um * 1e-3)
     for step, what in ((args.step_deg, "dense profile"), (args.raw_step_deg, "raw one-height section")):
         t0 = time.perf_counter()
         fits = model_fits(tool, Z_MM, step_deg=step, noise_mm=args.noise_um * 1e-3)
         t1 = time.perf_counter()
         block = stock_removal(fits, reference, tol)
         all_errs += compare(f"sheet-sampled {what}: {step:g} deg, noise {args.noise_um:g} um "
-                            f"(tol {tol.tol_mm * 1e3:g} um; sampling {t1 - t0:.1f} s not counted)",
+                            f"(sampling {t1 - t0:.1f} s not counted)",
                             block, true, kinds, time.perf_counter() - t1)
         print_wear(wear_per_tooth(fits, reference, tol), tool, order)
 

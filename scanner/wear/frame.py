@@ -66,7 +66,8 @@ class ToothSection:
     c_f: np.ndarray
     rake_window_mm: float
     clearance_window_mm: float
-    tol_mm: float
+    tol_mm: float            # the larger of the two faces' tolerances
+    face_tol_mm: dict        # {"rake": mm, "clearance": mm}: a probe this close to the profile is on it
     min_gap_mm: float        # shorter excursions out of the body along a face are noise, not wear
     local: np.ndarray        # worn polygon cropped around the window, tool frame
     window_xy: np.ndarray    # worn polygon inside the window, oblique (x, y)
@@ -75,13 +76,24 @@ class ToothSection:
     @classmethod
     def build(cls, z_mm: float, index: int, profile_xy_mm: np.ndarray, edge: np.ndarray, r_f: np.ndarray,
               c_f: np.ndarray, rake_window_mm: float, clearance_window_mm: float, tol_mm: float,
-              min_gap_mm: float = 0.0) -> "ToothSection":
+              min_gap_mm: float = 0.0, sigma_mm: float = 0.0,
+              counts: np.ndarray | None = None) -> "ToothSection":
+        """``sigma_mm``: noise of one profile point; ``counts``: how many points each vertex
+        averages (smoothing), so each face's tolerance is 3 sigma / sqrt(its points' count)."""
         edge, r_f, c_f = (np.asarray(v, float) for v in (edge, r_f, c_f))
         r_f, c_f = r_f / np.linalg.norm(r_f), c_f / np.linalg.norm(c_f)
         basis = np.stack([r_f, c_f], axis=1)          # p - E = basis @ (x, y)
         inv = np.linalg.inv(basis)
         q = (np.asarray(profile_xy_mm, float) - edge) @ inv.T
         lr, lc = float(rake_window_mm), float(clearance_window_mm)
+        counts = np.ones(len(q)) if counts is None else np.asarray(counts, float)
+        near = 0.02  # mm: profile points this close to a face line are that face's samples
+        face_tol = {}
+        for face, along, across, length in (("rake", q[:, 0], q[:, 1], lr), ("clearance", q[:, 1], q[:, 0], lc)):
+            on = (np.abs(across) < near) & (along > 0) & (along < length)
+            n = float(np.median(counts[on])) if on.any() else 1.0
+            face_tol[face] = max(tol_mm, 3.0 * sigma_mm / np.sqrt(n))
+        tol_mm = max(face_tol.values())
         m = cls.margin(tol_mm) * 2 + 0.02
         crop = clip_convex(q, _box(-m, lr + m, -m, lc + m))
         cos_b = float(r_f @ c_f)
@@ -89,7 +101,7 @@ class ToothSection:
         # window ends ((p - E).r_f <= L_r, (p - E).c_f <= L_c)
         window = clip_convex(crop, [(np.array([-1.0, 0.0]), 0.0), (np.array([0.0, -1.0]), 0.0),
                                     (np.array([1.0, cos_b]), lr), (np.array([cos_b, 1.0]), lc)])
-        return cls(z_mm, index, edge, r_f, c_f, lr, lc, tol_mm, min_gap_mm, edge + crop @ basis.T, window,
+        return cls(z_mm, index, edge, r_f, c_f, lr, lc, tol_mm, face_tol, min_gap_mm, edge + crop @ basis.T, window,
                    abs(float(r_f[0] * c_f[1] - r_f[1] * c_f[0])))
 
     @staticmethod
@@ -105,7 +117,8 @@ class ToothSection:
             origin, direction, length = self.edge + k * self.c_f, self.r_f, self.rake_window_mm
         else:
             origin, direction, length = self.edge + k * self.r_f, self.c_f, self.clearance_window_mm
-        iv = line_intervals(self.local, origin, direction, self.tol_mm, (-self.margin(self.tol_mm), length))
+        tol = self.face_tol_mm[line]
+        iv = line_intervals(self.local, origin, direction, tol, (-self.margin(self.tol_mm), length))
         if len(iv) > 1:  # bridge gaps shorter than min_gap_mm (an outlier point, not a chip)
             keep = np.r_[True, iv[1:, 0] - iv[:-1, 1] >= self.min_gap_mm]
             ends = np.r_[np.flatnonzero(keep)[1:] - 1, len(iv) - 1]

@@ -39,6 +39,10 @@ class WornTooth:
     does not see that face). ``rake_window_mm``: length of the straight rake
     face from E (to where the flute curve begins); ``clearance_window_mm``:
     length from E along c_f covering the land and the secondary clearance.
+    ``profile_xy_mm`` (optional): the tooth's own dense profile, an open chain
+    along the boundary from the flute over the edge to the secondary clearance
+    (e.g. points gathered along the helix); when given it is used instead of
+    the section's polygon, closed through the axis.
     """
 
     index: int
@@ -47,6 +51,7 @@ class WornTooth:
     clearance_dir: np.ndarray | None
     rake_window_mm: float | None
     clearance_window_mm: float | None
+    profile_xy_mm: np.ndarray | None = None
 
 
 @dataclass

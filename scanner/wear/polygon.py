@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["area", "clip_halfplane", "clip_convex", "line_intervals", "last_interval"]
+__all__ = ["area", "clip_halfplane", "clip_convex", "line_intervals", "last_interval", "smooth"]
 
 
 def area(poly: np.ndarray) -> float:
@@ -142,3 +142,23 @@ def _linear_range(c: np.ndarray, k: np.ndarray, lo, hi) -> tuple[np.ndarray, np.
 def last_interval(iv: np.ndarray) -> tuple[float, float] | None:
     """The interval farthest along the line, or None if there is none."""
     return (float(iv[-1, 0]), float(iv[-1, 1])) if len(iv) else None
+
+
+def smooth(poly: np.ndarray, half_window_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Moving average of each vertex with its neighbours within ``half_window_mm`` along the
+    boundary (a closed polygon). Returns the smoothed vertices and how many points each
+    average used; vertices farther apart than the window (exact polygons, sparse profiles)
+    are left as they are."""
+    n = len(poly)
+    if n < 3 or half_window_mm <= 0:
+        return poly, np.ones(n)
+    seg = np.linalg.norm(np.diff(poly, axis=0, append=poly[:1]), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])          # arc length, vertex 0 .. n (= vertex 0 again)
+    total = s[-1]
+    ext_s = np.concatenate([s[:-1] - total, s[:-1], s[:-1] + total])
+    ext_p = np.concatenate([poly, poly, poly])
+    csum = np.concatenate([np.zeros((1, 2)), np.cumsum(ext_p, axis=0)])
+    lo = np.searchsorted(ext_s, s[:-1] - half_window_mm, side="left")
+    hi = np.searchsorted(ext_s, s[:-1] + half_window_mm, side="right")
+    count = (hi - lo).astype(float)
+    return (csum[hi] - csum[lo]) / count[:, None], count

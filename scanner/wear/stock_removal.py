@@ -21,6 +21,7 @@ import numpy as np
 from scanner.wear.frame import (ToothSection, clearance_deg, clearance_dir_from_deg, rake_deg,
                                 rake_dir_from_deg)
 from scanner.wear.inputs import SectionLike
+from scanner.wear.polygon import smooth
 from scanner.wear.reference import Reference, WearError
 
 __all__ = ["WearParams", "STRATEGIES", "stock_removal", "tooth_sections", "min_depth", "solve_tooth"]
@@ -33,8 +34,10 @@ _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 class WearParams:
     """Tuning of the wear analysis (lengths mm)."""
 
-    tol_mm: float = 0.001        # a new face this close to the worn surface counts as inside
-    #                              (raised to 3 sigma of geometry's face fits where it has them)
+    tol_mm: float = 0.001        # a new face this close to the worn surface counts as inside,
+    #                              raised to 3 sigma of the smoothed profile's noise
+    noise_mm: float | None = None  # profile noise sigma; None: from geometry's face fits, else 0
+    smooth_mm: float = 0.01      # profiles are averaged over +- this along the boundary
     grid: int = 24               # frontier samples for min_removal
     min_gap_mm: float = 0.015    # a face leaving the body for less than this is an outlier, not a chip
     resolution_mm: float = 1e-4  # bisection / golden-section stop
@@ -70,12 +73,18 @@ def _resolve(section: SectionLike, tooth, reference: Reference | None, params: W
             windows[face] = windows[other]
             warnings.append(f"tooth {i}: {face} window unknown at z = {z:g} mm; taken equal to the "
                             f"{other} window {windows[other]:.3f} mm")
-    # geometry's face fits know the profile's noise: a face within 3 sigma is on the surface
+    # A tooth may carry its own dense profile (an open chain along the boundary, e.g. gathered
+    # along the helix); closed through the axis it bounds the tooth's body near the edge.
+    chain = getattr(tooth, "profile_xy_mm", None)
+    poly = (np.vstack([chain, np.zeros((1, 2))]) if chain is not None and len(chain) >= 3
+            else np.asarray(section.profile_xy_mm, float))
+    # a face within 3 sigma of the profile, smoothed against the noise, is on it
     sigmas = [f.sigma_mm for f in (getattr(tooth, "rake", None), getattr(tooth, "clearance", None))
               if f is not None and getattr(f, "sigma_mm", None) is not None and math.isfinite(f.sigma_mm)]
-    tol = max([params.tol_mm] + [3.0 * v for v in sigmas])
-    return ToothSection.build(z, i, section.profile_xy_mm, edge, dirs["rake"], dirs["clearance"],
-                              windows["rake"], windows["clearance"], tol, params.min_gap_mm)
+    sigma = params.noise_mm if params.noise_mm is not None else max(sigmas, default=0.0)
+    poly, counts = smooth(poly, params.smooth_mm if sigma > 0 else 0.0)
+    return ToothSection.build(z, i, poly, edge, dirs["rake"], dirs["clearance"], windows["rake"],
+                              windows["clearance"], params.tol_mm, params.min_gap_mm, sigma, counts)
 
 
 def tooth_sections(sections: Sequence[SectionLike], reference: Reference | None = None,

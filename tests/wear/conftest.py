@@ -154,3 +154,18 @@ def two_teeth_section(t0: Tooth, t1: Tooth, z_mm: float = 10.0) -> WornSection:
 @pytest.fixture
 def two_teeth():
     return two_teeth_section
+
+
+def densify(poly: np.ndarray, step_mm: float, noise_mm: float = 0.0, seed: int = 0) -> np.ndarray:
+    """The closed polygon resampled every ``step_mm`` along its boundary, plus Gaussian noise:
+    what a dense measured profile looks like."""
+    nxt = np.roll(poly, -1, axis=0)
+    pts = [p + (q - p) * t[:, None] for p, q in zip(poly, nxt)
+           for t in [np.arange(0.0, 1.0, step_mm / max(np.linalg.norm(q - p), 1e-12))]]
+    out = np.concatenate(pts)
+    return out + np.random.default_rng(seed).normal(0.0, noise_mm, out.shape)
+
+
+@pytest.fixture
+def dense():
+    return densify

@@ -206,3 +206,31 @@ def test_wear_beyond_the_window_is_null_with_reason(tooth):
     assert kd["teeth"][0]["rake_depth_mm"] is None and "keep_diameter" in kd["reason"]
     assert block["strategies"]["keep_length"]["teeth"][0]["clearance_depth_mm"] == pytest.approx(
         0.1 * math.sin(t.beta_rad), abs=3e-4)
+
+
+def test_noisy_dense_profile(tooth, dense):
+    """2 um noise on a profile sampled every 2 um: smoothed, within 3 sigma of itself."""
+    a, b = 0.1, 0.15
+    t = tooth(chamfer=(a, b))
+    sb = math.sin(t.beta_rad)
+    sec = t.section()
+    sec.profile_xy_mm = dense(sec.profile_xy_mm, 0.002, 0.002, seed=3)
+    _, sol = _solve(sec, WearParams(noise_mm=0.002))
+    assert sol["keep_length"][1] == pytest.approx(a * sb, abs=0.005)
+    assert sol["keep_diameter"][0] == pytest.approx(b * sb, abs=0.005)
+    # without knowing the noise, outliers read as chips: far more is ground
+    _, naive = _solve(sec, WearParams(min_gap_mm=0.0))
+    assert naive["keep_diameter"][0] > b * sb + 0.02
+
+
+def test_tooth_profile_chain_is_preferred(tooth):
+    """A tooth's own (open) profile chain, closed through the axis, replaces the section's."""
+    t = tooth(chamfer=(0.1, 0.15))
+    poly = t.polygon()  # land from the edge, secondary, core (2 points), flute (2), rake face to the edge
+    chain = np.roll(poly, -5, axis=0)[:-2]   # flute -> rake -> edge -> land -> secondary: no core
+    sec = t.section()
+    ang = np.linspace(0, 2 * np.pi, 60, endpoint=False)
+    sec.profile_xy_mm = 3.0 * np.column_stack([np.cos(ang), np.sin(ang)])   # useless coarse profile
+    sec.teeth[0].profile_xy_mm = chain
+    _, sol = _solve(sec, FINE)
+    assert sol["keep_length"][1] == pytest.approx(0.1 * math.sin(t.beta_rad), abs=3e-4)
