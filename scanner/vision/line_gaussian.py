@@ -44,8 +44,8 @@ __all__ = ["extract_gaussian"]
 _SCALE = 4        # two pyrDown levels
 _FINE = np.arange(-_SCALE // 2, _SCALE // 2)  # full-res rows/cols one coarse pixel stands for
 _PYR2_NOISE_GAIN = 0.1236
+_CHAIN_REACH = 3  # coarse pixels along the scan direction that still link two hits of a chain
 _DIAGONAL_MARGIN = np.tan(np.radians(40.0))
-_HANKEL = np.array([[0, 1, 2], [1, 2, 3], [2, 3, 4]])  # normal equations of a parabola from power sums
 _END_PX = 2.0     # a centre needs lit line this far on both sides along the line
 _SAME_LINE_PX = 3.0   # centres closer than this across the scan direction are the same line
 _CONFLICT_RATIO = 1.3
@@ -85,7 +85,7 @@ def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
 
 
 def _coarse_seeds(frame: Frame, params: VisionParams):
-    c = cv2.pyrDown(cv2.pyrDown(frame.image)).astype(np.float32)
+    c = cv2.pyrDown(cv2.pyrDown(frame.image))   # frame dtype: the full-frame masks stay 8/16 bit
     level = float(np.median(c[::4, ::4]))
     # white noise through two pyrDowns keeps 0.1236 of its sigma (measured); the coarse frame is
     # quantised again (1/12 DN^2): estimating it from the coarse pixels would see mostly quantisation
@@ -93,7 +93,7 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     # the smoothing roughly halves a thin line's peak: half the contrast demanded at full resolution
     thr = level + max(params.min_snr * noise, 0.5 * params.min_contrast * frame.full_scale)
     inner = c[1:-1, 1:-1]
-    bright = inner > thr
+    bright = inner > int(thr)
     rowmax = bright & (inner >= c[1:-1, :-2]) & (inner > c[1:-1, 2:])
     colmax = bright & (inner >= c[:-2, 1:-1]) & (inner > c[2:, 1:-1])
     vi, ui = np.nonzero(rowmax | colmax)
@@ -101,10 +101,14 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
         return None
     is_row, is_col = rowmax[vi, ui], colmax[vi, ui]
     vi, ui = vi + 1, ui + 1
-    cc = c[vi, ui]
-    left, right, up, down = c[vi, ui - 1], c[vi, ui + 1], c[vi - 1, ui], c[vi + 1, ui]
+
+    def g(dv, du):  # coarse values around the hits, as float
+        return c[vi + dv, ui + du].astype(np.float32)
+
+    cc = g(0, 0)
+    left, right, up, down = g(0, -1), g(0, 1), g(-1, 0), g(1, 0)
     hxx, hyy = left - 2 * cc + right, up - 2 * cc + down
-    hxy = 0.25 * (c[vi + 1, ui + 1] - c[vi + 1, ui - 1] - c[vi - 1, ui + 1] + c[vi - 1, ui - 1])
+    hxy = 0.25 * (g(1, 1) - g(1, -1) - g(-1, 1) + g(-1, -1))
     phi = 0.5 * np.arctan2(2 * hxy, hxx - hyy)  # direction of the largest eigenvalue: along the ridge
     tu, tv = np.cos(phi), np.sin(phi)
     root = np.sqrt(0.25 * (hxx - hyy) ** 2 + hxy ** 2)
@@ -147,34 +151,48 @@ def _label_pieces(shape, vi, ui, steep):
     """Labels of coarse hits: ``chain`` (connected, steep and flat apart, so each is monotone in
     its scan direction) and ``piece`` (chains joined where their hits touch: the length test).
 
-    Chains dilate their hits along the scan direction only: that bridges the
-    one-pixel gaps a noisy ridge leaves, without merging a parallel reflection a
-    few coarse pixels beside the line. Pieces join chains only through hits
-    that touch undilated, so a stray hit between a line and its reflection
-    does not glue them together.
+    Two steep hits chain when they are at most 1 column and 3 rows apart (flat:
+    the transpose): that bridges the gaps a noisy ridge leaves, without merging
+    a parallel reflection a few coarse pixels beside the line. Pieces join
+    chains only through hits that touch (8-neighbours), so a stray hit between
+    a line and its reflection does not glue them together. Built as a graph on
+    the hits (not on the whole coarse frame): a few hundred gathers.
     """
-    chain = np.zeros(len(vi), np.int64)
-    offset = 0
-    for mode in (True, False):
-        m = steep == mode
-        if not m.any():
-            continue
-        mask = np.zeros(shape, np.uint8)
-        mask[vi[m], ui[m]] = 1
-        mask = cv2.dilate(mask, np.ones((3, 1) if mode else (1, 3), np.uint8))
-        count, lab = cv2.connectedComponents(mask, connectivity=8)
-        chain[m] = lab[vi[m], ui[m]] + offset
-        offset += count
-    mask = np.zeros(shape, np.uint8)
-    mask[vi, ui] = 1
-    count, lab = cv2.connectedComponents(mask, connectivity=8)
-    touch = lab[vi, ui].astype(np.int64) + offset
     n = len(vi)
-    # graph: hit -- its chain, hit -- its touching group; pieces are its connected components
-    graph = coo_matrix((np.ones(2 * n), (np.r_[np.arange(n), np.arange(n)], np.r_[chain, touch] + n)),
-                       shape=(n + offset + count, n + offset + count))
-    _, comp = connected_components(graph, directed=False)
-    return chain, comp[:n].astype(np.int64)
+    ids = np.arange(n)
+    pad = _CHAIN_REACH
+    width = shape[1] + 2 * pad
+    # hits keyed by (mode, row, column) in one sorted array: neighbour lookup by binary search
+    key = ((~steep).astype(np.int64) * (shape[0] + 2 * pad) + vi + pad) * width + ui + pad
+    order = np.argsort(key)
+    sorted_key = key[order]
+    mode_step = (shape[0] + 2 * pad) * width
+
+    def links(sel, offsets, modes):
+        src, dst = [], []
+        base = ((vi[sel] + pad) * width + ui[sel] + pad).astype(np.int64)
+        for dv, du in offsets:
+            for m in modes:
+                want = m * mode_step + base + dv * width + du
+                at = np.minimum(np.searchsorted(sorted_key, want), n - 1)
+                ok = sorted_key[at] == want
+                src.append(ids[sel][ok])
+                dst.append(order[at[ok]])
+        return np.concatenate(src), np.concatenate(dst)
+
+    reach = range(-pad, pad + 1)
+    s_src, s_dst = links(steep, [(dv, du) for dv in reach for du in (-1, 0, 1)], (0,))
+    f_src, f_dst = links(~steep, [(dv, du) for dv in (-1, 0, 1) for du in reach], (1,))
+    t_src, t_dst = links(np.ones(n, bool), [(dv, du) for dv in (-1, 0, 1) for du in (-1, 0, 1)], (0, 1))
+    c_src, c_dst = np.r_[s_src, f_src], np.r_[s_dst, f_dst]
+    chain = _components(n, c_src, c_dst)
+    piece = _components(n, np.r_[c_src, t_src], np.r_[c_dst, t_dst])
+    return chain, piece
+
+
+def _components(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    graph = coo_matrix((np.ones(len(src), np.int8), (src, dst)), shape=(n, n))
+    return connected_components(graph, directed=False)[1].astype(np.int64)
 
 
 def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray):
@@ -254,10 +272,18 @@ def _fit_profiles(frame: Frame, params: VisionParams, P, sat, inside, bu, bv, nu
     T = wy @ powers[:, :3]
     n_use = use.sum(axis=1)
     fit = n_use >= 3
-    A = S[:, _HANKEL]
-    A[~fit] = np.eye(3)
-    coef = np.linalg.solve(A, T[..., None])[..., 0]
-    a0, b1, c2 = coef[:, 0], coef[:, 1], coef[:, 2]
+    # the 3x3 normal equations (Hankel in the power sums) solved in closed form, all profiles at once
+    s0, s1, s2, s3, s4 = S.T
+    c00, c01, c02 = s2 * s4 - s3 * s3, s2 * s3 - s1 * s4, s1 * s3 - s2 * s2
+    c11, c12, c22 = s0 * s4 - s2 * s2, s1 * s2 - s0 * s3, s0 * s2 - s1 * s1
+    det = s0 * c00 + s1 * c01 + s2 * c02
+    fit &= det > 0
+    det = np.where(fit, det, 1.0)
+    t0, t1, t2 = T.T
+    a0 = (c00 * t0 + c01 * t1 + c02 * t2) / det
+    b1 = (c01 * t0 + c11 * t1 + c12 * t2) / det
+    c2 = (c02 * t0 + c12 * t1 + c22 * t2) / det
+    coef = np.column_stack([a0, b1, c2])
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         centre = -b1 / (2 * c2)
         sigma = np.sqrt(-1.0 / (2 * c2))
@@ -273,6 +299,7 @@ def _fit_profiles(frame: Frame, params: VisionParams, P, sat, inside, bu, bv, nu
           & (n_right >= 1) & (np.abs(centre) < hw - 1) & np.isfinite(centre))
     snr = np.where(ok, amp, 0.0) / noise
     weight = np.where(ok, snr ** 2 / (snr ** 2 + 100.0) / (1.0 + (np.where(ok, rel_rms, 0.0) / 0.1) ** 2), 0.0)
+    centre = np.where(ok, centre, 0.0)
     uv = np.column_stack([bu + centre * nu, bv + centre * nv])
     return uv, amp, weight, ok
 
