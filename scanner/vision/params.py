@@ -28,7 +28,7 @@ class VisionParams:
     min_snr: float = 5.0                # line peak / background noise sigma for a point to count
     saturation: float = 0.0             # saturation level in DN; 0 = the dtype's maximum
     half_window_px: int = 10            # half length of the profile across the line
-    fit_floor: float = 0.05             # profile samples below this fraction of the peak are not fitted
+    fit_floor: float = 0.02             # profile samples below this fraction of the peak are not fitted
     sigma_px_range: tuple[float, float] = (0.3, 8.0)   # accepted Gaussian widths of a line profile
     resample_above_deg: float = 10.0    # sample along the line normal when it is this far from a pixel axis
     continuity_px: float = 1.0          # max jump of a centre from the running median of its neighbours

@@ -1,0 +1,59 @@
+"""Extraction, triangulation and fusion on the optical twin's frames, against its truth."""
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from scanner.tool_model import load_tool, signed_distance_mm
+from scanner.twin import load_rig, render_frame, true_stripe_px
+from scanner.vision import extract_line, fuse_lines, triangulate_line
+from scanner.cloud import LaserLine
+from scanner.vision.fusion import order_along_sheet
+from scanner.vision.synthetic import distance_to_polyline_px
+
+THETAS = (10.0, 55.0)
+
+
+@pytest.fixture(scope="module")
+def twin():
+    tool, rig = load_tool("endmill_4f_12"), load_rig("head_1280")
+    frames = {(th, cam): render_frame(tool, rig, cam, th, seed=7) for th in THETAS for cam in rig.calibration.cameras}
+    return tool, rig, frames
+
+
+def centre_errors(img, truth):
+    lc = extract_line(img)
+    d = distance_to_polyline_px(lc.uv_px, truth, max_segment_px=3.0)   # the truth has shadow gaps
+    return lc, d, (cKDTree(lc.uv_px).query(truth)[0] <= 1.5).mean()
+
+
+def test_centres_on_twin_frames(twin):
+    tool, rig, frames = twin
+    for (th, cam), img in frames.items():
+        lc, d, cov = centre_errors(img, true_stripe_px(tool, rig, cam, th))
+        assert np.sqrt(np.mean(d ** 2)) <= 0.06 and np.percentile(d, 99) <= 0.2, (th, cam)
+        assert cov >= 0.85, (th, cam)
+
+
+def test_centres_on_a_saturated_twin_frame(twin):
+    tool, rig, _ = twin
+    hot = rig.with_optics(laser_e=5 * rig.optics.laser_e)
+    img = render_frame(tool, hot, "cam1", 10.0, seed=7)
+    assert (img == hot.optics.max_dn).sum() > 1000                      # flat tops along the line
+    lc, d, cov = centre_errors(img, true_stripe_px(tool, hot, "cam1", 10.0))
+    assert np.sqrt(np.mean(d ** 2)) <= 0.08 and cov >= 0.85
+
+
+def test_fused_points_lie_on_the_tool_within_micrometres(twin):
+    tool, rig, frames = twin
+    calib = rig.calibration
+    for th in THETAS:
+        lines = []
+        for cam_name, cam in calib.cameras.items():
+            lc = extract_line(frames[(th, cam_name)], size_px=cam.size_px)
+            xyz = triangulate_line(lc.uv_px, cam, calib.laser, th)
+            o = order_along_sheet(xyz)
+            lines.append(LaserLine(0, th, cam_name, xyz[o], lc.uv_px[o], lc.weight[o]))
+        fused, counts = fuse_lines(lines)
+        d_um = np.abs(signed_distance_mm(tool, fused.xyz_mm)) * 1e3
+        assert np.median(d_um) <= 3.0 and np.percentile(d_um, 99) <= 15.0, th
+        assert counts.averaged > 0.3 * len(fused)
