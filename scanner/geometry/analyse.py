@@ -19,7 +19,7 @@ import numpy as np
 
 from scanner.cloud import OrganisedCloud
 from scanner.geometry.edges import EdgeParams, ToothFit, fit_tooth
-from scanner.geometry.helix import helix_deg, unwrap_to
+from scanner.geometry.helix import edge_rate, helix_deg, unwrap_to
 from scanner.geometry.sections import CloudIndex, Section
 from scanner.geometry.teeth import CoarseEdge, Tracks, find_coarse_edges, track_teeth
 from scanner.result_format import TOOTH_KEYS, build_result, section_summary
@@ -39,8 +39,8 @@ class GeometryParams:
     n_sections: int = 5            # heights chosen over the fluted zone when none are asked
     scan_dz_mm: float = 0.5        # coarse heights: fluted zone, flute count, tracking
     helix_heights: int = 12        # recovered edges used per tooth for the helix (at most)
-    carry_steps: float = 3.0       # gather face points over this many laser steps each side, along the helix
-    min_carry_mm: float = 0.15
+    carry_steps: float = 8.0       # gather face points over this many laser steps each side, along the helix
+    min_carry_mm: float = 0.3
     max_carry_mm: float = 1.0      # wear and tilt vary with z: do not carry further than this
     end_margin_mm: float = 1.0     # chosen heights stay this far inside the fluted zone
     jump_angle_deg: float = 1.5    # a tooth's angle varying more than this over the sections is warned
@@ -98,15 +98,21 @@ class _Analyser:
             self._sections[z] = self.ix.section(z)
         return self._sections[z]
 
-    def fit_height(self, z: float, tracks: Tracks, mean_rho: np.ndarray, depth: float) -> tuple[list[ToothFit], float | None]:
-        """All teeth at height ``z``; also the measured envelope (outermost points near the edges)."""
+    def fit_height(self, z: float, tracks: Tracks, mean_rho: np.ndarray, depth: float,
+                   carry_mm: float | None = None) -> tuple[list[ToothFit], float | None]:
+        """All teeth at height ``z``; also the measured envelope (outermost points near the edges).
+
+        Face points are carried along each tooth's helix over ``carry_mm``
+        each side (default: ``carry_steps`` laser steps' worth, clipped).
+        """
         sec = self.section(z)
         n = tracks.n_teeth
         fits, env = [], []
         for i in range(n):
             rate = tracks.rate_rad_per_mm[i]
             carry = self.p.carry_steps * self.step_rad / abs(rate) if abs(rate) > 1e-9 else self.p.max_carry_mm
-            q, key = self.ix.gather(z, float(np.clip(carry, self.p.min_carry_mm, self.p.max_carry_mm)), rate)
+            carry = float(np.clip(carry, self.p.min_carry_mm, self.p.max_carry_mm)) if carry_mm is None else carry_mm
+            q, key = self.ix.gather(z, carry, rate)
             e = tracks.edges.get((z, i))
             if e is None:
                 phi = tracks.predict_rad(i, z)
@@ -190,49 +196,45 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
         rhos = [[e.rho_mm for (zz, i), e in tracks.edges.items() if i == k] for k in range(n)]
         mean_rho = np.array([np.median(r) for r in rhos])
         depth = float(np.median([np.ptp(an.section(z).rho_mm) for z in inside if len(an.section(z))] or [1.0]))
-        per_z: dict[float, list[ToothFit]] = {}
-        env: dict[float, float | None] = {}
-        for j, z in enumerate(inside):
-            per_z[z], env[z] = an.fit_height(z, tracks, mean_rho, depth)
-            say("fit", 0.2 + 0.5 * (j + 1) / len(inside))
-        # Indices by increasing recovered edge angle at the first section (the contract).
-        first = per_z[ref]
-        key = [(tf.values["edge_angle_deg"] if tf.values["edge_angle_deg"] is not None
-                else math.degrees(tracks.predict_rad(tf.index, ref))) for tf in first]
-        perm = {old: new for new, old in enumerate(np.argsort(key))}
-        for fl in per_z.values():
-            for tf in fl:
-                tf.index = perm[tf.index]
-            fl.sort(key=lambda t: t.index)
-        inv = {new: old for old, new in perm.items()}
-        # Helix: recovered edges over many heights between the sections (or the fluted zone).
+        # Heights for the helix: many between the sections (or over the fluted zone).
         span = (min(inside), max(inside))
         if run is not None and span[1] - span[0] < 4 * dz:
             span = (run[0], run[1])
         hz = [z for z in heights if span[0] <= z <= span[1] and len(coarse[z]) == n]
         if len(hz) > params.helix_heights:
             hz = [hz[int(round(k))] for k in np.linspace(0, len(hz) - 1, params.helix_heights)]
-        samples = {i: [] for i in range(n)}
-        for z in sorted(set(hz) | set(inside)):
-            tfs = per_z.get(z)
-            if tfs is None:
-                tfs, _ = an.fit_height(z, tracks, mean_rho, depth)
-                for tf in tfs:
-                    tf.index = perm[tf.index]
-            for tf in tfs:
-                if tf.edge_xy_mm is not None:
-                    samples[tf.index].append((z, math.atan2(tf.edge_xy_mm[1], tf.edge_xy_mm[0]), np.hypot(*tf.edge_xy_mm)))
-        say("helix", 0.9)
+        # Pass 1: the coarse edges give each tooth's helix rate to a few per cent
+        # only, too little to carry points far; recovered edges carried little
+        # give it precisely.
+        first_pass = {z: an.fit_height(z, tracks, mean_rho, depth, params.min_carry_mm)[0] for z in hz}
+        _refine_rates(tracks, first_pass)
+        say("fit", 0.4)
+        per_z: dict[float, list[ToothFit]] = {}
+        env: dict[float, float | None] = {}
+        todo = sorted(set(hz) | set(inside))
+        for j, z in enumerate(todo):
+            per_z[z], env[z] = an.fit_height(z, tracks, mean_rho, depth)
+            say("fit", 0.4 + 0.5 * (j + 1) / len(todo))
+        # Indices by increasing recovered edge angle at the first section (the contract).
+        key = [(tf.values["edge_angle_deg"] if tf.values["edge_angle_deg"] is not None
+                else math.degrees(tracks.predict_rad(tf.index, ref))) for tf in per_z[ref]]
+        perm = {old: new for new, old in enumerate(np.argsort(key))}
+        samples = _edge_samples({z: per_z[z] for z in todo})
         for i in range(n):
-            if len({s[0] for s in samples[i]}) < 2:
+            old = int(np.argsort(key)[i])
+            s = samples[old]
+            if len({zz for zz, _, _ in s}) < 2:
                 helix_by_tooth[i] = None
                 warnings.append(f"tooth {i}: helix not measurable (recovered edge at fewer than two heights)")
                 continue
-            z_, phi_, r_ = (np.array(a) for a in zip(*samples[i]))
-            old = inv[i]
+            z_, phi_, r_ = (np.array(a) for a in zip(*s))
             pred = np.array([tracks.phi0_rad[old] + tracks.rate_rad_per_mm[old] * (zz - tracks.z_ref_mm) for zz in z_])
-            lam, _ = helix_deg(z_, unwrap_to(phi_, pred), r_)
-            helix_by_tooth[i] = lam
+            helix_by_tooth[i] = helix_deg(z_, unwrap_to(phi_, pred), r_)
+        for fl in per_z.values():
+            for tf in fl:
+                tf.index = perm[tf.index]
+            fl.sort(key=lambda t: t.index)
+        say("helix", 0.95)
         for z in inside:
             for tf in per_z[z]:
                 for r in tf.reasons:
@@ -258,6 +260,31 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
                                  "scanned_z_mm": [z0, z1], "fluted_zone_mm": list(run) if run else None})
     say("done", 1.0)
     return doc, fits_out
+
+
+def _edge_samples(fits_by_z: dict[float, list[ToothFit]]) -> dict[int, list[tuple[float, float, float]]]:
+    """Per tooth: (z, edge angle rad, edge distance) of every recovered edge."""
+    out: dict[int, list] = {}
+    for z, tfs in fits_by_z.items():
+        for tf in tfs:
+            if tf.edge_xy_mm is not None:
+                out.setdefault(tf.index, []).append((z, math.atan2(tf.edge_xy_mm[1], tf.edge_xy_mm[0]),
+                                                     float(np.hypot(*tf.edge_xy_mm))))
+    return out
+
+
+def _refine_rates(tracks: Tracks, fits_by_z: dict[float, list[ToothFit]]) -> None:
+    """Each tooth's edge-angle model refitted on its recovered edges (in place)."""
+    for i, s in _edge_samples(fits_by_z).items():
+        z, phi, _ = (np.array(a) for a in zip(*s))
+        pred = tracks.phi0_rad[i] + tracks.rate_rad_per_mm[i] * (z - tracks.z_ref_mm)
+        line = edge_rate(z, unwrap_to(phi, pred))
+        if line is None:
+            continue
+        rate, _, keep = line
+        phi_u = unwrap_to(phi, pred)[keep]
+        tracks.phi0_rad[i] = float(np.mean(phi_u - rate * (z[keep] - tracks.z_ref_mm))) % (2 * np.pi)
+        tracks.rate_rad_per_mm[i] = rate
 
 
 def _consistency(sections: list[dict], params: GeometryParams) -> list[str]:

@@ -102,12 +102,13 @@ def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, para
 
     First coarsely: the longest of a few growing windows whose best quadratic
     has a sag not significantly different from zero (the face runs into a
-    flute curve or a secondary clearance where that fails). Then the end is
+    flute curve or a secondary clearance where that fails in two windows in
+    a row). Then the end is
     placed where a hinged line (straight, then bent) fits the points past it
     best, when the bend is significant.
     """
     candidates = np.unique(np.clip(np.geomspace(t0 + params.min_window_mm, max(t_max, t0 + params.min_window_mm), 12), None, t_max))
-    best = candidates[0]
+    best, failed = candidates[0], 0
     for w in candidates:
         m = (t >= t0) & (t <= w)
         if m.sum() < 15 or np.ptp(t[m]) < 0.5 * (w - t0):  # too few or too bunched to judge a bend: grow
@@ -117,13 +118,20 @@ def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, para
         A = np.column_stack([np.ones(m.sum()), t[m] - tm, (t[m] - tm) ** 2])
         coef, *_ = np.linalg.lstsq(A, b[m], rcond=None)
         res = b[m] - A @ coef
-        sigma = np.sqrt(res @ res / max(m.sum() - 3, 1))
+        inl = np.abs(res) <= 4.0 * 1.4826 * np.median(np.abs(res)) + 1e-9  # a stray point is no bend
+        A, bm = A[inl], b[m][inl]
+        coef, *_ = np.linalg.lstsq(A, bm, rcond=None)
+        res = bm - A @ coef
+        sigma = np.sqrt(res @ res / max(len(bm) - 3, 1))
         cov = np.linalg.pinv(A.T @ A) * sigma ** 2
         half = 0.5 * (w - t0)
         sag, se = abs(coef[2]) * half ** 2, np.sqrt(cov[2, 2]) * half ** 2
         if sag > max(params.straightness_sigmas * se, 0.5 * sigma):
-            break
-        best = w
+            failed += 1
+            if failed == 2:  # a real bend stays significant in the next window; a fluke does not
+                break
+            continue
+        best, failed = w, 0
     hi = min(2.0 * best, t_max)
     m = (t >= t0) & (t <= hi)
     if m.sum() < 12:
@@ -225,7 +233,7 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
     q, key = q_xy_mm[near], np.asarray(key_rad)[near]
     close = np.linalg.norm(q - e0, axis=1) <= 0.5 * reach["c"]
     if not close.any():
-        return _finish(index, q, e0, {}, {}, 0.0, sigma0, params, ["no points near the edge (shadow?)"])
+        return _finish(index, q, e0, {}, {}, {}, sigma0, params, ["no points near the edge (shadow?)"])
     # The sharp edge is the outermost point near the coarse edge (the land rises towards it).
     k = np.flatnonzero(close)[np.argmax(np.hypot(*q[close].T))]
     edge, corner = q[k].copy(), q[k].copy()
@@ -234,19 +242,36 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
     gap = max(params.corner_gap_mm, 3 * sigma0)
     window: dict[str, float] = {}
     straight: dict[str, float] = {}
+    start = {"c": gap, "r": gap}  # where each face's straight run begins: past the corner gap and any wear
     lines: dict[str, tuple] = {}
     for it in range(params.iterations):
-        lines = {}
+        prev, lines = lines, {}
         v = q - edge
         dist = np.linalg.norm(v, axis=1)
         for f in ("c", "r"):
-            cand = side[f] & (dist >= gap)
-            # At first a quarter of the reach; then as far as the face was found
+            if f in prev:
+                c, d, s = prev[f]
+                n = np.array([-d[1], d[0]])
+                t, b = v @ d, (q - c) @ n
+                # A worn zone (chamfer, rounding, chip) next to the edge leaves the
+                # face line: the face's run starts past the last point that does.
+                near_edge = side[f] & (t >= gap) & (t < 0.5 * window[f])
+                worn = near_edge & (np.abs(b) > max(5.0 * s, 3.0 * sigma0)) & (np.abs(b) < 0.5 * window[f])
+                start[f] = float(t[worn].max() + gap) if worn.any() else gap
+                cand = side[f] & (t >= start[f])
+                pos = t
+            else:
+                # First look where no wear reaches: the worn zone of a tooth lies on
+                # the rake side of the outermost point, so the rake face is first
+                # fitted away from the edge.
+                cand = side[f] & (dist >= (max(gap, 0.15 * reach[f]) if f == "r" else gap))
+                pos = dist
+            # At first part of the reach; then as far as the face was found
             # straight -- but always far enough to hold well-spread points.
-            spread = _spread_window(dist[cand], 0.0, reach[f], 2 * params.min_face_span_mm)
-            window[f] = max(straight.get(f, 0.25 * reach[f]), spread)
-            m = cand & (dist <= window[f])
-            if m.sum() < 2 or np.ptp(dist[m]) < params.min_face_span_mm:
+            spread = _spread_window(pos[cand], 0.0, reach[f], 2 * params.min_face_span_mm)
+            window[f] = max(straight.get(f, (0.5 if f == "r" else 0.25) * reach[f]), spread)
+            m = cand & (pos <= window[f])
+            if m.sum() < 2 or np.ptp(pos[m]) < params.min_face_span_mm:
                 continue
             c, d, s = _tls(q[m], sigma0)
             if d @ (c - edge) < 0:
@@ -255,16 +280,16 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
             # where the face stops being straight, judged on a band wide enough to see it bend
             n = np.array([-d[1], d[0]])
             t, b = v @ d, (q - c) @ n
-            band = side[f] & (np.abs(b) <= max(12.0 * sigma0, 0.05)) & (t >= gap) & (t <= reach[f])
-            straight[f] = _straight_window(t[band], b[band], gap, reach[f], params)
+            band = side[f] & (np.abs(b) <= max(12.0 * sigma0, 0.05)) & (t >= start[f]) & (t <= reach[f])
+            straight[f] = _straight_window(t[band], b[band], start[f], reach[f], params)
         if "c" in lines and "r" in lines:
             e = _intersect_lines(lines["c"][0], lines["c"][1], lines["r"][0], lines["r"][1])
             if e is not None and np.linalg.norm(e - corner) < 0.5 * reach["c"]:
                 edge = e
-    return _finish(index, q, edge, side, window, gap, sigma0, params, [], lines, corner)
+    return _finish(index, q, edge, side, window, start, sigma0, params, [], lines, corner)
 
 
-def _finish(index, q, edge, side, window, gap, sigma0, params, reasons, lines=None, corner=None) -> ToothFit:
+def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=None, corner=None) -> ToothFit:
     """Final B-spline fits of the faces, their intersection, the values and the observability verdicts."""
     faces: dict[str, FaceFit] = {}
     names = {"c": "clearance", "r": "rake"}
@@ -280,7 +305,7 @@ def _finish(index, q, edge, side, window, gap, sigma0, params, reasons, lines=No
         t, b = v @ d, v @ n
         b0 = (c - edge) @ n
         tol = max(4.0 * s, 3.0 * sigma0)
-        m = side[f] & (t >= gap) & (t <= window[f]) & (np.abs(b - b0) <= tol)
+        m = side[f] & (t >= start[f]) & (t <= window[f]) & (np.abs(b - b0) <= tol)
         n_pts = int(m.sum())
         span = float(np.ptp(t[m])) if n_pts else 0.0
         if n_pts < params.min_face_points or span < params.min_face_span_mm:

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-__all__ = ["helix_deg", "unwrap_to"]
+__all__ = ["edge_rate", "helix_deg", "unwrap_to"]
 
 
 def unwrap_to(phi_rad: np.ndarray, reference_rad: np.ndarray) -> np.ndarray:
@@ -13,38 +13,48 @@ def unwrap_to(phi_rad: np.ndarray, reference_rad: np.ndarray) -> np.ndarray:
     return reference_rad + (np.asarray(phi_rad) - reference_rad + np.pi) % (2 * np.pi) - np.pi
 
 
-def helix_deg(z_mm: np.ndarray, phi_rad: np.ndarray, edge_distance_mm: np.ndarray) -> tuple[float | None, float | None]:
-    """``tan(lambda) = R dphi/dz``: slope of the edge angle over z by least squares.
+def edge_rate(z_mm: np.ndarray, phi_rad: np.ndarray) -> tuple[float, float, np.ndarray] | None:
+    """Least-squares line ``phi = phi_mean + rate (z - z_mean)`` of an unwrapped edge angle.
 
-    ``phi_rad`` must already be unwrapped (continuous in z). ``R`` is the
-    mean edge distance; heights whose edge lies off the line by more than
-    four robust deviations are left out. Returns (helix_deg, standard error deg), None when
-    fewer than two distinct heights are given.
+    Heights whose edge lies off the line by more than four robust deviations
+    (a chip, a shadow) are left out so one bad edge does not tilt the helix.
+    Returns (rate rad/mm, standard error of the rate, mask of the heights
+    used), None for fewer than two distinct heights.
     """
-    z, phi, r = (np.asarray(a, float) for a in (z_mm, phi_rad, edge_distance_mm))
-    ok = np.isfinite(z) & np.isfinite(phi) & np.isfinite(r)
-    z, phi, r = z[ok], phi[ok], r[ok]
-    if len(z) < 2 or np.ptp(z) <= 0:
-        return None, None
-    A = np.column_stack([np.ones(len(z)), z - z.mean()])
-    keep = np.ones(len(z), bool)
-    for _ in range(3):  # one bad edge (a chip, a shadow) must not tilt the helix: refit without it
-        coef, *_ = np.linalg.lstsq(A[keep], phi[keep], rcond=None)
-        res = phi - A @ coef
+    z, phi = np.asarray(z_mm, float), np.asarray(phi_rad, float)
+    ok = np.isfinite(z) & np.isfinite(phi)
+    if ok.sum() < 2 or np.ptp(z[ok]) <= 0:
+        return None
+    keep = ok.copy()
+    for _ in range(3):
+        A = np.column_stack([np.ones(keep.sum()), z[keep] - z[keep].mean()])
+        coef, *_ = np.linalg.lstsq(A, phi[keep], rcond=None)
+        res = np.where(ok, phi - coef[0] - coef[1] * (z - z[keep].mean()), np.inf)
         mad = 1.4826 * np.median(np.abs(res[keep]))
-        new = np.abs(res) <= max(4.0 * mad, 1e-5)
-        if new.sum() < max(2, len(z) // 2) or np.ptp(z[new]) <= 0 or (new == keep).all():
+        new = ok & (np.abs(res) <= max(4.0 * mad, 1e-5))
+        if new.sum() < max(2, ok.sum() // 2) or np.ptp(z[new]) <= 0 or (new == keep).all():
             break
         keep = new
-    coef, *_ = np.linalg.lstsq(A[keep], phi[keep], rcond=None)
-    z, phi, A = z[keep], phi[keep], A[keep]
-    rate = coef[1]
-    R = float(r.mean())
-    lam = math.degrees(math.atan(R * rate))
-    if len(z) > 2:
-        res = phi - A @ coef
-        se_rate = math.sqrt(res @ res / (len(z) - 2) / np.sum((z - z.mean()) ** 2))
-        se = math.degrees(R * se_rate / (1 + (R * rate) ** 2))
+    zk, pk = z[keep], phi[keep]
+    A = np.column_stack([np.ones(len(zk)), zk - zk.mean()])
+    coef, *_ = np.linalg.lstsq(A, pk, rcond=None)
+    if len(zk) > 2:
+        r = pk - A @ coef
+        se = math.sqrt(r @ r / (len(zk) - 2) / np.sum((zk - zk.mean()) ** 2))
     else:
-        se = None
-    return lam, se
+        se = float("nan")
+    return float(coef[1]), se, keep
+
+
+def helix_deg(z_mm: np.ndarray, phi_rad: np.ndarray, edge_distance_mm: np.ndarray) -> float | None:
+    """``tan(lambda) = R dphi/dz`` (``geometry.md``), ``R`` the mean edge distance of the heights used.
+
+    ``phi_rad`` must already be unwrapped (continuous in z). None when fewer
+    than two distinct heights are given.
+    """
+    line = edge_rate(z_mm, phi_rad)
+    if line is None:
+        return None
+    rate, _, keep = line
+    R = float(np.mean(np.asarray(edge_distance_mm, float)[keep]))
+    return math.degrees(math.atan(R * rate))

@@ -113,7 +113,7 @@ def track_teeth(coarse: dict[float, list[CoarseEdge]], z_ref_mm: float, n_teeth:
         return None
     phi0 = np.array([e.phi_rad for e in ref])  # already sorted by angle
     pitch = 2 * np.pi / n_teeth
-    samples: list[list[tuple[float, float]]] = [[(z_ref_mm, 0.0)] for _ in range(n_teeth)]
+    samples: list[list[tuple[float, float]]] = [[(0.0, 0.0)] for _ in range(n_teeth)]  # (z - z_ref, phi - phi0)
     rate = np.zeros(n_teeth)
     edges = {(z_ref_mm, i): e for i, e in enumerate(ref)}
     for z in sorted(coarse, key=lambda z: abs(z - z_ref_mm)):
@@ -130,5 +130,10 @@ def track_teeth(coarse: dict[float, list[CoarseEdge]], z_ref_mm: float, n_teeth:
         for i in range(n_teeth):
             dz, dphi = np.array(samples[i]).T
             if np.ptp(dz) > 0:
-                rate[i] = float(np.sum(dz * dphi) / np.sum(dz * dz))  # line through the reference
+                # free intercept: the reference's own edge is quantised to a laser step too
+                rate[i] = float(np.polyfit(dz, dphi, 1)[0])
+    for i in range(n_teeth):
+        dz, dphi = np.array(samples[i]).T
+        if np.ptp(dz) > 0:
+            phi0[i] = (phi0[i] + np.polyfit(dz, dphi, 1)[1]) % (2 * np.pi)
     return Tracks(z_ref_mm, phi0, rate, edges)

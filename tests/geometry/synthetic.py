@@ -37,6 +37,7 @@ class AnalyticMill:
     phi0_deg: float = 10.0
     radius_dev_mm: list = field(default_factory=list)     # per tooth, added to radius_mm
     chamfer: dict = field(default_factory=dict)           # tooth -> (a_mm along r_f, b_mm along c_f)
+    chamfer_z_mm: tuple = (-math.inf, math.inf)           # heights where the chamfers are (a chip)
 
     @property
     def rate_rad_per_mm(self) -> float:
@@ -45,7 +46,7 @@ class AnalyticMill:
     def tooth_radius(self, i: int) -> float:
         return self.radius_mm + (self.radius_dev_mm[i] if i < len(self.radius_dev_mm) else 0.0)
 
-    def base_polygon(self) -> np.ndarray:
+    def base_polygon(self, worn: bool = True) -> np.ndarray:
         n, pitch = self.flutes, 2 * math.pi / self.flutes
         g, a, a2 = (math.radians(v) for v in (self.rake_deg, self.clearance_deg, self.secondary_deg))
         teeth = []
@@ -62,7 +63,7 @@ class AnalyticMill:
             ang = (np.arctan2(line[:, 1], line[:, 0]) - phi + math.pi) % (2 * math.pi) - math.pi
             H = line[np.argmin(np.abs(ang + 0.35 * pitch))]
             B = E + self.rake_face_mm * rf
-            corner = [E] if i not in self.chamfer else [E + self.chamfer[i][1] * cf, E + self.chamfer[i][0] * rf]
+            corner = [E] if i not in self.chamfer or not worn else [E + self.chamfer[i][1] * cf, E + self.chamfer[i][0] * rf]
             teeth.append((H, L1, corner, B, phi))
         pts = []
         for i in range(n):
@@ -95,28 +96,37 @@ def cast_cloud(mill: AnalyticMill, z_range_mm=(0.0, 10.0), dz_mm=0.02, step_deg=
                offset_mm=0.0, noise_mm=0.003, seed=0, theta0_deg=0.0) -> OrganisedCloud:
     """An organised cloud of ``mill``: one fused line per axis step, points ordered by z."""
     rng = np.random.default_rng(seed)
-    poly = mill.base_polygon()
-    P, Q = poly, np.roll(poly, -1, axis=0)
-    D = Q - P
     zs = np.arange(z_range_mm[0], z_range_mm[1] + 1e-9, dz_mm)
+    worn = (zs >= mill.chamfer_z_mm[0]) & (zs <= mill.chamfer_z_mm[1])
+    polys = {True: mill.base_polygon(True), False: mill.base_polygon(False)}
     far = 4 * mill.radius_mm
     lines = []
     for step, theta in enumerate(np.arange(theta0_deg, theta0_deg + turn_deg - 1e-9, step_deg)):
-        beta = math.radians(theta) - mill.rate_rad_per_mm * zs              # ray in the base profile's frame
-        o = _rot(np.broadcast_to([far, offset_mm], (len(zs), 2)), beta)
-        d = _rot(np.broadcast_to([-1.0, 0.0], (len(zs), 2)), beta)
-        # ray o + s d against segments P + u D: solve [d, -D] [s, u] = P - o
-        det = d[:, None, 0] * (-D[None, :, 1]) - d[:, None, 1] * (-D[None, :, 0])
-        rx, ry = P[None, :, 0] - o[:, None, 0], P[None, :, 1] - o[:, None, 1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = (rx * (-D[None, :, 1]) - ry * (-D[None, :, 0])) / det
-            u = (d[:, None, 0] * ry - d[:, None, 1] * rx) / det
-        s = np.where((u >= 0) & (u <= 1) & (s > 0) & np.isfinite(s), s, np.inf)
-        smin = s.min(axis=1)
-        hit = np.isfinite(smin)
-        p = o[hit] + smin[hit, None] * d[hit]
-        p = _rot(p, mill.rate_rad_per_mm * zs[hit])  # base profile frame -> tool frame at z
-        p = p + rng.normal(0.0, noise_mm, p.shape)
-        xyz = np.column_stack([p, zs[hit]])
+        hits = [_cast(polys[w], math.radians(theta), zs[worn == w], mill, far, offset_mm) for w in (True, False)]
+        p = np.concatenate([h[0] for h in hits])
+        z = np.concatenate([h[1] for h in hits])
+        order = np.argsort(z)
+        p = p[order] + rng.normal(0.0, noise_mm, (len(z), 2))
+        xyz = np.column_stack([p, z[order]])
         lines.append(LaserLine(step, float(theta), "fused", xyz, np.full((len(xyz), 2), np.nan), np.ones(len(xyz))))
     return OrganisedCloud(fused=lines)
+
+
+def _cast(poly, theta_rad, zs, mill, far, offset_mm):
+    """First hits of the sheet rays at heights ``zs``: (xy (K, 2) tool frame, z (K,))."""
+    P, D = poly, np.roll(poly, -1, axis=0) - poly
+    beta = theta_rad - mill.rate_rad_per_mm * zs              # ray in the base profile's frame
+    o = _rot(np.broadcast_to([far, offset_mm], (len(zs), 2)), beta)
+    d = _rot(np.broadcast_to([-1.0, 0.0], (len(zs), 2)), beta)
+    # ray o + s d against segments P + u D: solve [d, -D] [s, u] = P - o
+    det = d[:, None, 0] * (-D[None, :, 1]) - d[:, None, 1] * (-D[None, :, 0])
+    rx, ry = P[None, :, 0] - o[:, None, 0], P[None, :, 1] - o[:, None, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (rx * (-D[None, :, 1]) - ry * (-D[None, :, 0])) / det
+        u = (d[:, None, 0] * ry - d[:, None, 1] * rx) / det
+    s = np.where((u >= 0) & (u <= 1) & (s > 0) & np.isfinite(s), s, np.inf)
+    smin = s.min(axis=1)
+    hit = np.isfinite(smin)
+    p = o[hit] + smin[hit, None] * d[hit]
+    p = _rot(p, mill.rate_rad_per_mm * zs[hit])  # base profile frame -> tool frame at z
+    return p, zs[hit]
