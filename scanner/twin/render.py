@@ -52,7 +52,8 @@ __all__ = ["LitCurve", "lit_curve", "render_frame", "true_stripe_px", "rz"]
 _BAND_SIGMAS = 4.0      # the band is cast out to 4 sheet sigmas (exp(-8) = 3e-4 of the peak)
 _MAX_HALF_WIDTH_PX = 32  # cap of the cast half-width where the sheet grazes a face
 _SS_RANGE = (1, 8)       # sub-pixel rays per pixel and axis
-_REFINE_LEVELS = 12
+_REFINE_LEVELS = 4
+_REFINE_SPLIT = 32
 
 
 def rz(theta_deg: float) -> np.ndarray:
@@ -117,9 +118,14 @@ def lit_curve(tool, rig: Rig, theta_deg: float) -> LitCurve:
         need = np.flatnonzero((hit[:-1] & hit[1:] & (gap > step)) | (hit[:-1] != hit[1:]))
         if need.size == 0:
             break
-        wm = 0.5 * (w[need] + w[need + 1])
-        w = np.insert(w, need + 1, wm)
-        pts = np.insert(pts, need + 1, trace(wm), axis=0)
+        # split each gap into enough parts for a continuous piece to close in one level; a jump
+        # (shadow, end of the tool) stays open and is narrowed by that factor per level
+        parts = np.clip(np.ceil(np.nan_to_num(gap[need], nan=2 * step) / step), 2, _REFINE_SPLIT).astype(int)
+        frac = np.concatenate([np.arange(1, k) / k for k in parts])
+        at = np.repeat(need, parts - 1)
+        wm = w[at] + frac * (w[at + 1] - w[at])
+        w = np.insert(w, at + 1, wm)
+        pts = np.insert(pts, at + 1, trace(wm), axis=0)
     hit = np.flatnonzero(np.isfinite(pts[:, 0]))
     pts = pts[hit]
     connected = (np.diff(hit) == 1) & (np.linalg.norm(np.diff(pts, axis=0), axis=1) <= step)
