@@ -79,9 +79,10 @@ def model_fits(tool, z_list, step_deg=None, noise_mm=0.0, sheet_y_mm=-1.5, seed=
     return model_sections(tool, z_list, sampled if step_deg else None)
 
 
-def compare(name: str, block: dict, true: dict, kinds: dict[int, str], seconds: float) -> list[float]:
+def compare(name: str, block: dict, true: dict, kinds: dict[int, str], seconds: float,
+            n_sections: int = len(Z_MM)) -> list[float]:
     """Print one case's table; return its depth errors (um)."""
-    print(f"\n== {name}: {seconds:.2f} s for {len(kinds)} teeth x {len(Z_MM)} sections ==")
+    print(f"\n== {name}: {seconds:.2f} s for {len(kinds)} teeth x {n_sections} sections ==")
     print(f"{'strategy':14s} {'tooth':>5s} {'wear':8s} {'rake um':>9s} {'err':>7s} {'clear um':>9s} {'err':>7s} "
           f"{'area mm2':>9s} {'err %':>7s}")
     errs = []
@@ -127,6 +128,28 @@ def print_wear(wear: dict, tool, order: list[int]) -> None:
               + (f"  (chip at z {w.z_mm[0]:g}..{w.z_mm[1]:g})" if w and w.kind == "chip" else ""))
 
 
+PRESETS = ("endmill_4f_12_worn", "paper_table1_worn")
+
+
+def run_preset(name: str, noise_mm: float) -> None:
+    """A worn tool preset of the tool model (wear on part of the flute only), exact and dense."""
+    tool = load_tool(name)
+    z0, z1 = tool.fluted_zone_mm
+    z_list = [float(z) for z in np.linspace(z0 + 1.0, z1 - 1.0, 6)]
+    order = result_index(tool, z_list[0])
+    kinds = {i: "sharp" for i in range(tool.flutes)}
+    for w in tool.wear:
+        kinds[order[w.tooth]] = "+".join(k for k in (kinds[order[w.tooth]], w.kind) if k != "sharp")
+    true = truth_stock_removal(tool, z_list)
+    for label, fits, params in (
+            ("exact", model_fits(tool, z_list), WearParams(tol_mm=1e-4)),
+            ("dense 0.02 deg", model_fits(tool, z_list, step_deg=0.02, noise_mm=noise_mm), WearParams(noise_mm=noise_mm))):
+        t0 = time.perf_counter()
+        block = stock_removal(fits, None, params)
+        compare(f"{name} ({label}) at z = {', '.join(f'{z:.1f}' for z in z_list)}", block, true, kinds,
+                time.perf_counter() - t0, len(z_list))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--step-deg", type=float, default=0.02,
@@ -166,6 +189,9 @@ def main(argv=None) -> int:
                             f"(sampling {t1 - t0:.1f} s not counted)",
                             block, true, kinds, time.perf_counter() - t1)
         print_wear(wear_per_tooth(fits, reference, tol), tool, order)
+
+    for name in PRESETS:
+        run_preset(name, args.noise_um * 1e-3)
 
     if args.rendered:
         print("\n== rendered: the full chain is run by scanhead analyze; not wired into this benchmark yet ==")
