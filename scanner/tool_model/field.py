@@ -8,7 +8,7 @@ distances, sign from the segment normal or the vertex pseudo-normal). Cells
 farther away carry their inside/outside label and a lower bound of the distance
 (exact minus at most ~2 cells), which is all a sphere tracer needs there. With
 the defaults (0.05 mm cells, 3 exact cells) the distance is exact within
-``(3 - 1/sqrt 2) 0.05 - 0.0125 >= 0.1`` mm of the boundary.
+``(3 - 1/sqrt 2) 0.05 >= 0.1`` mm of the boundary.
 """
 from __future__ import annotations
 
@@ -44,6 +44,7 @@ class PolygonField:
         self.seg_normal = np.stack([self.d[:, 1], -self.d[:, 0]], axis=1) / seg_len[:, None]
         vn = self.seg_normal + np.roll(self.seg_normal, 1, axis=0)   # segments i-1 and i meet at vertex i
         self.vertex_normal = vn / np.linalg.norm(vn, axis=1)[:, None]
+        self._pack = np.column_stack([v, self.d, 1.0 / self.len2])
         self.cell = float(cell_mm)
         self.lo = v.min(axis=0)
         self.hi = v.max(axis=0)
@@ -61,22 +62,24 @@ class PolygonField:
         samples = self.a[seg_id] + frac[:, None] * self.d[seg_id]
         tree = cKDTree(samples)
         nx, ny = self.shape
-        ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
-        centres = self.origin + (np.stack([ix.ravel(), iy.ravel()], axis=1) + 0.5) * c
-        d_up, _ = tree.query(centres)            # >= exact distance of the centre
-        d_lo = d_up - h / 2.0                    # <= exact distance of the centre
         half_diag = c * math.sqrt(0.5)
+        # lower bound of every centre's distance: every boundary point is within h/2 of a sample,
+        # and the sample within half a diagonal of its cell's centre (an exact EDT over cells)
+        mark = np.zeros(self.shape, dtype=bool)
+        cell_of = np.floor((samples - self.origin) / c).astype(int)
+        mark[cell_of[:, 0], cell_of[:, 1]] = True
+        d_lo = (ndimage.distance_transform_edt(~mark) * c - half_diag - h / 2.0).ravel()
         near = d_lo <= exact_cells * c
         # pure cells: a lower bound valid for every point of the cell
         self.cell_bound = np.maximum(d_lo - half_diag, 0.0).reshape(self.shape)
-        # candidate segments of near cells: any segment that can be nearest to a point of the cell
         near_idx = np.flatnonzero(near)
-        radius = d_up[near_idx] + 2.0 * half_diag
-        rows = []
-        for s in range(0, len(near_idx), 256):
-            cc = centres[near_idx[s:s + 256]]
-            dist = self._segment_distance(cc[:, None, :], np.arange(len(self.a))[None, :])[0]
-            rows.extend(np.flatnonzero(r <= rad) for r, rad in zip(dist, radius[s:s + 256]))
+        centres = self.origin + (np.column_stack(np.unravel_index(near_idx, self.shape)) + 0.5) * c
+        d_up, _ = tree.query(centres)            # >= exact distance of the centre
+        # candidate segments of near cells: any segment that can be nearest to a point of the cell
+        radius = d_up + 2.0 * half_diag
+        # a segment within `radius` has a sample within radius + h/2: a superset, which is all we need
+        hits = tree.query_ball_point(centres, radius + h / 2.0, return_sorted=False)
+        rows = [np.unique(seg_id[np.asarray(hit, dtype=np.int64)]) for hit in hits]
         m = max(len(r) for r in rows)
         table = np.empty((len(rows), m), dtype=np.int32)
         for k, r in enumerate(rows):
@@ -98,15 +101,6 @@ class PolygonField:
             sign[1:] = np.where(inside, -1.0, 1.0)
         self.cell_sign = sign[labels]
 
-    def _segment_distance(self, q: np.ndarray, seg: np.ndarray):
-        """Distance from points ``q (...,2)`` to segments ``seg`` (broadcast); also t and closest point."""
-        a = self.a[seg]
-        d = self.d[seg]
-        t = np.clip(np.einsum("...k,...k->...", q - a, d) / self.len2[seg], 0.0, 1.0)
-        closest = a + t[..., None] * d
-        diff = q - closest
-        return np.sqrt(np.einsum("...k,...k->...", diff, diff)), t, diff
-
     def signed(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, dtype=float)
         out = np.empty(len(q))
@@ -124,16 +118,21 @@ class PolygonField:
         out[gi[far]] = self.cell_sign[cx[far], cy[far]] * self.cell_bound[cx[far], cy[far]]
         near = gi[~far]
         if len(near):
-            cand = self.candidates[row[~far]]
-            qn = q[near]
-            dist, t, diff = self._segment_distance(qn[:, None, :], cand)
-            j = np.argmin(dist, axis=1)
-            k = np.arange(len(near))
-            seg = cand[k, j]
-            tj = t[k, j]
-            normal = np.where((tj <= 0.0)[:, None], self.vertex_normal[seg],
-                              np.where((tj >= 1.0)[:, None], self.vertex_normal[(seg + 1) % len(self.a)],
-                                       self.seg_normal[seg]))
-            side = np.einsum("ij,ij->i", diff[k, j], normal)
-            out[near] = np.where(side < 0.0, -dist[k, j], dist[k, j])
+            cand = self.candidates[row[~far]]                     # (n, m) segment ids
+            pack = self._pack[cand]                              # (n, m, 5): ax, ay, dx, dy, 1/|d|^2
+            rx = q[near, 0, None] - pack[..., 0]
+            ry = q[near, 1, None] - pack[..., 1]
+            t = np.clip((rx * pack[..., 2] + ry * pack[..., 3]) * pack[..., 4], 0.0, 1.0)
+            ex = rx - t * pack[..., 2]
+            ey = ry - t * pack[..., 3]
+            j = np.argmin(ex * ex + ey * ey, axis=1)[:, None]
+            ex, ey, tj = (np.take_along_axis(v, j, axis=1)[:, 0] for v in (ex, ey, t))
+            seg = np.take_along_axis(cand, j, axis=1)[:, 0]
+            # sign from the outward normal of the segment, or of the vertex if the nearest point is one
+            normal = self.seg_normal[seg]
+            at_start, at_end = tj <= 0.0, tj >= 1.0
+            normal[at_start] = self.vertex_normal[seg[at_start]]
+            normal[at_end] = self.vertex_normal[(seg[at_end] + 1) % len(self.a)]
+            dist = np.hypot(ex, ey)
+            out[near] = np.where(ex * normal[:, 0] + ey * normal[:, 1] < 0.0, -dist, dist)
         return out

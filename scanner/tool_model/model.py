@@ -336,20 +336,30 @@ def signed_distance_mm(tool: EndMill, p_tool_mm: np.ndarray, chunk: int = 1 << 1
 def _sdf_chunk(tool: EndMill, p: np.ndarray) -> np.ndarray:
     own = tool.to_own(p)
     z = own[:, 2]
-    if tool.flute_start_mm > 0:
-        best = _capped(np.hypot(own[:, 0], own[:, 1]) - tool.shank_radius_mm,
-                       np.maximum(-z, z - tool.flute_start_mm))
-    else:
-        best = np.full(len(p), np.inf)
     k = tool.twist_rad_per_mm
-    for piece in tool._pieces:
-        dz = np.maximum(piece.z_lo - z, z - piece.z_hi)
-        idx = np.flatnonzero(dz < best)     # a piece farther in z than the best so far cannot win
-        if not len(idx):
-            continue
+    pieces = tool._pieces
+    best = np.full(len(p), np.inf)
+
+    def union(piece, idx):
         zc = np.clip(z[idx], piece.z_lo, piece.z_hi)
         c, s = np.cos(k * zc), np.sin(k * zc)
         x, y = own[idx, 0], own[idx, 1]
         q = np.stack([c * x + s * y, -s * x + c * y], axis=1)   # untwist into the base profile
-        best[idx] = np.minimum(best[idx], _capped(piece.profile.field.signed(q), dz[idx]))
+        dz = np.maximum(piece.z_lo - z[idx], z[idx] - piece.z_hi)
+        best[idx] = np.minimum(best[idx], _capped(piece.profile.field.signed(q), dz))
+
+    # each point's own piece first: then a piece (or the shank) farther away in z than the
+    # best distance so far cannot be nearer, and most points never look at another piece
+    home = np.clip(np.searchsorted([pc.z_hi for pc in pieces], z, side="right"), 0, len(pieces) - 1)
+    for i, piece in enumerate(pieces):
+        union(piece, np.flatnonzero(home == i))
+    if tool.flute_start_mm > 0:
+        dz = np.maximum(-z, z - tool.flute_start_mm)
+        idx = np.flatnonzero(dz < best)
+        best[idx] = np.minimum(best[idx], _capped(np.hypot(own[idx, 0], own[idx, 1]) - tool.shank_radius_mm,
+                                                  dz[idx]))
+    for i, piece in enumerate(pieces):
+        idx = np.flatnonzero((home != i) & (np.maximum(piece.z_lo - z, z - piece.z_hi) < best))
+        if len(idx):
+            union(piece, idx)
     return best

@@ -44,11 +44,10 @@ lists it gives replace the base's)::
 """
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 from ..paths import profiles_dir
-from ..toml_schema import Field, ListOf, SchemaError, Table, validate
+from ..toml_schema import Field, ListOf, SchemaError, Table, load_toml, validate
 from .model import WEAR_KINDS, EndMill, Runout, ToolModelError, ToothSpec, Wear
 
 __all__ = ["load_tool", "list_tools", "tool_from_dict", "TOOL_SCHEMA"]
@@ -124,6 +123,10 @@ def tool_from_dict(doc: dict, name: str, source: str) -> EndMill:
         raise SchemaError(source, "", str(exc)) from None
 
 
+# Reads a file as it is (TOML errors reported as load_toml does); the base merge comes first.
+_ANY = Table({}, allow_extra=True)
+
+
 def _tools_dir() -> Path:
     return profiles_dir() / "tools"
 
@@ -145,12 +148,7 @@ def _resolve(name_or_path: str | Path) -> Path:
 
 def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     """The file's TOML with its ``base`` merged in (not validated yet)."""
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SchemaError(str(path), "", "file not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SchemaError(str(path), "", f"not valid TOML ({exc})") from None
+    raw = load_toml(path, _ANY)
     base = raw.pop("base", None)
     if base is None:
         return raw

@@ -174,11 +174,13 @@ def truth_stock_removal(tool: EndMill, z_list_mm) -> dict | None:
         def new_edge(psi):
             return tf.edge_xy_mm + _frontier_distance(tf, [w for w in wears if w], direction(psi)) * direction(psi)
 
+        window = [_window_area(p, tf, tf.edge_xy_mm) for p in polys]
+
         def mean_area(psi):
             apex = new_edge(psi)
-            return float(np.mean([_window_area(p, tf, tf.edge_xy_mm) - _window_area(p, tf, apex) for p in polys]))
+            return float(np.mean([w - _window_area(p, tf, apex) for w, p in zip(window, polys)]))
 
-        grid = np.linspace(0.0, beta, 91)
+        grid = np.linspace(0.0, beta, 46)
         areas = [mean_area(psi) for psi in grid]
         k = int(np.argmin(areas))
         lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
