@@ -15,6 +15,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -90,23 +91,24 @@ def render_bias() -> None:
 
 def render_times(frames: int) -> None:
     print(f"== render time per frame (one process, median of {frames}; aim <= 0.5 s at 1280x960, "
-          "<= 1.5 s at 2560x1920)")
+          f"<= 1.5 s at 2560x1920); load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     for name in ("head_1280", "default", "paper_2560"):
         rig = load_rig(name)
         for tool_name in ("endmill_4f_12", "paper_table1", "endmill_6f_25"):
             tool = load_tool(tool_name)
             render_frame(tool, rig, "cam0", 0.0, seed=0)  # warm-up: the tool's lazy fields
-            ts = []
+            ts, cpu = [], []
             for k, theta in enumerate(np.linspace(0.0, 360.0, frames, endpoint=False) + 7.0):
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 render_frame(tool, rig, ("cam0", "cam1")[k % 2], float(theta), seed=k)
                 ts.append(time.perf_counter() - t)
+                cpu.append(time.process_time() - c)
             w, h = rig.calibration.cameras["cam0"].size_px
             t_off = time.perf_counter()
             render_frame(tool, rig, "cam0", 0.0, seed=0, laser_on=False)
             t_off = time.perf_counter() - t_off
-            print(f"{name:10s} {w}x{h} {tool_name:14s}: median {np.median(ts):.3f} s, max {np.max(ts):.3f} s "
-                  f"(laser-off frame {t_off:.3f} s)")
+            print(f"{name:10s} {w}x{h} {tool_name:14s}: median {np.median(ts):.3f} s, max {np.max(ts):.3f} s, "
+                  f"CPU median {np.median(cpu):.3f} s (laser-off frame {t_off:.3f} s)")
 
 
 def main() -> None:

@@ -40,7 +40,7 @@ from scanner.calibration import HeadCalibration, LaserPlane
 from scanner.scan_format import open_scan
 from scanner.vision import VisionParams, build_cloud, extract_line, triangulate_line
 from scanner.vision.line_thinning import threshold_mask
-from scanner.vision.preprocess import prepare_frame
+from scanner.vision.preprocess import line_threshold, otsu_threshold, prepare_frame
 from scanner.vision.synthetic import curve_px, distance_to_polyline_px, look_at_camera, stripe_image
 
 SYNTH_SIZE = (1280, 960)
@@ -70,10 +70,10 @@ WIDTHS = (9, 12, 16, 8, 8, 9, 9)
 HEADER = ("method", "condition", "source", "points", "cover", "RMS px", "p99 px")
 
 
-def print_row(method, cond, source, d, cov):
+def print_row(method, cond, source, d, cov, widths=WIDTHS):
     rms = np.sqrt(np.mean(d ** 2)) if len(d) else float("nan")
     p99 = np.percentile(d, 99) if len(d) else float("nan")
-    print(row((method, cond, source, len(d), f"{cov:.2f}", f"{rms:.4f}", f"{p99:.3f}"), WIDTHS), flush=True)
+    print(row((method, cond, source, len(d), f"{cov:.2f}", f"{rms:.4f}", f"{p99:.3f}"), widths), flush=True)
 
 
 def centre_line_synthetic(quick):
@@ -89,6 +89,54 @@ def centre_line_synthetic(quick):
                 ds.append(d)
                 covs.append(cov)
             print_row(method, cond, f"analytic x{len(kinds)}", np.concatenate(ds), float(np.mean(covs)))
+
+
+def variants(tool, rig):
+    """The measured reasons of three choices (docs/vision.md)."""
+    frames = []
+    for k, kind in enumerate(("slant30", "slant45", "corner")):
+        curve = curve_px(kind, SYNTH_SIZE)
+        frames.append(("analytic", stripe_image(curve, SYNTH_SIZE, seed=20 + k), curve, None))
+    if tool is not None:
+        from scanner.twin import render_frame, true_stripe_px
+        for cam in rig.calibration.cameras:
+            frames.append(("twin", render_frame(tool, rig, cam, 10.0, seed=21), true_stripe_px(tool, rig, cam, 10.0), 3.0))
+    widths = (32, 0) + WIDTHS[2:]
+    print(row(("Gaussian profile direction", "", "source", "points", "cover", "RMS px", "p99 px"), widths))
+    for label, params in (("profile along the normal always", VisionParams(resample_above_deg=0.0)),
+                          ("normal beyond 10 deg (default)", VisionParams()),
+                          ("pixel row/column only", VisionParams(resample_above_deg=90.0))):
+        for source in ("analytic", "twin"):
+            sel = [f for f in frames if f[0] == source]
+            if not sel:
+                continue
+            ds, covs = [], []
+            for _, img, truth, seg in sel:
+                lc = extract_line(img, "gaussian", params)
+                d, cov = line_errors(lc.uv_px, truth, seg or np.inf)
+                ds.append(d)
+                covs.append(cov)
+            print_row(label, "", f"{source} x{len(sel)}", np.concatenate(ds), float(np.mean(covs)), widths)
+    # thresholds: Otsu against the noise threshold on frames where the line is < 1% of the pixels
+    params = VisionParams()
+    rng = np.random.default_rng(0)
+    noise_only = np.clip(10 + 2 * rng.standard_normal(SYNTH_SIZE[::-1]), 0, 255).astype(np.uint8)
+    for source, img, _, _ in frames[:1] + frames[3:4] + [("noise only", noise_only, None, None)]:
+        fr = prepare_frame(img, params)
+        t_otsu = otsu_threshold(fr.image)
+        t_noise = line_threshold(fr, params)
+        print(f"  threshold on {source}: Otsu {t_otsu:.0f} DN -> {np.mean(fr.image > t_otsu) * 100:.2f}% of pixels; "
+              f"noise threshold {t_noise:.1f} DN -> {np.mean(fr.image > t_noise) * 100:.2f}%")
+    # median filter before thresholding in the thinning route
+    for median in (0, 3):
+        ds = []
+        for cond in ("low SNR", "speckle 30%"):
+            curve = curve_px("steep", SYNTH_SIZE)
+            img = stripe_image(curve, SYNTH_SIZE, seed=30, **SYNTH_CONDITIONS[cond])
+            lc = extract_line(img, "thinning", VisionParams(median_px=median))
+            ds.append(line_errors(lc.uv_px, curve, np.inf))
+        print(f"  thinning, median {median or 'off'}: low SNR {len(ds[0][0])} points cover {ds[0][1]:.2f}; "
+              f"speckle RMS {np.sqrt(np.mean(ds[1][0] ** 2)):.3f} px")
 
 
 def twin_conditions(rig):
@@ -220,12 +268,16 @@ def main(argv=None) -> int:
             print(f"twin not available ({exc}); analytic stripes only")
             twin = False
 
+    tool = rig = None
     print("== 1. centre line (px): distance of the centres to the true line ==")
     print(row(HEADER, WIDTHS))
     centre_line_synthetic(args.quick)
     if twin:
         tool, rig = load_tool("endmill_4f_12"), load_rig("head_1280")
         centre_line_twin(tool, rig, [10.0] if args.quick else [10.0, 55.0])
+
+    print("\n== 1b. method choices (Gaussian profile direction, threshold, median before thinning) ==")
+    variants(tool, rig)
 
     if twin:
         print(f"\n== 2. 3-D error (um): |signed distance| of the cloud to the tool, {rig.name}, "

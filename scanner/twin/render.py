@@ -52,7 +52,7 @@ __all__ = ["LitCurve", "lit_curve", "render_frame", "true_stripe_px", "rz"]
 _BAND_SIGMAS = 4.0      # the band is cast out to 4 sheet sigmas (exp(-8) = 3e-4 of the peak)
 _MAX_HALF_WIDTH_PX = 32  # cap of the cast half-width where the sheet grazes a face
 _SS_RANGE = (1, 8)       # sub-pixel rays per pixel and axis
-_REFINE_LEVELS = 4
+_REFINE_LEVELS = 2
 _REFINE_SPLIT = 32
 
 

@@ -22,6 +22,7 @@ MIN_STEP_MM = 4e-3
 #: Bisection stops when the bracket is narrower than this (mm): 0.1 um.
 HIT_TOL_MM = 1e-4
 _MAX_STEPS = 300
+_CRAWL_STEPS = 25
 OMEGA = 1.6
 
 
@@ -90,8 +91,9 @@ def first_hit(surface: Surface, origins: np.ndarray, dirs: np.ndarray, t_in: np.
               t_out: np.ndarray, clear_mm: float | None = None):
     """Ray parameter of the first entry into the solid in ``[t_in, t_out]``.
 
-    Sphere tracing (step ``max(sdf / L, MIN_STEP_MM)``) until a step lands
-    inside, then bisection of that last step to ``HIT_TOL_MM``. Returns ``t``
+    Sphere tracing (step ``max(sdf / L, MIN_STEP_MM)``, the minimum growing
+    for rays still running after every 25 steps) until a step lands inside,
+    then a bracketed search of that last step to ``HIT_TOL_MM``. Returns ``t``
     (N,), ``inf`` where the ray leaves the span without a hit. A ray still
     grazing the surface after the step budget counts as a hit where it is
     (it runs tangent within microns of the surface).
@@ -106,8 +108,7 @@ def first_hit(surface: Surface, origins: np.ndarray, dirs: np.ndarray, t_in: np.
     n = len(dirs)
     o_all = np.broadcast_to(origins, dirs.shape)
     result = np.full(n, np.inf)
-    lo = np.empty(n)
-    hi = np.empty(n)
+    lo, hi, f_lo, f_hi = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     bracketed = np.zeros(n, bool)
     t = np.asarray(t_in, float).copy()
     t_clear = np.zeros(n)  # only balls the tracer visited vouch for open space
@@ -120,9 +121,12 @@ def first_hit(surface: Surface, origins: np.ndarray, dirs: np.ndarray, t_in: np.
     prev_d = np.zeros(n)
     idx = np.flatnonzero(t < t_out)
     L = surface.lipschitz
-    for _ in range(_MAX_STEPS):
+    for it in range(_MAX_STEPS):
         if idx.size == 0:
             break
+        # the few rays still running after many steps run along a face within microns of it:
+        # let their forced step grow (the crossing stays bracketed) rather than crawl
+        min_step = MIN_STEP_MM * (1 + it // _CRAWL_STEPS)
         p = o_all[idx] + t[idx, None] * dirs[idx]
         dist = surface.sdf(p) / L
         gap = relax[idx] & (prev_d[idx] + dist < t[idx] - prev_t[idx])
@@ -134,8 +138,8 @@ def first_hit(surface: Surface, origins: np.ndarray, dirs: np.ndarray, t_in: np.
         if inside.any():  # crossed during the last (forced) step, or started inside
             j = idx[inside]
             bracketed[j] = True
-            hi[j] = t[j]
-            lo[j] = np.maximum(t[j] - MIN_STEP_MM, t_in[j])
+            hi[j], f_hi[j] = t[j], dist[inside]
+            lo[j], f_lo[j] = prev_t[j], prev_d[j]
         go = ~gap & ~inside
         retry = idx[gap]
         idx, dist = idx[go], dist[go]
@@ -148,18 +152,29 @@ def first_hit(surface: Surface, origins: np.ndarray, dirs: np.ndarray, t_in: np.
         step = np.where(relax[idx], np.minimum(OMEGA * dist, np.maximum(t_out[idx] - t[idx], dist)), dist)
         prev_t[idx] = t[idx]
         prev_d[idx] = dist
-        t[idx] += np.maximum(step, MIN_STEP_MM)
+        t[idx] += np.maximum(step, min_step)
         idx = np.concatenate([idx[t[idx] <= t_out[idx]], retry])
     result[idx] = t[idx]  # step budget exhausted: grazing
     j = np.flatnonzero(bracketed)
     if j.size:
-        a, b = lo[j], hi[j]
-        o_j, d_j = o_all[j], dirs[j]
-        while np.max(b - a) > HIT_TOL_MM:
-            m = 0.5 * (a + b)
-            ins = surface.sdf(o_j + m[:, None] * d_j) < 0
-            b = np.where(ins, m, b)
-            a = np.where(ins, a, m)
+        # bracketed secant (Illinois variant of regula falsi): bisection's guarantee, ~3 steps
+        a, b, fa, fb = lo[j], hi[j], f_lo[j], f_hi[j]
+        side = np.zeros(len(j), np.int8)  # which end moved last: -1 a, +1 b
+        wide = np.flatnonzero(b - a > HIT_TOL_MM)
+        while wide.size:
+            aw, bw, faw, fbw = a[wide], b[wide], fa[wide], fb[wide]
+            m = np.where(faw > fbw, bw - fbw * (bw - aw) / (fbw - faw), 0.5 * (aw + bw))
+            m = np.clip(m, aw + 0.25 * HIT_TOL_MM, bw - 0.25 * HIT_TOL_MM)
+            fm = surface.sdf(o_all[j[wide]] + m[:, None] * dirs[j[wide]]) / L
+            ins = fm < 0
+            stuck_a = ins & (side[wide] == 1)    # b moves again: halve a's weight
+            stuck_b = ~ins & (side[wide] == -1)  # a moves again: halve b's weight
+            fa[wide] = np.where(ins, np.where(stuck_a, 0.5 * faw, faw), fm)
+            fb[wide] = np.where(ins, fm, np.where(stuck_b, 0.5 * fbw, fbw))
+            a[wide] = np.where(ins, aw, m)
+            b[wide] = np.where(ins, m, bw)
+            side[wide] = np.where(ins, 1, -1)
+            wide = wide[b[wide] - a[wide] > HIT_TOL_MM]
         result[j] = 0.5 * (a + b)
     return result if clear_mm is None else (result, t_clear)
 
