@@ -70,3 +70,21 @@ def test_bad_wear_refused(tmp_path):
 def test_unknown_preset_lists_known_ones():
     with pytest.raises(SchemaError, match="cylinder_10"):
         load_tool("no_such_tool")
+
+
+def test_worn_variant_names_its_base(tmp_path):
+    worn = load_tool("endmill_4f_12_chamfered")
+    sharp = load_tool("endmill_4f_12")
+    assert worn.teeth == sharp.teeth and worn.radius_mm == sharp.radius_mm and worn.helix_deg == sharp.helix_deg
+    assert len(worn.wear) == 4 and not sharp.wear
+    (tmp_path / "a.toml").write_text('base = "b.toml"\n')
+    (tmp_path / "b.toml").write_text('base = "a.toml"\n')
+    with pytest.raises(SchemaError, match="leads back"):
+        load_tool(tmp_path / "a.toml")
+
+
+def test_not_toml_refused(tmp_path):
+    p = tmp_path / "broken.toml"
+    p.write_text("radius_mm = = 3\n")
+    with pytest.raises(SchemaError, match="not valid TOML"):
+        load_tool(p)

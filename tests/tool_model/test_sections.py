@@ -83,3 +83,23 @@ def test_runout_offset_shifts_the_section_and_tilt_moves_it_with_height():
     untwisted = np.column_stack([cs * own[:, 0] + sn * own[:, 1], -sn * own[:, 0] + cs * own[:, 1]])
     assert np.allclose(untwisted, tilted.profile_own_mm(z), atol=1e-9)
     assert np.ptp(own[:, 2]) > 0.01, "a tilted section is oblique to the tool axis"
+
+
+def test_parameter_ranges_are_supported():
+    """2..6 flutes, 6..25 mm, rake -10..+15, clearance 5..50, helix 0..45 all make valid tools
+    (the constructor checks closed, CCW, simple), and the truth returns the spec angles."""
+    import itertools
+
+    from scanner.tool_model import EndMill, ToothSpec, truth
+    for flutes, dia, rake, clearance, helix in itertools.product(
+            [2, 3, 4, 5, 6], [6.0, 12.0, 25.0], [-10.0, 0.0, 15.0], [5.0, 20.0, 50.0], [0.0, 45.0]):
+        r = dia / 2
+        teeth = tuple(ToothSpec(360.0 * i / flutes, rake, clearance, 0.06 * r, min(clearance + 12.0, 75.0),
+                                0.25 * r, 0.2 * r) for i in range(flutes))
+        tool = EndMill("sweep", r, flutes, helix, 0.6 * r, 5 * r, 2.5 * r, r, teeth)
+        if rake == 0.0 and dia == 12.0:
+            doc = truth(tool, [4.0 * r])
+            for t in doc["teeth"]:
+                assert t["rake_deg"] == pytest.approx(rake, abs=1e-6)
+                assert t["clearance_deg"] == pytest.approx(clearance, abs=1e-6)
+                assert t["helix_deg"] == pytest.approx(helix, abs=1e-6)
