@@ -95,7 +95,6 @@ class _Profile:
 class _Piece:
     z_lo: float
     z_hi: float
-    wear: tuple          # per tooth: Wear or None
     profile: _Profile
 
 
@@ -186,7 +185,7 @@ class EndMill:
                 else:
                     cache[state] = _Profile(fluted_profile(list(self.frames), list(state),
                                                            self.core_radius_mm, self.name))
-            pieces.append(_Piece(lo, hi, state, cache[state]))
+            pieces.append(_Piece(lo, hi, cache[state]))
         return tuple(pieces)
 
     @cached_property
@@ -309,6 +308,8 @@ def section_mm(tool: EndMill, z_mm: float) -> np.ndarray:
         if len(xy):
             zp = tool.to_own(np.column_stack([xy, np.full(len(xy), z_mm)]))[:, 2]
             xy = _halfplane_clip(xy, zp - tool.length_mm if bound == "tip" else -zp)
+    if len(xy):   # a vertex on a clipping line comes out twice
+        xy = xy[np.linalg.norm(xy - np.roll(xy, -1, axis=0), axis=1) > 1e-12]
     return xy if len(xy) >= 3 else np.empty((0, 2))
 
 
