@@ -36,9 +36,8 @@ def proof_figures() -> None:
     y = proofs.RIG.calibration.laser.d_mm
     z = np.linspace(0, 50, 50001)
     lit = np.column_stack([np.full_like(z, np.sqrt(cyl.radius_mm ** 2 - y ** 2)), np.full_like(z, y), z])
-    for k, (cam, theta) in enumerate([("cam0", 0.0), ("cam1", 137.0), ("cam0", 250.0)]):
+    for cam, theta, uv in proofs.lines_of(cyl, [("cam0", 0.0), ("cam1", 137.0), ("cam0", 250.0)], (700, 1500), 100):
         c = proofs.RIG.calibration.cameras[cam]
-        uv = proofs.frames(cyl, cam, theta, (700, 1500), seed=100 + k)
         p = proofs.reconstruct(uv, c, theta)
         err_um = 1000 * (np.median(np.hypot(p[:, 0], p[:, 1])) - cyl.radius_mm)
         t_uv = c.project(lit)
@@ -48,10 +47,10 @@ def proof_figures() -> None:
               f"{np.median(off):+.4f} px, median |offset| {np.median(np.abs(off)):.4f} px, rows {len(uv)}")
     tool = load_tool("endmill_4f_12")
     z0, z1 = tool.fluted_zone_mm
-    for k, (cam, theta) in enumerate([("cam0", 10.0), ("cam1", 55.0), ("cam0", 100.0), ("cam1", 200.0)]):
+    views = [("cam0", 10.0), ("cam1", 55.0), ("cam0", 100.0), ("cam1", 200.0)]
+    for cam, theta, uv in proofs.lines_of(tool, views, (560, 1390), 200):
         c = proofs.RIG.calibration.cameras[cam]
-        uv = proofs.frames(tool, cam, theta, (560, 1390), seed=200 + k)
-        curve = proofs.true_lit_curve_tool_frame(tool, theta, np.linspace(z0 + 0.2, z1 - 0.2, 4000)) @ proofs.rz(theta)
+        curve = proofs.true_lit_curve_tool_frame(tool, theta, np.linspace(z0 + 0.2, z1 - 0.2, 1500)) @ proofs.rz(theta)
         t_uv = c.project(curve)
         pieces = np.split(t_uv, np.flatnonzero(np.linalg.norm(np.diff(t_uv, axis=0), axis=1) > 2.0) + 1)
         sel = uv[(uv[:, 1] > t_uv[:, 1].min() + 3) & (uv[:, 1] < t_uv[:, 1].max() - 3)]

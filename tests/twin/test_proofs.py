@@ -62,14 +62,16 @@ def distance_to_polyline(points, line):
     return np.min(np.linalg.norm(points[:, None] - closest, axis=2), axis=1)
 
 
+def lines_of(tool, views, rows, seed):
+    """(camera, theta, stripe px) for each (camera, theta) view."""
+    return [(cam, theta, frames(tool, cam, theta, rows, seed=seed + k)) for k, (cam, theta) in enumerate(views)]
+
+
 @pytest.fixture(scope="module")
 def cylinder_lines():
     tool = load_tool("cylinder_10")
     assert tool.flutes == 0
-    out = []
-    for k, (cam, theta) in enumerate([("cam0", 0.0), ("cam1", 137.0)]):
-        out.append((cam, theta, frames(tool, cam, theta, (900, 1300), seed=10 + k)))
-    return tool, out
+    return tool, lines_of(tool, [("cam0", 0.0), ("cam1", 137.0)], (900, 1300), seed=10)
 
 
 def test_a_cylinder_radius_within_2um(cylinder_lines):
@@ -119,10 +121,7 @@ def true_lit_curve_tool_frame(tool, theta_deg, z_list):
 @pytest.fixture(scope="module")
 def fluted_lines():
     tool = load_tool("endmill_4f_12")
-    out = []
-    for k, (cam, theta) in enumerate([("cam0", 10.0), ("cam1", 55.0)]):
-        out.append((cam, theta, frames(tool, cam, theta, (560, 1390), seed=20 + k)))
-    return tool, out
+    return tool, lines_of(tool, [("cam0", 10.0), ("cam1", 55.0)], (560, 1390), seed=20)
 
 
 def test_b_fluted_stripe_where_projectpoints_puts_it(fluted_lines):
@@ -130,7 +129,7 @@ def test_b_fluted_stripe_where_projectpoints_puts_it(fluted_lines):
     z0, z1 = tool.fluted_zone_mm
     for cam, theta, uv in lines:
         c = RIG.calibration.cameras[cam]
-        curve = true_lit_curve_tool_frame(tool, theta, np.linspace(z0 + 0.2, z1 - 0.2, 4000)) @ rz(theta)
+        curve = true_lit_curve_tool_frame(tool, theta, np.linspace(z0 + 0.2, z1 - 0.2, 1500)) @ rz(theta)
         rvec, _ = cv2.Rodrigues(c.R)
         true_uv = cv2.projectPoints(curve.reshape(-1, 1, 3), rvec, c.t, c.K, c.dist)[0].reshape(-1, 2)
         # continuous pieces only (a jump of the curve is a shadow or a face seen edge-on)
