@@ -103,3 +103,17 @@ def test_parameter_ranges_are_supported():
                 assert t["rake_deg"] == pytest.approx(rake, abs=1e-6)
                 assert t["clearance_deg"] == pytest.approx(clearance, abs=1e-6)
                 assert t["helix_deg"] == pytest.approx(helix, abs=1e-6)
+
+
+def test_tilt_leans_the_tip_towards_its_azimuth():
+    from dataclasses import replace
+
+    from scanner.tool_model import Runout
+    tool = replace(load_tool("endmill_4f_12"),
+                   runout=Runout(offset_mm=0.02, offset_angle_deg=0.0, tilt_deg=0.5, tilt_angle_deg=90.0))
+    tip = tool.to_tool(np.array([[0.0, 0.0, tool.length_mm]]))[0]
+    t = math.radians(0.5)
+    assert tip == pytest.approx([0.02, tool.length_mm * math.sin(t), tool.length_mm * math.cos(t)], abs=1e-12)
+    r_max, z_min, z_max = tool.bounds_mm
+    poly = section_mm(tool, tool.fluted_zone_mm[1])
+    assert np.hypot(*poly.T).max() <= r_max and z_max >= tip[2]
