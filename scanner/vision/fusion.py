@@ -1,15 +1,21 @@
 """Two cameras, one laser line: fuse their triangulated lines of the same step.
 
-Both lines lie in the laser sheet and in the same tool frame. A laser sheet
-lights one surface point per height (the first surface the beam meets), so
-"the other camera sees this part of the sheet" means it has points at nearly
-the same height ``z`` (within ``cover_mm``); if it has, the two must agree:
+Both lines lie in the laser sheet and in the same tool frame, each ordered
+along the sheet. A laser sheet lights one surface point per height (the first
+surface the beam meets), so "the other camera sees this part of the sheet"
+means it has points at nearly the same height ``z`` (within ``cover_mm``); if
+it has, the two must agree:
 
-- covered and within ``tol_mm`` of the other line (distance to its polyline):
-  one point, the weighted mean of the point and its foot on the other line;
+- covered and within ``tol_mm`` of the other line: one point, the weighted
+  mean of the point and its foot on the other line;
 - covered but farther: the two cameras contradict each other (a reflection,
   a bad fit); neither is kept and the point is counted as a disagreement;
 - not covered: the other camera is occluded there; the point is kept as is.
+
+"The other line" is its polyline near that height; segments longer than
+``2 * cover_mm`` are gaps (no line there), and the seen runs are extended by
+``cover_mm / 2`` past their ends, so that just past an occlusion edge a point
+is compared with where the other line is heading, not with its last point.
 """
 from __future__ import annotations
 
@@ -40,23 +46,19 @@ def order_along_sheet(xyz_mm: np.ndarray) -> np.ndarray:
     return np.lexsort((np.hypot(xyz_mm[:, 0], xyz_mm[:, 1]), xyz_mm[:, 2]))
 
 
-def _foot_on_line(p: np.ndarray, line: np.ndarray, gap_mm: float):
-    """Nearest point on the ordered polyline ``line`` for each of ``p``: foot, distance, segment, t.
+_CANDIDATES = 4  # nearest vertices of the other line whose segments are tried
 
-    A segment longer than ``gap_mm`` is a gap in what the camera sees, not
-    line. At the ends of the seen runs the line is extended by up to
-    ``gap_mm / 2``: just past an occlusion edge the other camera's point is
-    compared with where this line is heading, not with its last point.
-    """
-    _, j = cKDTree(line).query(p)
+
+def _foot_near(p: np.ndarray, line: np.ndarray, j: np.ndarray, gap_mm: float):
+    """Nearest point (foot, distance, segment, t) of ``p`` on the two segments at vertex ``j``."""
     n = len(line)
     seg_len = np.linalg.norm(np.diff(line, axis=0), axis=1)
-    gap_after = np.r_[seg_len > gap_mm, True]              # vertex v ends a run (last one always)
+    gap_after = np.r_[seg_len > gap_mm, True]              # vertex v ends a seen run (the last one always)
     run_start = np.r_[True, gap_after[:-1]]
-    best_d = np.full(len(p), np.inf)
-    foot = np.zeros_like(p)
-    seg_a = np.zeros(len(p), np.int64)
-    seg_t = np.zeros(len(p))
+    best_d = np.linalg.norm(p - line[j], axis=1)           # a lone vertex: itself
+    foot = line[j].copy()
+    seg_a = np.minimum(j, max(n - 2, 0))
+    seg_t = np.where(j > seg_a, 1.0, 0.0)
     for a in (j - 1, j):
         valid = (a >= 0) & (a < n - 1)
         a = np.clip(a, 0, max(n - 2, 0))
@@ -75,12 +77,6 @@ def _foot_on_line(p: np.ndarray, line: np.ndarray, gap_mm: float):
         foot[better] = f[better]
         seg_a = np.where(better, a, seg_a)
         seg_t = np.where(better, np.clip(t, 0.0, 1.0), seg_t)
-    # a point whose nearest vertex stands alone (between gaps) is compared with that vertex
-    alone = ~np.isfinite(best_d)
-    foot[alone] = line[j[alone]]
-    best_d[alone] = np.linalg.norm(p[alone] - foot[alone], axis=1)
-    seg_a[alone] = np.minimum(j[alone], max(n - 2, 0))
-    seg_t[alone] = np.where(j[alone] > seg_a[alone], 1.0, 0.0)
     return foot, best_d, seg_a, seg_t
 
 
@@ -94,7 +90,20 @@ def _match(a: LaserLine, b: LaserLine, tol_mm: float, cover_mm: float):
     k = np.searchsorted(zb, za)
     near = np.minimum(np.abs(za - zb[np.clip(k - 1, 0, len(zb) - 1)]), np.abs(zb[np.clip(k, 0, len(zb) - 1)] - za))
     covered = near <= cover_mm
-    foot, dist, seg, t = _foot_on_line(a.xyz_mm, b.xyz_mm, 2 * cover_mm)
+    # the other line near this height: segments at the nearest vertices that lie within cover_mm in z
+    kk = min(_CANDIDATES, len(b))
+    _, cand = cKDTree(b.xyz_mm).query(a.xyz_mm, k=kk)
+    cand = cand.reshape(n, kk)
+    foot = np.zeros((n, 3))
+    dist = np.full(n, np.inf)
+    seg = np.zeros(n, np.int64)
+    t = np.zeros(n)
+    for c in cand.T:
+        f, d, sg, tt = _foot_near(a.xyz_mm, b.xyz_mm, c, 2 * cover_mm)
+        d = np.where(np.abs(b.xyz_mm[c, 2] - za) <= cover_mm, d, np.inf)
+        better = d < dist
+        dist = np.where(better, d, dist)
+        foot[better], seg[better], t[better] = f[better], sg[better], tt[better]
     nxt = np.minimum(seg + 1, len(b) - 1)
     wb = (1 - t) * b.weight[seg] + t * b.weight[nxt]
     return covered, covered & (dist <= tol_mm), foot, wb
