@@ -1,32 +1,17 @@
 """What the wear analysis reads from geometry, per analysed section.
 
 geometry's ``SectionFit`` / ``ToothFit`` carry these attributes under the same
-names, so they are accepted as they are (duck typing); the dataclasses below
-are for tests, benchmarks and callers without a geometry fit.
+names, so they are accepted as they are (duck typing: annotations say
+``WornSection`` for either); the dataclasses below are for tests, benchmarks
+and callers without a geometry fit.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, Sequence
 
 import numpy as np
 
-__all__ = ["WornTooth", "WornSection", "ToothLike", "SectionLike"]
-
-
-class ToothLike(Protocol):
-    index: int
-    edge_xy_mm: np.ndarray | None
-    rake_dir: np.ndarray | None
-    clearance_dir: np.ndarray | None
-    rake_window_mm: float | None
-    clearance_window_mm: float | None
-
-
-class SectionLike(Protocol):
-    z_mm: float
-    profile_xy_mm: np.ndarray
-    teeth: Sequence[ToothLike]
+__all__ = ["WornTooth", "WornSection"]
 
 
 @dataclass

@@ -16,7 +16,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from scanner.wear.frame import ToothSection
-from scanner.wear.inputs import SectionLike
+from scanner.wear.inputs import WornSection
 from scanner.wear.reference import Reference
 from scanner.wear.stock_removal import STRATEGIES, WearParams, tooth_sections
 
@@ -41,7 +41,7 @@ def _pair(stock: dict, name: str, index: int) -> tuple[float, float] | None:
     return None
 
 
-def plot_stock_removal(fits: Sequence[SectionLike], stock: dict, wear: dict | None, path: str | Path,
+def plot_stock_removal(fits: Sequence[WornSection], stock: dict, wear: dict | None, path: str | Path,
                        reference: Reference | None = None, params: WearParams = WearParams()) -> Path:
     """Write the figure for :func:`stock_removal`'s block ``stock`` (and the ``wear``
     block, for chipped zones) to ``path``; returns the path."""

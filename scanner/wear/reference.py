@@ -18,7 +18,7 @@ import numpy as np
 from firmware_host.profiles.schemas import load_family
 from scanner.paths import profiles_dir
 from scanner.result_format import load_result
-from scanner.wear.inputs import SectionLike
+from scanner.wear.inputs import WornSection
 
 __all__ = ["WearError", "ReferenceMismatchError", "Reference", "load_reference",
            "REFUSE_DIAMETER_FRACTION", "RESULT_DIAMETER_TOL_MM", "RESULT_ANGLE_TOL_DEG"]
@@ -67,7 +67,7 @@ class Reference:
         tool = getattr(self, key, None) if key in _ANGLES + ("helix_deg",) else None
         return None if tool is None else float(tool)
 
-    def check(self, sections: Sequence[SectionLike]) -> list[str]:
+    def check(self, sections: Sequence[WornSection]) -> list[str]:
         """Refuse (``ReferenceMismatchError``) a reference that is not this tool's;
         return warnings for departures beyond its tolerances."""
         if not sections:

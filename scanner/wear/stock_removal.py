@@ -20,7 +20,7 @@ import numpy as np
 
 from scanner.wear.frame import (ToothSection, clearance_deg, clearance_dir_from_deg, rake_deg,
                                 rake_dir_from_deg)
-from scanner.wear.inputs import SectionLike
+from scanner.wear.inputs import WornSection
 from scanner.wear.polygon import smooth
 from scanner.wear.reference import Reference, WearError
 
@@ -44,7 +44,7 @@ class WearParams:
     chip_mm: float = 0.02        # a section whose wear exceeds the tooth's median by this is chipped
 
 
-def _resolve(section: SectionLike, tooth, reference: Reference | None, params: WearParams,
+def _resolve(section: WornSection, tooth, reference: Reference | None, params: WearParams,
              warnings: list[str]) -> ToothSection | str:
     """The tooth's frame in this section, faces the scan lacks taken from the reference;
     or why there is none."""
@@ -87,7 +87,7 @@ def _resolve(section: SectionLike, tooth, reference: Reference | None, params: W
                               windows["clearance"], params.tol_mm, params.min_gap_mm, sigma, counts)
 
 
-def tooth_sections(sections: Sequence[SectionLike], reference: Reference | None = None,
+def tooth_sections(sections: Sequence[WornSection], reference: Reference | None = None,
                    params: WearParams = WearParams()) -> tuple[dict[int, list[ToothSection] | str], list[str]]:
     """Per tooth index, its frames in all sections (or the first reason it has none)."""
     warnings: list[str] = []
@@ -204,7 +204,7 @@ def _angle_warnings(per_tooth: dict[int, list[ToothSection] | str], reference: R
     return out
 
 
-def stock_removal(fits: Sequence[SectionLike], reference: Reference | None,
+def stock_removal(fits: Sequence[WornSection], reference: Reference | None,
                   params: WearParams = WearParams()) -> dict:
     """The ``stock_removal`` block of ``regrind-result/1`` (formats.md) for these sections.
 

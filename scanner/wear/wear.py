@@ -25,7 +25,7 @@ from typing import Sequence
 import numpy as np
 
 from scanner.wear.frame import ToothSection
-from scanner.wear.inputs import SectionLike
+from scanner.wear.inputs import WornSection
 from scanner.wear.polygon import line_intervals
 from scanner.wear.reference import Reference
 from scanner.wear.stock_removal import WearParams, tooth_sections
@@ -70,7 +70,7 @@ def _zones(z: list[float], flagged: list[bool]) -> list[list[float]]:
     return zones
 
 
-def wear_per_tooth(fits: Sequence[SectionLike], reference: Reference | None = None,
+def wear_per_tooth(fits: Sequence[WornSection], reference: Reference | None = None,
                    params: WearParams = WearParams()) -> dict:
     """The ``wear`` block (an extra key of ``regrind-result/1``):
     ``{"teeth": [...], "sections": [{"z_mm", "teeth": [...]}], "warnings": [...]}``."""
