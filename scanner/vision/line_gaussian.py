@@ -17,7 +17,8 @@ The reference paper's improved method, done for speed and robustness:
    floor or where the profile rises again, so a double peak is not averaged)
    and on **unsaturated samples only**: a clipped flat top carries no position
    information and its flanks are still exact Gaussian, so the centre stays
-   unbiased when the laser saturates the sensor.
+   unbiased when the laser saturates the sensor. On a side that ends on a
+   rise (a second peak) only the upper half is fitted.
 4. **Continuity**: pieces (connected coarse hits) shorter than ``min_chain_px``
    are dropped, centres jumping from the running median of their piece are
    dropped, and of two pieces overlapping across the scan direction within
@@ -49,6 +50,7 @@ _DIAGONAL_MARGIN = np.tan(np.radians(40.0))
 _END_PX = 2.0     # a centre needs lit line this far on both sides along the line
 _SAME_LINE_PX = 3.0   # centres closer than this across the scan direction are the same line
 _CONFLICT_RATIO = 1.3
+_DOUBLE_PEAK_KEEP = 0.5   # fraction of the peak above which the side towards a second peak is fitted
 
 
 def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
@@ -261,6 +263,14 @@ def _fit_profiles(frame: Frame, params: VisionParams, P, sat, inside, bu, bv, nu
     stop_r = np.where(stop_r_mask.any(1), np.argmax(stop_r_mask, axis=1), K)
     stop_l = np.where(stop_l_mask.any(1), K - 1 - np.argmax(stop_l_mask[:, ::-1], axis=1), -1)
     use = (J > stop_l[:, None]) & (J < stop_r[:, None]) & ~sat & (P > 0) & inside
+    # a side that ended on a rise leans on a second peak: keep only its upper part, least touched
+    # by the neighbour's tail
+    hit_l = stop_l >= 0
+    hit_l &= rising_l[np.arange(m), np.maximum(stop_l, 0)]
+    hit_r = stop_r < K
+    hit_r &= rising_r[np.arange(m), np.minimum(stop_r, K - 1)]
+    low = P < _DOUBLE_PEAK_KEEP * peak[:, None]
+    use &= ~(low & (hit_l[:, None] & (J < j0[:, None]) | hit_r[:, None] & (J > j0[:, None])))
 
     with np.errstate(divide="ignore"):
         y = np.where(use, np.log(np.where(use, P, 1.0)), 0.0).astype(np.float64)

@@ -56,9 +56,10 @@ def test_gaussian_rejects_a_parallel_reflection(kind):
     assert cov >= 0.95
 
 
-def test_gaussian_double_peak_does_not_pull_the_centre_far():
-    lc, d, cov = run("steep", ghosts=((5.0, 0.45, 0.3, 0.7),))
-    assert np.percentile(d, 99) <= 0.35 and cov >= 0.95
+@pytest.mark.parametrize("kind", ["steep", "flat", "slant45"])
+def test_gaussian_double_peak_does_not_pull_the_centre(kind):
+    lc, d, cov = run(kind, ghosts=((5.0, 0.45, 0.3, 0.7),))    # a second peak 3.3 sigma beside
+    assert rms(d) <= 0.04 and np.percentile(d, 99) <= 0.1 and cov >= 0.95
 
 
 def test_gaussian_speckle():
