@@ -11,12 +11,12 @@ Image formation, per frame:
    point marks a square of pixels whose half-width covers 4 sigma of the
    band's image (wider where the sheet grazes the surface), inside the
    tool's bounding cylinder by construction.
-2. **What the camera sees.** In those pixels, ``ss x ss`` sub-pixel camera
-   rays (through OpenCV's distortion model, ``Camera.rays``) are traced to the
-   first hit (occlusion comes for free). ``ss`` is chosen per pixel from the
-   band's width in the image so that the sampling resolves it (sample
-   spacing < band sigma / 0.6: the quadrature's periodic error is then
-   ~1e-3 of a pixel or less).
+2. **What the camera sees.** In those pixels, ``ss_u x ss_v`` sub-pixel
+   camera rays (through OpenCV's distortion model, ``Camera.rays``) are traced
+   to the first hit (occlusion comes for free). The counts are chosen per
+   pixel from the band's width and direction in the image so that the
+   sampling resolves it across (spacing <= 2 sigma: the samples' centroid is
+   then off by at most ``h/pi exp(-2 pi^2 (sigma/h)^2)`` < 0.002 px).
 3. **How bright.** Irradiance ``laser_e * exp(-s^2 / 2 sigma^2) * cos(i)``
    with ``s`` the hit's distance to the sheet's centre plane and ``cos(i)``
    Lambert's factor from the SDF normal, zero where the projector does not
@@ -53,6 +53,7 @@ _BAND_SIGMAS = 4.0      # the band is cast out to 4 sheet sigmas (exp(-8) = 3e-4
 _MAX_HALF_WIDTH_PX = 32  # cap of the cast half-width where the sheet grazes a face
 _SS_RANGE = (1, 8)       # sub-pixel rays per pixel and axis
 _REFINE_LEVELS = 2
+_BLOCK = 3               # pixels per side of the blocks whose centre ray opens the way
 _REFINE_SPLIT = 32
 
 
@@ -168,17 +169,20 @@ def _cast_map(uv: np.ndarray, sigma_px: np.ndarray, across: np.ndarray, size_px:
 
     A pixel within ``4 sigma + 1.7`` px (Chebyshev) of a curve point's pixel
     may see the band (band half-width, pixel half-diagonal twice, curve
-    sampling). Sub-pixel spacing along each axis is at most ``sigma / (0.6
-    |across_axis|)`` (and 1 px): then no alias of the band's spectrum lies
-    where the pixel-and-PSF kernel passes it.
+    sampling). Sub-pixel spacing along each axis is at most ``2 sigma /
+    |across_axis|`` (and 1 px): across the band that bounds the periodic
+    (sub-pixel phase) error of its centre below 0.002 px; along it the
+    pixel-and-PSF kernel smooths.
     """
     w, h = size_px
     ss_u = np.zeros((h, w), np.uint8)
     ss_v = np.zeros((h, w), np.uint8)
     half = np.minimum(np.ceil(_BAND_SIGMAS * sigma_px + 1.7), _MAX_HALF_WIDTH_PX).astype(int)
     with np.errstate(divide="ignore", invalid="ignore"):
-        need = np.clip(np.ceil(0.6 * across / sigma_px[:, None]), *_SS_RANGE)
-    need = np.where(np.isfinite(need), need, _SS_RANGE[0]).astype(np.uint8)
+        need = np.clip(np.ceil(0.5 * across / sigma_px[:, None]), *_SS_RANGE)
+    need = np.where(np.isfinite(need), need, _SS_RANGE[0])
+    levels = np.array([1, 2, 3, 4, 6, 8])  # few sampling groups
+    need = levels[np.searchsorted(levels, need)].astype(np.uint8)
     pix = np.round(uv).astype(int)
     m = _MAX_HALF_WIDTH_PX
     ok = (pix[:, 0] >= -m) & (pix[:, 0] < w + m) & (pix[:, 1] >= -m) & (pix[:, 1] < h + m)
@@ -261,14 +265,15 @@ def _laser_image(surface: Surface, rig: Rig, cam: Camera, theta_deg: float,
                          for k, (gu, gv) in enumerate(groups)])
     dirs = cam.rays(uv) @ R.T
     t_in, t_out = cylinder_span(surface, C, dirs)
-    multi = np.repeat(per_px > 2, per_px)
-    if multi.any():
-        # the pixel's centre ray first: its sub-pixel rays start where it left open space
-        dc = cam.rays(np.column_stack([uu, vv]).astype(float)[per_px > 2]) @ R.T
-        tc_in, tc_out = cylinder_span(surface, C, dc)
-        clear_mm = 0.75 * np.max(tc_out[tc_in < tc_out], initial=0.0) / min(cam.K[0, 0], cam.K[1, 1])
-        _, t_clear = first_hit(surface, C, dc, tc_in, _slab_exit(C, dc, n, d, sig, tc_out), clear_mm)
-        t_in[multi] = np.maximum(t_in[multi], np.repeat(t_clear, per_px[per_px > 2]))
+    # one ray per block of _BLOCK x _BLOCK pixels first: the sub-pixel rays of the block start
+    # where it left open space (most of a ray's steps are the approach to the tool)
+    block, blk = np.unique(np.column_stack([uu // _BLOCK, vv // _BLOCK]), axis=0, return_inverse=True)
+    dc = cam.rays(block * _BLOCK + (_BLOCK - 1) / 2) @ R.T
+    tc_in, tc_out = cylinder_span(surface, C, dc)
+    reach_px = _BLOCK / np.sqrt(2) + 0.5  # block centre to the farthest sub-pixel ray
+    clear_mm = reach_px * np.max(tc_out[tc_in < tc_out], initial=0.0) / min(cam.K[0, 0], cam.K[1, 1])
+    _, t_clear = first_hit(surface, C, dc, tc_in, _slab_exit(C, dc, n, d, sig, tc_out), clear_mm)
+    t_in = np.maximum(t_in, np.repeat(t_clear[blk.ravel()], per_px))
     t = first_hit(surface, C, dirs, t_in, _slab_exit(C, dirs, n, d, sig, t_out))
     E = np.zeros(len(t))
     hit = np.flatnonzero(np.isfinite(t))
@@ -289,18 +294,19 @@ def _laser_image(surface: Surface, rig: Rig, cam: Camera, theta_deg: float,
         start += sel.sum() * gu * gv
         offs_u, offs_v = _offsets(gu), _offsets(gv)
         py, px = vv[sel] - v0 + radius, uu[sel] - u0 + radius
+        # filter only this group's own box (its samples reach `radius` px at most)
+        y0, x0 = py.min() - radius, px.min() - radius
+        box = (py.max() + radius + 1 - y0, px.max() + radius + 1 - x0)
+        out = acc[y0:y0 + box[0], x0:x0 + box[1]]
         for b in range(gv):
-            row = np.zeros_like(acc)
+            row = np.zeros(box, np.float32)
             for a in range(gu):
-                if not Eg[:, b, a].any():
-                    continue
-                img = np.zeros_like(acc)
-                img[py, px] = Eg[:, b, a]
+                img = np.zeros(box, np.float32)
+                img[py - y0, px - x0] = Eg[:, b, a]
                 row += cv2.sepFilter2D(img, cv2.CV_32F, _pixel_kernel(offs_u[a], opt.psf_sigma_px, radius),
                                        ones, borderType=cv2.BORDER_CONSTANT)
-            if row.any():
-                acc += cv2.sepFilter2D(row, cv2.CV_32F, ones, _pixel_kernel(offs_v[b], opt.psf_sigma_px, radius),
-                                       borderType=cv2.BORDER_CONSTANT)
+            out += cv2.sepFilter2D(row, cv2.CV_32F, ones, _pixel_kernel(offs_v[b], opt.psf_sigma_px, radius),
+                                   borderType=cv2.BORDER_CONSTANT)
     return acc[radius:-radius, radius:-radius], (u0, v0)
 
 
