@@ -3,8 +3,8 @@
 Frames are decoded, extracted and triangulated one step at a time (in a
 small process pool when ``params.workers > 1``: PNG decoding and extraction
 are the cost and parallelise per step); only the extracted lines travel back,
-so memory stays one frame per worker however long the scan. Fusion runs in
-the calling process in step order.
+so memory stays one step's frames per worker however long the scan. Fusion
+runs in the calling process in step order.
 """
 from __future__ import annotations
 
@@ -12,11 +12,12 @@ import multiprocessing
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
-from typing import Callable
+from typing import Callable, Mapping
 
 import cv2
 import numpy as np
 
+from scanner.calibration import HeadCalibration
 from scanner.cloud import LaserLine, OrganisedCloud
 from scanner.scan_format import Scan
 from scanner.vision.extract import extract_line
@@ -24,35 +25,51 @@ from scanner.vision.fusion import FusionCounts, fuse_lines, order_along_sheet
 from scanner.vision.params import VisionParams
 from scanner.vision.triangulation import triangulate_line
 
-__all__ = ["build_cloud", "process_step"]
+__all__ = ["build_cloud", "process_step", "step_lines"]
 
 
-def process_step(scan: Scan, step_index: int, params: VisionParams,
-                 backgrounds: dict[str, np.ndarray | None]) -> tuple[list[LaserLine], dict[str, float]]:
-    """Per-camera lines of one step (ordered along the sheet) and the seconds spent per stage."""
-    step = scan.steps[step_index]
-    t = {"read": 0.0, "extract": 0.0, "triangulate": 0.0}
+def step_lines(step: int, theta_deg: float, frames: Mapping[str, np.ndarray | None], calibration: HeadCalibration,
+               params: VisionParams, backgrounds: Mapping[str, np.ndarray | None] | None = None,
+               timing: dict[str, float] | None = None) -> list[LaserLine]:
+    """Per-camera lines (ordered along the sheet) of one axis position from frames in memory.
+
+    ``frames`` maps camera name to image (absent or None: a missed trigger);
+    every camera of ``calibration`` gets a line, empty ones with the reason.
+    The live scan calls this as frames arrive; :func:`build_cloud` for
+    recorded scans. ``timing`` (if given) accumulates extract/triangulate seconds.
+    """
+    backgrounds = backgrounds or {}
     lines = []
-    for cam_name, camera in scan.cameras.items():
-        if cam_name not in step.frames:
-            lines.append(LaserLine.empty(step.index, step.theta_deg, cam_name, "frame missing"))
+    for cam_name, camera in calibration.cameras.items():
+        img = frames.get(cam_name)
+        if img is None:
+            lines.append(LaserLine.empty(step, theta_deg, cam_name, "frame missing"))
             continue
         t0 = time.perf_counter()
-        img = scan.frame(step.index, cam_name)
-        t1 = time.perf_counter()
         centres = extract_line(img, params=params, background=backgrounds.get(cam_name), size_px=camera.size_px)
-        t2 = time.perf_counter()
-        xyz = triangulate_line(centres.uv_px, camera, scan.laser, step.theta_deg)
+        t1 = time.perf_counter()
+        xyz = triangulate_line(centres.uv_px, camera, calibration.laser, theta_deg)
         good = np.isfinite(xyz).all(axis=1)
         xyz, uv, w = xyz[good], centres.uv_px[good], centres.weight[good]
         order = order_along_sheet(xyz)
         reason = centres.reason if len(centres) == 0 else ("" if len(xyz) else "no ray meets the laser plane")
-        lines.append(LaserLine(step.index, step.theta_deg, cam_name, xyz[order], uv[order], w[order], reason))
-        t3 = time.perf_counter()
-        t["read"] += t1 - t0
-        t["extract"] += t2 - t1
-        t["triangulate"] += t3 - t2
-    return lines, t
+        lines.append(LaserLine(step, theta_deg, cam_name, xyz[order], uv[order], w[order], reason))
+        if timing is not None:
+            timing["extract"] += t1 - t0
+            timing["triangulate"] += time.perf_counter() - t1
+    return lines
+
+
+def process_step(scan: Scan, step_index: int, params: VisionParams,
+                 backgrounds: dict[str, np.ndarray | None]) -> tuple[list[LaserLine], dict[str, float]]:
+    """Per-camera lines of one recorded step and the seconds spent per stage (read, extract, triangulate)."""
+    step = scan.steps[step_index]
+    timing = {"read": 0.0, "extract": 0.0, "triangulate": 0.0}
+    t0 = time.perf_counter()
+    frames = {cam: scan.frame(step.index, cam) for cam in step.frames}
+    timing["read"] = time.perf_counter() - t0
+    lines = step_lines(step.index, step.theta_deg, frames, scan.calibration, params, backgrounds, timing)
+    return lines, timing
 
 
 # Per-worker state of the process pool (set once by the initializer, read by every task of that

@@ -5,9 +5,7 @@ from scipy.spatial import cKDTree
 
 from scanner.tool_model import load_tool, signed_distance_mm
 from scanner.twin import load_rig, render_frame, true_stripe_px
-from scanner.vision import extract_line, fuse_lines, triangulate_line
-from scanner.cloud import LaserLine
-from scanner.vision.fusion import order_along_sheet
+from scanner.vision import VisionParams, extract_line, fuse_lines, step_lines
 from scanner.vision.synthetic import distance_to_polyline_px
 
 THETAS = (10.0, 55.0)
@@ -47,13 +45,11 @@ def test_fused_points_lie_on_the_tool_within_micrometres(twin):
     tool, rig, frames = twin
     calib = rig.calibration
     for th in THETAS:
-        lines = []
-        for cam_name, cam in calib.cameras.items():
-            lc = extract_line(frames[(th, cam_name)], size_px=cam.size_px)
-            xyz = triangulate_line(lc.uv_px, cam, calib.laser, th)
-            o = order_along_sheet(xyz)
-            lines.append(LaserLine(0, th, cam_name, xyz[o], lc.uv_px[o], lc.weight[o]))
+        lines = step_lines(4, th, {cam: frames[(th, cam)] for cam in calib.cameras}, calib, VisionParams())
+        assert [ln.camera for ln in lines] == list(calib.cameras) and all(ln.theta_deg == th for ln in lines)
         fused, counts = fuse_lines(lines)
         d_um = np.abs(signed_distance_mm(tool, fused.xyz_mm)) * 1e3
         assert np.median(d_um) <= 3.0 and np.percentile(d_um, 99) <= 15.0, th
         assert counts.averaged > 0.3 * len(fused)
+    missed = step_lines(5, 10.0, {"cam0": frames[(10.0, "cam0")]}, calib, VisionParams())
+    assert len(missed[0]) > 0 and len(missed[1]) == 0 and missed[1].reason == "frame missing"
