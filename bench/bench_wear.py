@@ -7,14 +7,17 @@ short z range), compared with its unworn twin as the reference (an earlier
 
 - ``exact``: the tool model's exact sections, edges and faces (the algorithm alone);
 - ``sampled``: the sections as a laser sheet samples them (one point per axis
-  step, offset sheet), with Gaussian noise: what a measured section gives;
-- ``rendered`` (``--rendered``, minutes): the full chain -- twin frames, vision,
-  geometry -- when those packages provide it.
+  step, offset sheet), with Gaussian noise: what a measured section gives --
+  dense (a profile gathered along the helix) and raw (one height alone);
+- the tool model's worn presets, exact and dense.
+
+The full chain (twin frames -> vision -> geometry -> wear) is not run here:
+rendering a scan takes far longer than this benchmark may.
 
 Prints, per case, strategy and tooth, the error of every depth (um) and area
 (%) against ``truth_stock_removal``; target depths 5 um, areas 5 %; floor 20 um.
 
-    .venv/bin/python bench/bench_wear.py [--rendered] [--step-deg 0.25] [--noise-um 2]
+    .venv/bin/python bench/bench_wear.py [--step-deg 0.02] [--raw-step-deg 0.25] [--noise-um 2]
 """
 from __future__ import annotations
 
@@ -80,8 +83,8 @@ def model_fits(tool, z_list, step_deg=None, noise_mm=0.0, sheet_y_mm=-1.5, seed=
 
 
 def compare(name: str, block: dict, true: dict, kinds: dict[int, str], seconds: float,
-            n_sections: int = len(Z_MM)) -> list[float]:
-    """Print one case's table; return its depth errors (um)."""
+            n_sections: int = len(Z_MM)) -> None:
+    """Print one case's table: every depth's and area's error against the truth."""
     print(f"\n== {name}: {seconds:.2f} s for {len(kinds)} teeth x {n_sections} sections ==")
     print(f"{'strategy':14s} {'tooth':>5s} {'wear':8s} {'rake um':>9s} {'err':>7s} {'clear um':>9s} {'err':>7s} "
           f"{'area mm2':>9s} {'err %':>7s}")
@@ -110,7 +113,6 @@ def compare(name: str, block: dict, true: dict, kinds: dict[int, str], seconds: 
     print(f"-> depths: max |err| {worst:.1f} um, median {np.median(finite) if finite else math.nan:.1f} um; "
           f"within target {TARGET_UM:g} um: {sum(e <= TARGET_UM for e in errs)}/{len(errs)}, "
           f"within floor {FLOOR_UM:g} um: {sum(e <= FLOOR_UM for e in errs)}/{len(errs)}")
-    return errs
 
 
 def print_wear(wear: dict, tool, order: list[int]) -> None:
@@ -158,7 +160,6 @@ def main(argv=None) -> int:
     ap.add_argument("--raw-step-deg", type=float, default=0.25,
                     help="step of the raw case: one height's section alone")
     ap.add_argument("--noise-um", type=float, default=2.0, help="profile noise of the sampled case")
-    ap.add_argument("--rendered", action="store_true", help="also run the full twin -> vision -> geometry chain")
     args = ap.parse_args(argv)
 
     sharp, tool = worn_tool()
@@ -171,12 +172,11 @@ def main(argv=None) -> int:
         ref_path.write_text(json.dumps(truth(sharp, Z_MM)))
         reference = load_reference(ref_path)
 
-    all_errs = []
-    fine = WearParams(tol_mm=1e-4)  # exact polygons: only rounding of the arcs (2 um chords) to absorb
+    fine = WearParams(tol_mm=1e-4)  # exact polygons: only the arcs' 2 um chords to absorb
     t0 = time.perf_counter()
     fits = model_fits(tool, Z_MM)
     block = stock_removal(fits, reference, fine)
-    all_errs += compare("exact sections (tol 0.1 um)", block, true, kinds, time.perf_counter() - t0)
+    compare("exact sections (tol 0.1 um)", block, true, kinds, time.perf_counter() - t0)
     print_wear(wear_per_tooth(fits, reference, fine), tool, order)
 
     tol = WearParams(noise_mm=args.noise_um * 1e-3)
@@ -185,16 +185,12 @@ def main(argv=None) -> int:
         fits = model_fits(tool, Z_MM, step_deg=step, noise_mm=args.noise_um * 1e-3)
         t1 = time.perf_counter()
         block = stock_removal(fits, reference, tol)
-        all_errs += compare(f"sheet-sampled {what}: {step:g} deg, noise {args.noise_um:g} um "
-                            f"(sampling {t1 - t0:.1f} s not counted)",
-                            block, true, kinds, time.perf_counter() - t1)
+        compare(f"sheet-sampled {what}: {step:g} deg, noise {args.noise_um:g} um "
+                f"(sampling {t1 - t0:.1f} s not counted)", block, true, kinds, time.perf_counter() - t1)
         print_wear(wear_per_tooth(fits, reference, tol), tool, order)
 
     for name in PRESETS:
         run_preset(name, args.noise_um * 1e-3)
-
-    if args.rendered:
-        print("\n== rendered: the full chain is run by scanhead analyze; not wired into this benchmark yet ==")
     return 0
 
 
