@@ -15,8 +15,9 @@ Image formation, per frame:
    camera rays (through OpenCV's distortion model, ``Camera.rays``) are traced
    to the first hit (occlusion comes for free). The counts are chosen per
    pixel from the band's width and direction in the image so that the
-   sampling resolves it across (spacing <= 2 sigma: the samples' centroid is
-   then off by at most ``h/pi exp(-2 pi^2 (sigma/h)^2)`` < 0.002 px).
+   sampling resolves it across (spacing h <= 1.4 sigma: the periodic error of
+   the samples' centroid, ``~ h/pi exp(-2 pi^2 (sigma/h)^2)``, is then below
+   1e-4 px; at h = 2 sigma the benchmark already sees ~0.003 px).
 3. **How bright.** Irradiance ``laser_e * exp(-s^2 / 2 sigma^2) * cos(i)``
    with ``s`` the hit's distance to the sheet's centre plane and ``cos(i)``
    Lambert's factor from the SDF normal, zero where the projector does not
@@ -169,9 +170,9 @@ def _cast_map(uv: np.ndarray, sigma_px: np.ndarray, across: np.ndarray, size_px:
 
     A pixel within ``4 sigma + 1.7`` px (Chebyshev) of a curve point's pixel
     may see the band (band half-width, pixel half-diagonal twice, curve
-    sampling). Sub-pixel spacing along each axis is at most ``2 sigma /
-    |across_axis|`` (and 1 px): across the band that bounds the periodic
-    (sub-pixel phase) error of its centre below 0.002 px; along it the
+    sampling). Sub-pixel spacing along each axis is at most ``1.4 sigma /
+    |across_axis|`` (and 1 px): across the band that keeps the periodic
+    (sub-pixel phase) error of its centre negligible; along it the
     pixel-and-PSF kernel smooths.
     """
     w, h = size_px
@@ -179,7 +180,7 @@ def _cast_map(uv: np.ndarray, sigma_px: np.ndarray, across: np.ndarray, size_px:
     ss_v = np.zeros((h, w), np.uint8)
     half = np.minimum(np.ceil(_BAND_SIGMAS * sigma_px + 1.7), _MAX_HALF_WIDTH_PX).astype(int)
     with np.errstate(divide="ignore", invalid="ignore"):
-        need = np.clip(np.ceil(0.5 * across / sigma_px[:, None]), *_SS_RANGE)
+        need = np.clip(np.ceil(0.7 * across / sigma_px[:, None]), *_SS_RANGE)
     need = np.where(np.isfinite(need), need, _SS_RANGE[0])
     levels = np.array([1, 2, 3, 4, 6, 8])  # few sampling groups
     need = levels[np.searchsorted(levels, need)].astype(np.uint8)
