@@ -26,7 +26,7 @@ class VisionParams:
     method: str = "gaussian"            # "gaussian" (sub-pixel, along the normal) or "thinning"
     min_contrast: float = 0.03          # line peak above background, fraction of full scale
     min_snr: float = 5.0                # line peak / background noise sigma for a point to count
-    saturation: float = 0.0             # saturation level in DN; 0 = the dtype's maximum
+    saturation: float = 0.0             # sensor clip level in DN (full scale); 0 = the dtype's maximum
     half_window_px: int = 10            # half length of the profile across the line
     fit_floor: float = 0.02             # profile samples below this fraction of the peak are not fitted
     sigma_px_range: tuple[float, float] = (0.3, 8.0)   # accepted Gaussian widths of a line profile

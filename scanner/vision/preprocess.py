@@ -53,8 +53,8 @@ def prepare_frame(image: np.ndarray, params: VisionParams, background: np.ndarra
         raise VisionError(f"frame is {w}x{h}, camera size is {size_px[0]}x{size_px[1]}")
     if min(h, w) < 32:
         raise VisionError(f"frame {w}x{h} is too small for line extraction")
-    full = float(np.iinfo(img.dtype).max)
-    sat = params.saturation if params.saturation > 0 else full
+    # full scale is where the sensor clips: a 12-bit camera in 16-bit PNGs clips at 4095, not 65535
+    full = sat = params.saturation if params.saturation > 0 else float(np.iinfo(img.dtype).max)
     work = img
     if background is not None:
         bg = np.asarray(background)

@@ -72,6 +72,17 @@ def test_gaussian_16_bit_frames():
     assert rms(d) <= 0.03 and cov >= 0.95
 
 
+def test_12_bit_camera_in_16_bit_frames_clips_at_its_own_full_scale():
+    curve = curve_px("steep", SIZE)
+    img = np.minimum(stripe_image(curve, SIZE, amplitude_dn=12000.0, background_dn=100.0, noise_dn=20.0,
+                                  dtype=np.uint16, seed=4), 4095)            # 3x over the 12-bit clip
+    naive = distance_to_polyline_px(extract_line(img).uv_px, curve)   # plateau fitted as if it were light
+    lc = extract_line(img, params=VisionParams(saturation=4095.0))
+    d = distance_to_polyline_px(lc.uv_px, curve)
+    assert rms(d) <= 0.02 and len(d) >= 0.95 * len(naive)
+    assert rms(naive) > 2 * rms(d)
+
+
 def test_background_frame_removes_a_bright_static_structure():
     curve = curve_px("steep", SIZE)
     img = stripe_image(curve, SIZE, seed=1).astype(np.int32)
