@@ -117,7 +117,10 @@ class ToothSection:
             origin, direction, length = self.edge + k * self.c_f, self.r_f, self.rake_window_mm
         else:
             origin, direction, length = self.edge + k * self.r_f, self.c_f, self.clearance_window_mm
-        tol = self.face_tol_mm[line]
+        # A probe riding on its measured face needs the noise tolerance; one well inside the
+        # body does not, and there a tolerance would only bias where it enters (tol / sin).
+        face = self.face_tol_mm[line]
+        tol = face * float(np.clip(3.0 - depth_mm / face, 0.0, 1.0)) if face > 0 else 0.0
         iv = line_intervals(self.local, origin, direction, tol, (-self.margin(self.tol_mm), length))
         if len(iv) > 1:  # bridge gaps shorter than min_gap_mm (an outlier point, not a chip)
             keep = np.r_[True, iv[1:, 0] - iv[:-1, 1] >= self.min_gap_mm]
