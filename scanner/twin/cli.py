@@ -71,7 +71,12 @@ def _render(args: argparse.Namespace) -> int:
         return _fail(str(exc))
     if not args.step_deg > 0 or not args.workers > 0:
         return _fail("--step-deg and --workers must be > 0")
-    from scanner.twin.scan import render_scan
+    from scanner.twin.scan import render_scan, truth_heights_mm
+
+    try:
+        truth_heights_mm(tool, rig)  # the rig must see the fluted zone; checked before any frame
+    except ValueError as exc:
+        return _fail(str(exc))
 
     def progress(done: int, total: int) -> None:
         if done == total or done % max(total // 20, 1) == 0:

@@ -9,6 +9,7 @@ method is the classic one (Hart 1996, "Sphere tracing").
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from typing import Callable
 
 import numpy as np
@@ -44,8 +45,6 @@ class Surface:
     @classmethod
     def of_tool(cls, tool) -> "Surface":
         """The surface of a :mod:`scanner.tool_model` end mill."""
-        from functools import partial
-
         from scanner.tool_model import signed_distance_mm
 
         r_max, z_min, z_max = tool.bounds_mm

@@ -6,6 +6,8 @@ minimal extractor written only for these tests (row centroid, undistort,
 ray/plane, rotate into the tool frame). Frames are rendered with the rig's
 full sensor model (noise, speckle, 8-bit), on a band of rows to stay fast.
 """
+import os
+
 import cv2
 import numpy as np
 import pytest
@@ -35,20 +37,20 @@ def row_centroids(img, background, half_px=4, rel=0.3):
     return np.array(out)
 
 
-def reconstruct(uv, camera, theta_deg):
+def reconstruct(uv, camera, theta_deg, rig=RIG):
     """Stripe pixels -> tool-frame points: undistort, ray, the laser plane, Rz(theta)."""
     xy = cv2.undistortPoints(uv.reshape(-1, 1, 2), camera.K, camera.dist).reshape(-1, 2)
     dirs = np.column_stack([xy, np.ones(len(xy))]) @ camera.R  # camera -> machine: R.T @ d
     c = -camera.R.T @ camera.t
-    n, d = RIG.calibration.laser.normal, RIG.calibration.laser.d_mm
+    n, d = rig.calibration.laser.normal, rig.calibration.laser.d_mm
     s = (d - c @ n) / (dirs @ n)
     return (c + s[:, None] * dirs) @ rz(theta_deg).T
 
 
-def frames(tool, camera, theta_deg, rows, seed):
-    roi = (0, rows[0], RIG.calibration.cameras[camera].size_px[0], rows[1])
-    img = render_frame(tool, RIG, camera, theta_deg, seed=seed, roi_px=roi)
-    bg = render_frame(tool, RIG, camera, theta_deg, seed=seed + 1, laser_on=False)
+def frames(tool, camera, theta_deg, rows, seed, rig=RIG):
+    roi = (0, rows[0], rig.calibration.cameras[camera].size_px[0], rows[1])
+    img = render_frame(tool, rig, camera, theta_deg, seed=seed, roi_px=roi)
+    bg = render_frame(tool, rig, camera, theta_deg, seed=seed + 1, laser_on=False)
     uv = row_centroids(img, bg)
     return uv[(uv[:, 1] >= rows[0] + 2) & (uv[:, 1] < rows[1] - 2)]
 
@@ -62,9 +64,9 @@ def distance_to_polyline(points, line):
     return np.min(np.linalg.norm(points[:, None] - closest, axis=2), axis=1)
 
 
-def lines_of(tool, views, rows, seed):
+def lines_of(tool, views, rows, seed, rig=RIG):
     """(camera, theta, stripe px) for each (camera, theta) view."""
-    return [(cam, theta, frames(tool, cam, theta, rows, seed=seed + k)) for k, (cam, theta) in enumerate(views)]
+    return [(cam, theta, frames(tool, cam, theta, rows, seed + k, rig)) for k, (cam, theta) in enumerate(views)]
 
 
 @pytest.fixture(scope="module")
@@ -153,3 +155,24 @@ def test_c_fluted_points_on_true_section(fluted_lines):
         d_um = [1000 * distance_to_polyline(q[None, :2], np.vstack([s, s[:1]]))[0]
                 for q in sample for s in [section_mm(tool, q[2])]]
         assert np.median(d_um) < 3.0, f"{cam}: median distance to the section {np.median(d_um):.2f} um"
+
+
+@pytest.mark.skipif(not os.environ.get("SCANHEAD_SLOW"), reason="campaign over a turn: set SCANHEAD_SLOW=1")
+def test_points_on_the_true_sections_over_a_turn_on_every_rig():
+    """(c) at 12 axis angles, both cameras, on the three rigs (about a minute)."""
+    tool = load_tool("endmill_4f_12")
+    z0, z1 = tool.fluted_zone_mm
+    for name in ("default", "head_1280", "paper_2560"):
+        rig = load_rig(name)
+        h = rig.calibration.cameras["cam0"].size_px[1]
+        views = [(cam, float(th)) for th in range(0, 360, 30) for cam in ("cam0", "cam1")]
+        for cam, theta, uv in lines_of(tool, views, (int(0.29 * h), int(0.72 * h)), 40, rig):
+            p = reconstruct(uv, rig.calibration.cameras[cam], theta, rig)
+            p = p[(p[:, 2] > z0 + 0.2) & (p[:, 2] < z1 - 0.2)]
+            if len(p) < 50:
+                continue  # this camera sees little of the line at this angle
+            sample = p[np.linspace(0, len(p) - 1, 100).astype(int)]
+            d_um = [1000 * distance_to_polyline(q[None, :2], np.vstack([s, s[:1]]))[0]
+                    for q in sample for s in [section_mm(tool, q[2])]]
+            limit = 6.0 if name == "head_1280" else 3.0  # the 1280 head has twice the pixel footprint
+            assert np.median(d_um) < limit, f"{name} {cam} {theta}: {np.median(d_um):.2f} um"
