@@ -89,8 +89,10 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
 
 def tooth_sections(sections: Sequence[WornSection], reference: Reference | None = None,
                    params: WearParams = WearParams()) -> tuple[dict[int, list[ToothSection] | str], list[str]]:
-    """Per tooth index, its frames in all sections (or the first reason it has none)."""
-    warnings: list[str] = []
+    """Per tooth index, its frames in all sections with teeth (or the first reason it has none)."""
+    warnings = [f"section z = {s.z_mm:g} mm has no teeth: not used for wear and stock removal"
+                for s in sections if not s.teeth]
+    sections = [s for s in sections if s.teeth]
     out: dict[int, list[ToothSection] | str] = {}
     for s in sections:
         for t in s.teeth:
@@ -209,14 +211,16 @@ def stock_removal(fits: Sequence[WornSection], reference: Reference | None,
     """The ``stock_removal`` block of ``regrind-result/1`` (formats.md) for these sections.
 
     ``fits``: geometry's SectionFits (or :class:`scanner.wear.inputs.WornSection`), the
-    first one being the section where diameters are reported. A reference that is not
+    first one with teeth being the section where diameters are reported; sections
+    without teeth are left out with a warning. A reference that is not
     this tool's raises ``ReferenceMismatchError``. Extra keys: per tooth ``sections``
     (z, area and new edge distance per section) and ``reason`` where a value is null;
     ``warnings`` for the result's warnings.
     """
-    if not fits:
-        raise WearError("stock removal needs at least one analysed section")
-    warnings = reference.check(fits) if reference is not None else []
+    analysed = [f for f in fits if f.teeth]
+    if not analysed:
+        raise WearError("stock removal needs at least one analysed section with teeth")
+    warnings = reference.check(analysed) if reference is not None else []
     per_tooth, w = tooth_sections(fits, reference, params)
     warnings += w
     if reference is not None:

@@ -234,3 +234,16 @@ def test_tooth_profile_chain_is_preferred(tooth):
     sec.teeth[0].profile_xy_mm = chain
     _, sol = _solve(sec, FINE)
     assert sol["keep_length"][1] == pytest.approx(0.1 * math.sin(t.beta_rad), abs=3e-4)
+
+
+def test_sections_without_teeth_are_left_out(tooth):
+    from scanner.wear import WearError, WornSection
+
+    t = tooth(chamfer=(0.1, 0.1))
+    empty = WornSection(80.0, np.zeros((0, 2)), [])
+    block = stock_removal([empty, t.section(), empty], None, FINE)
+    assert block["strategies"]["keep_length"]["teeth"][0]["clearance_depth_mm"] == pytest.approx(
+        0.1 * math.sin(t.beta_rad), abs=3e-4)
+    assert sum("has no teeth" in w for w in block["warnings"]) == 2
+    with pytest.raises(WearError, match="with teeth"):
+        stock_removal([empty], None)
