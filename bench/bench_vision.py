@@ -38,7 +38,7 @@ from scipy.spatial import cKDTree
 
 from scanner.calibration import HeadCalibration, LaserPlane
 from scanner.scan_format import open_scan
-from scanner.vision import VisionParams, build_cloud, extract_line, triangulate_line
+from scanner.vision import VisionParams, build_cloud, extract_line, process_step, triangulate_line
 from scanner.vision.line_thinning import threshold_mask
 from scanner.vision.preprocess import line_threshold, otsu_threshold, prepare_frame
 from scanner.vision.synthetic import curve_px, distance_to_polyline_px, look_at_camera, stripe_image
@@ -174,20 +174,30 @@ def cloud_3d(tool, rig, step_deg, folder):
     print(f"  rendered {int(round(360 / step_deg))} steps x {len(rig.calibration.cameras)} cameras "
           f"in {time.perf_counter() - t0:.0f} s", flush=True)
     scan = open_scan(folder)
-    print(row(("method", "points", "", "median um", "p99 um", "max um", "disagreed", "s/frame"),
-              (9, 8, 0, 10, 8, 8, 10, 8)))
+    widths = (16, 8, 10, 8, 8, 10)
+    print(row(("cloud", "points", "median um", "p99 um", "max um", "disagreed"), widths))
     for method in METHODS:
         cloud = build_cloud(scan, VisionParams(method=method, workers=2))
         for label, pts in (("fused", cloud.points_mm()),
-                           *[(f"  {c}", np.concatenate([ln.xyz_mm for ln in cloud.per_camera if ln.camera == c]))
+                           *[(c, np.concatenate([ln.xyz_mm for ln in cloud.per_camera if ln.camera == c]))
                              for c in scan.cameras]):
             d = np.abs(signed_distance_mm(tool, pts)) * 1e3
-            t = cloud.stats["timing_s"]
-            per = (t["read"] + t["extract"] + t["triangulate"]) / max(cloud.stats["frames"], 1)
-            print(row((f"{method} {label}", len(pts), "", f"{np.median(d):.2f}", f"{np.percentile(d, 99):.1f}",
-                       f"{d.max():.0f}", cloud.stats["fusion"]["disagreed"] if label == "fused" else "",
-                       f"{per:.3f}" if label == "fused" else ""), (9, 8, 0, 10, 8, 8, 10, 8)), flush=True)
-        print(f"  {method}: stats {cloud.stats['fusion']}, empty lines {cloud.stats['empty_lines']}")
+            print(row((f"{method} {label}", len(pts), f"{np.median(d):.2f}", f"{np.percentile(d, 99):.1f}",
+                       f"{d.max():.0f}", cloud.stats["fusion"]["disagreed"] if label == "fused" else ""),
+                      widths), flush=True)
+        print(f"  {method}: fusion {cloud.stats['fusion']}, empty lines {cloud.stats['empty_lines']}, "
+              f"build_cloud wall {cloud.stats['timing_s']['wall']:.1f} s for {cloud.stats['frames']} frames "
+              f"(2 workers, pool start included)")
+    # steady-state cost per frame, one process, CPU time: what 720 frames on 2 cores would take
+    params, bgs = VisionParams(workers=1), {c: scan.background_frame(c) for c in scan.cameras}
+    cpu = []
+    for i in range(len(scan.steps)):
+        c0 = time.process_time()
+        process_step(scan, i, params, bgs)
+        cpu.append((time.process_time() - c0) / len(scan.steps[i].frames))
+    per = statistics.median(cpu)
+    print(f"  gaussian, {rig.name}: decode + extract + triangulate {per * 1e3:.1f} ms CPU/frame -> "
+          f"720 frames on 2 cores ~ {720 * per / 2:.1f} s")
 
 
 def timed(fn, repeat):
