@@ -60,7 +60,7 @@ def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
     seeds = _coarse_seeds(frame, params)
     if seeds is None:
         return LineCentres.empty("no line: nothing above the noise threshold")
-    bu, bv, nu, nv, steep, chain, piece, bright = seeds
+    bu, bv, nu, nv, steep, chain, piece, bright, dup = seeds
     hw = params.half_window_px
     # close to the pixel axis: read the profile straight along the row/column (exact pixel values)
     tangent = np.column_stack([nv, -nu])
@@ -77,10 +77,11 @@ def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
     ok &= _line_continues(frame, uv, tangent, P.max(axis=1))
     if not ok.any():
         return LineCentres.empty("no line: no profile across the bright pixels is a peak")
-    uv, weight, steep, chain, piece, bright = uv[ok], weight[ok], steep[ok], chain[ok], piece[ok], bright[ok]
+    uv, weight, steep, chain, piece, bright, dup = (a[ok] for a in (uv, weight, steep, chain, piece, bright, dup))
     keep = _continuity(uv, bright, steep, chain, piece, params)
     if not keep.any():
         return LineCentres.empty(f"no line: only pieces shorter than {params.min_chain_px} px or jumping")
+    keep &= ~dup
     uv, weight = uv[keep], weight[keep]
     order = order_along_line(uv)
     return LineCentres(uv[order], weight[order])
@@ -127,6 +128,8 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     if len(sel) == 0:
         return None
     steep = np.r_[np.ones(take_row.sum(), bool), np.zeros(take_col.sum(), bool)]
+    # near the diagonal a pixel can be taken both ways: both link the chains, the row one is output
+    dup = np.r_[np.zeros(take_row.sum(), bool), take_row[take_col]]
     vi, ui, tu, tv = vi[sel], ui[sel], tu[sel], tv[sel]
     l_, r_, u_, d_, cc = left[sel], right[sel], up[sel], down[sel], cc[sel]
     a, b = np.where(steep, l_, u_), np.where(steep, r_, d_)
@@ -146,7 +149,9 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     base_v = np.where(st, along.ravel(), cross.ravel())
     nu, nv = np.repeat(-tv, len(_FINE)), np.repeat(tu, len(_FINE))
     bright = np.repeat(cc - level, len(_FINE))  # smoothed brightness of the line there (for conflicts)
-    return base_u, base_v, nu, nv, st, np.repeat(chain, len(_FINE)), np.repeat(piece, len(_FINE)), bright
+    rep = len(_FINE)
+    return (base_u, base_v, nu, nv, st, np.repeat(chain, rep), np.repeat(piece, rep), bright,
+            np.repeat(dup, rep))
 
 
 def _label_pieces(shape, vi, ui, steep):

@@ -31,6 +31,8 @@ def test_gaussian_clean_is_subpixel_in_every_direction(kind):
     assert rms(d) <= 0.03 and d.max() <= 0.15
     assert cov >= 0.95
     assert np.all((lc.weight > 0.5) & (lc.weight <= 1.0))
+    spacing = cKDTree(lc.uv_px).query(lc.uv_px, k=2)[0][:, 1]
+    assert spacing.min() >= 0.5                               # one centre per row/column, no duplicates
 
 
 @pytest.mark.parametrize("kind", ["steep", "flat", "slant30"])
