@@ -190,8 +190,8 @@ def _cast_map(uv: np.ndarray, sigma_px: np.ndarray, across: np.ndarray, size_px:
     pix, half, need = pix[ok], half[ok], need[ok]
     if len(pix) == 0:
         return ss_u, ss_v
-    levels = np.array([2, 3, 4, 5, 6, 8, 12, 20, m])  # few distinct dilations
-    half = levels[np.searchsorted(levels, half)]
+    widths = np.array([2, 3, 4, 5, 6, 8, 12, 20, m])  # few distinct dilations
+    half = widths[np.searchsorted(widths, half)]
     u0, v0 = max(pix[:, 0].min() - m, 0), max(pix[:, 1].min() - m, 0)
     u1, v1 = min(pix[:, 0].max() + m + 1, w), min(pix[:, 1].max() + m + 1, h)
     if u1 <= u0 or v1 <= v0:
