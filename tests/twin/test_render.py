@@ -185,3 +185,30 @@ def test_cli_lists_presets_and_refuses_bad_input_with_one_line(capsys, tmp_path)
     assert _cli(["sim", "render", "--tool", "cylinder_10", "--rig", "nope", "--out", str(tmp_path / "s")]) == 2
     assert "nope" in capsys.readouterr().err
     assert not (tmp_path / "s").exists()
+
+
+def test_a_plate_facing_the_laser_gets_the_band_s_energy_and_speckle_has_its_contrast():
+    """Row sums: laser_e * cos(i) * sqrt(2 pi) sigma / |ds/du| (kernels conserve energy)."""
+    def plate(p):
+        return p[:, 0] - 5.0  # solid for x < 5; the face x = 5 faces the projector at +x
+
+    surf = Surface(plate, 1.0, 20.0, 0.0, 80.0)
+    rig = RIG.with_optics(speckle_contrast=0.0, ambient_e=0.0, read_noise_e=0.0, bit_depth=16,
+                          full_well_e=1e7, laser_e=1e6)
+    cam = rig.calibration.cameras["cam0"]
+    v = 480
+    img = render_frame(surf, rig, "cam0", 0.0, seed=1, roi_px=(0, v - 3, 1280, v + 4)).astype(float)
+    got = img[v].sum() * rig.optics.full_well_e / rig.optics.max_dn
+    u = float(np.argmax(img[v]))
+    rays = cam.rays(np.array([[u - 0.5, v], [u, v], [u + 0.5, v]]))
+    on_plate = cam.centre_mm + ((5.0 - cam.centre_mm[0]) / rays[:, 0])[:, None] * rays
+    y_mm = on_plate[[0, 2], 1]
+    to_p = rig.optics.projector_mm - on_plate[1]
+    cos_i = to_p[0] / np.linalg.norm(to_p)
+    expect = rig.optics.laser_e * cos_i * np.sqrt(2 * np.pi) * rig.optics.sheet_sigma_mm / abs(y_mm[1] - y_mm[0])
+    assert got == pytest.approx(expect, rel=0.01)
+    # speckle: frames of two seeds differ by the rig's contrast on the bright part of the line
+    rig = rig.with_optics(speckle_contrast=0.1)
+    a, b = (render_frame(surf, rig, "cam0", 0.0, seed=s, roi_px=(0, 300, 1280, 700)).astype(float) for s in (1, 2))
+    bright = (a > 0.5 * a.max()) & (b > 0.5 * b.max())
+    assert np.std(a[bright] / b[bright]) == pytest.approx(np.sqrt(2) * 0.1, rel=0.25)
