@@ -11,6 +11,7 @@ its recovered edge angle over many heights.
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Callable
@@ -43,6 +44,7 @@ class GeometryParams:
     min_carry_mm: float = 0.3
     max_carry_mm: float = 1.0      # wear and tilt vary with z: do not carry further than this
     end_margin_mm: float = 1.0     # chosen heights stay this far inside the fluted zone
+    sharp_mm: float = 0.01         # faces that stay on their lines this close to the edge: a sharp edge
     jump_angle_deg: float = 1.5    # a tooth's angle varying more than this over the sections is warned
     jump_length_mm: float = 0.03   # ... and its edge distance
 
@@ -123,11 +125,16 @@ class _Analyser:
             reach_c = min(0.35 * pitch_arc, 3.0)
             reach_r = min(0.6 * depth, 0.35 * pitch_arc, 3.0)
             near = np.linalg.norm(q - e0, axis=1) <= 1.2 * max(reach_c, reach_r)
-            tf = fit_tooth(q[near], key[near], e0, reach_c, reach_r, self.noise, index=i, params=self.p.edge)
+            tf = fit_tooth(q[near], key[near], e0, reach_c, reach_r, self.noise, self.ix.spacing_mm, index=i,
+                           params=self.p.edge)
             fits.append(tf)
-            if near.any():
-                rho = np.sort(np.hypot(*q[near].T))
-                env.append(float(np.median(rho[-5:])))
+            # The rotating envelope: a sharp edge is the profile's outermost point
+            # (the measured points right at it are blurred inwards); on a worn
+            # edge the outermost measured points are.
+            if tf.edge_xy_mm is not None and tf.worn_mm < self.p.sharp_mm:
+                env.append(tf.values["edge_distance_mm"])
+            elif near.any():
+                env.append(float(np.median(np.sort(np.hypot(*q[near].T))[-5:])))
         if not env and len(sec):
             env.append(float(np.median(np.sort(sec.rho_mm)[-5:])))
         return fits, (2 * max(env) if env else None)
@@ -149,6 +156,7 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
     with a warning that says why.
     """
     say = progress or (lambda stage, frac: None)
+    t_start = time.perf_counter()
     an = _Analyser(cloud, params)
     ix, warnings = an.ix, []
     z0, z1 = ix.z_range_mm
@@ -188,6 +196,7 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
     ref = next((z for z in inside if n and len(coarse[z]) == n), None)
     if n and ref is None:
         warnings.append(f"no requested section shows all {n} teeth: teeth not measured")
+    t_sections = time.perf_counter()
     tracks = track_teeth({z: coarse[z] for z in coarse if len(coarse[z]) <= n or z == ref}, ref, n) if ref is not None else None
     fits_out: list[SectionFit] = []
     sections_doc: list[dict] = []
@@ -257,7 +266,9 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
         warnings.append("no requested section lies in the scanned length: nothing measured")
     doc = build_result(sections_doc, helix_by_tooth, warnings, None,
                        analysis={"noise_mm": an.noise, "step_deg": ix.step_deg, "turn_deg": ix.turn_deg,
-                                 "scanned_z_mm": [z0, z1], "fluted_zone_mm": list(run) if run else None})
+                                 "scanned_z_mm": [z0, z1], "fluted_zone_mm": list(run) if run else None,
+                                 "timing_s": {"section": t_sections - t_start,
+                                              "fit": time.perf_counter() - t_sections}})
     say("done", 1.0)
     return doc, fits_out
 

@@ -29,13 +29,17 @@ __all__ = ["EdgeParams", "FaceFit", "ToothFit", "fit_tooth", "psi_deg"]
 class EdgeParams:
     """Tuning of the edge recovery (defaults suit 6-25 mm end mills at 0.5-2 degree steps)."""
 
-    corner_gap_mm: float = 0.03        # points this close to the edge are dropped (the corner zone)
+    corner_gap_mm: float = 0.03        # points this close to the edge are dropped (the corner zone) ...
+    edge_blur_spacings: float = 2.5    # ... and at least this many line point spacings (stripe cut off)
     min_face_points: int = 4           # fewer points on a face: the face is not observable
     min_face_span_mm: float = 0.06     # face points must spread at least this far along the face
     spline_degree: int = 1             # faces of a ground tool are planes; a cubic's end tangent is ~4x noisier
     iterations: int = 6
-    straightness_sigmas: float = 4.0   # a window stays "straight" while its sag is below this many standard errors
+    straightness_sigmas: float = 4.0   # a bend must improve the fit by this many standard deviations
+    min_bend_deg: float = 3.0          # ... and turn the face by at least this much to end it
     min_window_mm: float = 0.08
+    min_sag_mm: float = 0.002          # floor of the bin scatter when judging a bend
+    bin_mm: float = 0.02               # straightness is judged on bin medians of this length along the face
 
 
 @dataclass
@@ -86,6 +90,8 @@ class ToothFit:
     n_clearance_points: int
     values: dict
     reasons: list[str] = field(default_factory=list)
+    worn_mm: float = 0.0               # how far from the edge the faces leave their lines (0: sharp)
+    profile_xy_mm: np.ndarray | None = None  # the tooth's dense profile, flute -> edge -> clearance
     rake: FaceFit | None = None
     clearance: FaceFit | None = None
 
@@ -97,58 +103,58 @@ def psi_deg(direction: np.ndarray, edge_xy: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(-direction @ er, -direction @ et)))
 
 
-def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, params: EdgeParams) -> float:
-    """The longest window [t0, W] over which the points are straight within their noise.
+def _binned(t: np.ndarray, b: np.ndarray, t0: float, t1: float, width_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Median offset per bin of ``width_mm`` along the face (bins with points only).
 
-    First coarsely: the longest of a few growing windows whose best quadratic
-    has a sag not significantly different from zero (the face runs into a
-    flute curve or a secondary clearance where that fails in two windows in
-    a row). Then the end is
-    placed where a hinged line (straight, then bent) fits the points past it
-    best, when the bend is significant.
+    Points carried from one laser line share that line's error, so the
+    points are far from independent; bin medians are, nearly, and their
+    scatter shows the real noise of the face.
     """
-    candidates = np.unique(np.clip(np.geomspace(t0 + params.min_window_mm, max(t_max, t0 + params.min_window_mm), 12), None, t_max))
-    best, failed = candidates[0], 0
-    for w in candidates:
-        m = (t >= t0) & (t <= w)
-        if m.sum() < 15 or np.ptp(t[m]) < 0.5 * (w - t0):  # too few or too bunched to judge a bend: grow
-            best = w
-            continue
-        tm = 0.5 * (t0 + w)
-        A = np.column_stack([np.ones(m.sum()), t[m] - tm, (t[m] - tm) ** 2])
-        coef, *_ = np.linalg.lstsq(A, b[m], rcond=None)
-        res = b[m] - A @ coef
-        inl = np.abs(res) <= 4.0 * 1.4826 * np.median(np.abs(res)) + 1e-9  # a stray point is no bend
-        A, bm = A[inl], b[m][inl]
-        coef, *_ = np.linalg.lstsq(A, bm, rcond=None)
-        res = bm - A @ coef
-        sigma = np.sqrt(res @ res / max(len(bm) - 3, 1))
-        cov = np.linalg.pinv(A.T @ A) * sigma ** 2
-        half = 0.5 * (w - t0)
-        sag, se = abs(coef[2]) * half ** 2, np.sqrt(cov[2, 2]) * half ** 2
-        if sag > max(params.straightness_sigmas * se, 0.5 * sigma):
-            failed += 1
-            if failed == 2:  # a real bend stays significant in the next window; a fluke does not
-                break
-            continue
-        best, failed = w, 0
-    hi = min(2.0 * best, t_max)
-    m = (t >= t0) & (t <= hi)
-    if m.sum() < 12:
-        return float(best)
-    tt, bb = t[m], b[m]
-    A1 = np.column_stack([np.ones(len(tt)), tt])
-    r1 = bb - A1 @ np.linalg.lstsq(A1, bb, rcond=None)[0]
-    rss1, best_tau, best_rss = r1 @ r1, None, np.inf
-    for tau in np.linspace(t0 + params.min_window_mm, hi - 0.05 * (hi - t0), 40):
-        A = np.column_stack([A1, np.maximum(tt - tau, 0.0)])
-        r = bb - A @ np.linalg.lstsq(A, bb, rcond=None)[0]
-        if r @ r < best_rss:
-            best_tau, best_rss = tau, r @ r
-    sigma2 = best_rss / max(len(tt) - 3, 1)
-    if best_tau is not None and rss1 - best_rss > params.straightness_sigmas ** 2 * sigma2:
-        return float(best_tau)
-    return float(best)
+    m = (t >= t0) & (t <= t1)
+    if not m.any():
+        return np.zeros(0), np.zeros(0)
+    idx = ((t[m] - t0) / width_mm).astype(int)
+    order = np.argsort(idx, kind="stable")
+    idx, tt, bb = idx[order], t[m][order], b[m][order]
+    cut = np.flatnonzero(np.diff(idx)) + 1
+    return (np.array([g.mean() for g in np.split(tt, cut)]),
+            np.array([np.median(g) for g in np.split(bb, cut)]))
+
+
+def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, params: EdgeParams) -> float:
+    """The longest window [t0, W] over which the face is straight, judged on bin medians.
+
+    Top-down: the hinged line (straight, then bent by ``c``) that best fits
+    the window; when the bend is significant and at least ``min_bend_deg``
+    the window ends at the hinge, and the shorter window is tried again --
+    so the land ends at the secondary clearance and the rake face where the
+    flute curve begins, while the slight bow that the sheet's width and the
+    camera's blur leave right next to an edge does not cut a face short.
+    """
+    tc, bc = _binned(t, b, t0, t_max, params.bin_mm)
+    end = float(t_max)
+    lo = t0 + params.min_window_mm
+    for _ in range(8):
+        m = tc <= end
+        if m.sum() < 5 or end - lo < params.min_window_mm:
+            break
+        tt, bb = tc[m], bc[m]
+        A1 = np.column_stack([np.ones(len(tt)), tt])
+        r1 = bb - A1 @ np.linalg.lstsq(A1, bb, rcond=None)[0]
+        best = (np.inf, None, 0.0)
+        for tau in np.linspace(lo, tt.max() - 0.5 * params.min_window_mm, 40):
+            A = np.column_stack([A1, np.maximum(tt - tau, 0.0)])
+            coef = np.linalg.lstsq(A, bb, rcond=None)[0]
+            r = bb - A @ coef
+            if r @ r < best[0]:
+                best = (r @ r, tau, coef[2])
+        rss, tau, bend = best
+        sigma2 = max(rss / max(len(tt) - 3, 1), (0.5 * params.min_sag_mm) ** 2)
+        if tau is None or r1 @ r1 - rss <= params.straightness_sigmas ** 2 * sigma2 \
+                or abs(np.degrees(np.arctan(bend))) < params.min_bend_deg:
+            break
+        end = float(tau)
+    return end
 
 
 def _line_fit(t: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
@@ -213,8 +219,8 @@ def _spread_window(dist: np.ndarray, start_mm: float, reach_mm: float, span_mm: 
 
 
 def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.ndarray,
-              reach_clearance_mm: float, reach_rake_mm: float, noise_mm: float, index: int = 0,
-              params: EdgeParams = EdgeParams()) -> ToothFit:
+              reach_clearance_mm: float, reach_rake_mm: float, noise_mm: float, spacing_mm: float = 0.0,
+              index: int = 0, params: EdgeParams = EdgeParams()) -> ToothFit:
     """Recover one tooth's sharp edge from the points near it.
 
     ``q_xy_mm`` (M, 2) are the points of the section (and carried neighbours)
@@ -224,7 +230,9 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
     side and those after it the rake side -- no guessing which face a point
     is on. ``coarse_edge_xy_mm`` is the edge as the section points show it;
     faces are looked for up to ``reach_*_mm`` from the edge. ``noise_mm`` is
-    the point noise.
+    the point noise, ``spacing_mm`` the spacing of points along a laser line
+    (about one pixel's footprint): next to an edge the stripe is cut off and
+    its centre biased over a few pixels, so those points are left out too.
     """
     sigma0 = max(float(noise_mm) if np.isfinite(noise_mm) else 0.005, 0.0005)
     e0 = np.asarray(coarse_edge_xy_mm, float)
@@ -233,13 +241,15 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
     q, key = q_xy_mm[near], np.asarray(key_rad)[near]
     close = np.linalg.norm(q - e0, axis=1) <= 0.5 * reach["c"]
     if not close.any():
-        return _finish(index, q, e0, {}, {}, {}, sigma0, params, ["no points near the edge (shadow?)"])
+        return _finish(index, q, e0, {}, {}, {}, sigma0, params, ["no points near the edge (shadow?)"],
+                       key=(key - key[0] + np.pi) % (2 * np.pi) if len(key) else key)
     # The sharp edge is the outermost point near the coarse edge (the land rises towards it).
     k = np.flatnonzero(close)[np.argmax(np.hypot(*q[close].T))]
     edge, corner = q[k].copy(), q[k].copy()
     rel = (key - key[k] + np.pi) % (2 * np.pi) - np.pi
     side = {"c": rel < 0, "r": rel > 0}
-    gap = max(params.corner_gap_mm, 3 * sigma0)
+    gap = max(params.corner_gap_mm, 3 * sigma0,
+              params.edge_blur_spacings * spacing_mm if np.isfinite(spacing_mm) else 0.0)
     window: dict[str, float] = {}
     straight: dict[str, float] = {}
     start = {"c": gap, "r": gap}  # where each face's straight run begins: past the corner gap and any wear
@@ -286,10 +296,20 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
             e = _intersect_lines(lines["c"][0], lines["c"][1], lines["r"][0], lines["r"][1])
             if e is not None and np.linalg.norm(e - corner) < 0.5 * reach["c"]:
                 edge = e
-    return _finish(index, q, edge, side, window, start, sigma0, params, [], lines, corner)
+    return _finish(index, q, edge, side, window, start, sigma0, params, [], lines, corner, rel, gap)
 
 
-def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=None, corner=None) -> ToothFit:
+def _chain(q: np.ndarray, key: np.ndarray, per: int = 8) -> np.ndarray:
+    """The points in profile order (by sheet angle), averaged ``per`` at a time: a clean open chain."""
+    o = np.argsort(key, kind="stable")
+    n = len(o) // per * per
+    if n == 0:
+        return q[o]
+    return q[o[:n]].reshape(-1, per, 2).mean(axis=1)
+
+
+def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=None, corner=None,
+            key=None, gap=0.0) -> ToothFit:
     """Final B-spline fits of the faces, their intersection, the values and the observability verdicts."""
     faces: dict[str, FaceFit] = {}
     names = {"c": "clearance", "r": "rake"}
@@ -348,7 +368,10 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
                     clearance_window_mm=faces["c"].window_mm[1] if "c" in faces else 0.0,
                     n_rake_points=faces["r"].n_points if "r" in faces else 0,
                     n_clearance_points=faces["c"].n_points if "c" in faces else 0,
-                    values=values, reasons=reasons, rake=faces.get("r"), clearance=faces.get("c"))
+                    values=values, reasons=reasons,
+                    worn_mm=max([start[f] - gap for f in faces] + [0.0]),
+                    profile_xy_mm=_chain(q, key) if len(q) else None,
+                    rake=faces.get("r"), clearance=faces.get("c"))
 
 
 def _param_at(ff: FaceFit, p: np.ndarray) -> float:

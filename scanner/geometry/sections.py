@@ -90,6 +90,7 @@ class CloudIndex:
                 spacing[a:b - 1] = np.median(seg[a:b - 1])
         ok = same & (seg <= max_gap_factor * np.maximum(spacing, 1e-6))
         self._pair_ok = ok
+        self.spacing_mm = float(np.median(seg[ok])) if ok.any() else float("nan")  # ~ one pixel's footprint
         order = np.argsort(self.xyz[:, 2], kind="stable")
         self._z_sorted = self.xyz[order, 2]
         self._z_order = order

@@ -1,0 +1,81 @@
+"""The offline analysis: a recorded scan in, a ``regrind-result/1`` document out.
+
+open scan -> vision (lines, triangulation, fusion: the organised cloud) ->
+geometry (sections, recovered edges, teeth, helix) -> wear (stock removal,
+only when a reference is given). Every stage is timed; ``progress(stage,
+fraction)`` is called as the work goes. Bad input raises :class:`AnalysisError`
+(or the loaders' own one-line errors) before any result exists.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable
+
+from scanner.geometry import GeometryParams, analyse_geometry
+from scanner.scan_format import open_scan
+from scanner.vision import VisionParams, build_cloud, write_ply
+
+__all__ = ["AnalysisError", "analyse_scan"]
+
+Progress = Callable[[str, float], None]
+
+
+class AnalysisError(ValueError):
+    """The scan cannot be analysed as asked (one clear line)."""
+
+
+def analyse_scan(scan_folder: str | Path, sections: list[float] | None = None, reference: str | Path | None = None,
+                 plots_dir: str | Path | None = None, progress: Progress | None = None,
+                 ply_path: str | Path | None = None, vision_params: VisionParams | None = None,
+                 geometry_params: GeometryParams = GeometryParams()) -> dict:
+    """Analyse the ``regrind-scan/1`` folder ``scan_folder``; returns the result document.
+
+    ``sections``: heights (mm, tool frame) in the order wanted, None to let
+    geometry choose them over the measured fluted zone. ``reference``: a
+    ``regrind-result/1`` file, a tool-family TOML or family name, for the
+    ``stock_removal`` block. ``plots_dir``/``ply_path``: optional outputs.
+    Timings per stage (seconds) are in ``analysis.timing_s``.
+    """
+    say = progress or (lambda stage, frac: None)
+    t0 = time.perf_counter()
+    scan = open_scan(scan_folder)
+    ref = None
+    if reference is not None:
+        from scanner.wear import load_reference  # only analyses with a reference need wear
+        ref = load_reference(reference)  # before the long part: a bad reference fails at once
+    t_open = time.perf_counter()
+    cloud = build_cloud(scan, vision_params, progress=lambda done, total: say("vision", done / total))
+    t_vision = time.perf_counter()
+    doc, fits = analyse_geometry(cloud, sections, geometry_params,
+                                 progress=lambda stage, frac: say(stage, frac))
+    t_geometry = time.perf_counter()
+    warnings = doc["warnings"]
+    missing = cloud.stats.get("missing_frames", 0)
+    if missing:
+        warnings.append(f"{missing} frame(s) missing in the scan (missed triggers): analysed with the others")
+    if ref is not None:
+        from scanner.wear import stock_removal
+        if not any(f.teeth for f in fits):
+            raise AnalysisError("stock removal asked for, but no section has measured teeth")
+        block = stock_removal(fits, ref)
+        warnings += block.pop("warnings", [])
+        doc["stock_removal"] = block
+    t_wear = time.perf_counter()
+    if ply_path is not None:
+        write_ply(cloud, ply_path)
+    if plots_dir is not None:
+        from scanner.geometry.plots import write_plots  # matplotlib only when plots are asked for
+        write_plots(cloud, fits, doc, plots_dir)
+    vt = cloud.stats.get("timing_s", {})
+    gt = doc.get("analysis", {}).get("timing_s", {})
+    doc.setdefault("analysis", {})["timing_s"] = {
+        "open": t_open - t0,
+        # vision's per-stage times are summed over its worker processes (CPU seconds)
+        "read": vt.get("read"), "extract": vt.get("extract"), "triangulate": vt.get("triangulate"),
+        "fuse": vt.get("fuse"), "vision_wall": t_vision - t_open,
+        "section": gt.get("section"), "fit": gt.get("fit"), "geometry_wall": t_geometry - t_vision,
+        "wear": t_wear - t_geometry, "total": time.perf_counter() - t0}
+    doc["analysis"]["cloud"] = {k: cloud.stats.get(k) for k in ("frames", "missing_frames", "points", "fusion")}
+    say("done", 1.0)
+    return doc
