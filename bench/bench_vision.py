@@ -127,16 +127,37 @@ def variants(tool, rig):
         t_noise = line_threshold(fr, params)
         print(f"  threshold on {source}: Otsu {t_otsu:.0f} DN -> {np.mean(fr.image > t_otsu) * 100:.2f}% of pixels; "
               f"noise threshold {t_noise:.1f} DN -> {np.mean(fr.image > t_noise) * 100:.2f}%")
-    # median filter before thresholding in the thinning route
-    for median in (0, 3):
-        ds = []
+    # denoising before thresholding in the thinning route: none, median 3x3, seed 003's weighted median
+    curve = curve_px("steep", SYNTH_SIZE)
+    for name, denoise in (("none", None), ("median 3x3", lambda im: cv2.medianBlur(im, 3)),
+                          ("weighted median (seed 003)", weighted_median_3x3)):
+        cells = []
         for cond in ("low SNR", "speckle 30%"):
-            curve = curve_px("steep", SYNTH_SIZE)
             img = stripe_image(curve, SYNTH_SIZE, seed=30, **SYNTH_CONDITIONS[cond])
-            lc = extract_line(img, "thinning", VisionParams(median_px=median))
-            ds.append(line_errors(lc.uv_px, curve, np.inf))
-        print(f"  thinning, median {median or 'off'}: low SNR {len(ds[0][0])} points cover {ds[0][1]:.2f}; "
-              f"speckle RMS {np.sqrt(np.mean(ds[1][0] ** 2)):.3f} px")
+            c0 = time.process_time()
+            img = denoise(img) if denoise else img
+            dt = time.process_time() - c0
+            lc = extract_line(img, "thinning", VisionParams(median_px=0))
+            d, cov = line_errors(lc.uv_px, curve, np.inf)
+            cells.append(f"{cond} cover {cov:.2f} RMS {np.sqrt(np.mean(d ** 2)) if len(d) else np.nan:.3f} px")
+        print(f"  thinning after {name:27s}: {'; '.join(cells)}; {dt * 1e3:.0f} ms/frame")
+
+
+def weighted_median_3x3(img: np.ndarray, chunk: int = 256) -> np.ndarray:
+    """Seed 003's improved median: drop the window's min and max, weight the rest by
+    1 / (1 + max(|p - median|, T)^2) with T the mean deviation, output the weighted mean.
+    Written here only as the candidate the benchmark compares (row chunks bound the memory)."""
+    h, w = img.shape
+    pad = np.pad(img.astype(np.float32), 1, mode="edge")
+    out = np.empty((h, w), np.float32)
+    for r0 in range(0, h, chunk):
+        r1 = min(h, r0 + chunk)
+        stack = np.sort(np.stack([pad[r0 + dy:r1 + dy, dx:dx + w] for dy in range(3) for dx in range(3)], -1), -1)
+        p = stack[..., 1:-1]
+        dev = np.abs(p - p[..., 3:4])
+        wk = 1.0 / (1.0 + np.maximum(dev, dev.mean(axis=-1, keepdims=True)) ** 2)
+        out[r0:r1] = (wk * p).sum(-1) / wk.sum(-1)
+    return np.clip(np.round(out), 0, np.iinfo(img.dtype).max).astype(img.dtype)
 
 
 def twin_conditions(rig):

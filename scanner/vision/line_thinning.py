@@ -1,13 +1,15 @@
 """The reference paper's robust route: threshold, then Zhang-Suen thinning to a 1-px line.
 
 scikit-image's ``skeletonize`` (Zhang-Suen, its 2-D default) is used rather
-than OpenCV contrib's ``ximgproc.thinning``: measured on the same full-frame
-masks it gives the same skeleton (RMS to the true line within 0.01 px of
-each other) about 5x faster (bench/bench_vision.py, docs/vision.md).
+than OpenCV contrib's ``ximgproc.thinning`` (also Zhang-Suen): measured on the
+same full-frame masks, RMS to the true line 0.31 vs 0.35 px, about 6x faster
+(bench/bench_vision.py, docs/vision.md).
 Centres are the skeleton's pixel centres: integer positions, so the
 accuracy is bounded by the pixel grid and the stripe's threshold shape.
 """
 from __future__ import annotations
+
+import dataclasses
 
 import cv2
 import numpy as np
@@ -15,7 +17,7 @@ from skimage.morphology import skeletonize
 
 from scanner.vision.line import LineCentres, order_along_line
 from scanner.vision.params import VisionParams
-from scanner.vision.preprocess import Frame, line_threshold, otsu_threshold
+from scanner.vision.preprocess import Frame, background_stats, line_threshold, otsu_threshold
 
 __all__ = ["extract_thinning", "threshold_mask"]
 
@@ -23,15 +25,17 @@ __all__ = ["extract_thinning", "threshold_mask"]
 def threshold_mask(frame: Frame, params: VisionParams) -> np.ndarray:
     """Binary (uint8 0/255) line mask: median-filtered frame above max(Otsu, noise threshold).
 
-    Otsu alone is kept as the lower bound the paper used; on a frame where the
-    line is a tiny fraction of the pixels it lands inside the background noise,
-    so the noise threshold of :func:`line_threshold` decides there.
+    Otsu is the paper's threshold and works on a frame with a line; on a frame
+    without one it splits the noise (half the pixels pass, measured), so the
+    noise threshold of :func:`line_threshold` is its lower bound.
     """
-    img = frame.image
     if params.median_px:
-        img = cv2.medianBlur(img, params.median_px)
-    thr = max(otsu_threshold(img), line_threshold(frame, params))
-    return (img > thr).astype(np.uint8) * 255
+        img = cv2.medianBlur(frame.image, params.median_px)
+        # the filter lowers the noise (and a thin line's peak): threshold on the filtered frame's own
+        level, noise = background_stats(img)
+        frame = dataclasses.replace(frame, image=img, level_dn=level, noise_dn=noise)
+    thr = max(otsu_threshold(frame.image), line_threshold(frame, params))
+    return (frame.image > thr).astype(np.uint8) * 255
 
 
 def extract_thinning(frame: Frame, params: VisionParams) -> LineCentres:
