@@ -1,6 +1,7 @@
 """build_cloud end to end on a recorded scan of analytic stripes (a cylinder with runout), and PLY export."""
 import numpy as np
 import pytest
+from plyfile import PlyData
 
 from scanner.calibration import HeadCalibration, LaserPlane
 from scanner.scan_format import ScanWriter, open_scan
@@ -111,6 +112,10 @@ def read_ply(path):
 def test_ply_binary_and_ascii(scan, tmp_path):
     cloud = build_cloud(scan, VisionParams(workers=1))
     path = write_ply(cloud, tmp_path / "cloud.ply")
+    ply = PlyData.read(str(path))                     # an independent reader agrees
+    v = ply["vertex"]
+    np.testing.assert_array_equal(np.column_stack([v["x"], v["y"], v["z"]]), cloud.points_mm())
+    assert v["x"].dtype == np.float64 and set(v.data.dtype.names) >= {"weight", "theta_deg", "step", "camera"}
     header, n, body, dtype = read_ply(path)
     assert header[1] == "format binary_little_endian 1.0" and n == len(cloud.points_mm())
     rec = np.frombuffer(body, dtype, count=n)
@@ -118,6 +123,8 @@ def test_ply_binary_and_ascii(scan, tmp_path):
     np.testing.assert_array_equal(np.column_stack([rec["x"], rec["y"], rec["z"]]), cloud.points_mm())
     assert set(np.unique(rec["step"])) == set(range(len(THETAS)))
     path = write_ply(cloud, tmp_path / "cams.ply", which="cameras", binary=False)
+    assert PlyData.read(str(path)).text and len(PlyData.read(str(path))["vertex"]) == len(np.concatenate(
+        [ln.xyz_mm for ln in cloud.per_camera]))
     header, n, body, _ = read_ply(path)
     assert "comment camera 0 cam0" in header and "comment camera 1 cam1" in header
     rows = np.loadtxt(body.decode().splitlines())
