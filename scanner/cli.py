@@ -13,6 +13,7 @@ import sys
 # Modules that contribute sub-commands, in the order ``scanhead --help`` lists them.
 COMMAND_MODULES = (
     "scanner.controller.cli",     # scan, serve
+    "scanner.analyze_cli",        # analyze
     "scanner.twin.cli",           # sim
     "firmware_host.cli",          # profile, firmware
 )
