@@ -96,9 +96,9 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     # the smoothing roughly halves a thin line's peak: half the contrast demanded at full resolution
     thr = level + max(params.min_snr * noise, 0.5 * params.min_contrast * frame.full_scale)
     inner = c[1:-1, 1:-1]
-    bright = inner > int(thr)
-    rowmax = bright & (inner >= c[1:-1, :-2]) & (inner > c[1:-1, 2:])
-    colmax = bright & (inner >= c[:-2, 1:-1]) & (inner > c[2:, 1:-1])
+    above = inner > int(thr)
+    rowmax = above & (inner >= c[1:-1, :-2]) & (inner > c[1:-1, 2:])
+    colmax = above & (inner >= c[:-2, 1:-1]) & (inner > c[2:, 1:-1])
     vi, ui = np.nonzero(rowmax | colmax)
     if len(vi) == 0:
         return None
@@ -139,17 +139,17 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     chain, piece = _label_pieces(c.shape, vi, ui, steep)
 
     # each coarse hit -> 4 full-resolution rows (steep) or columns (flat), along the local tangent
+    rep = len(_FINE)
     k = _FINE[None, :].astype(np.float64)
     slope = np.where(steep, tu / np.where(steep, tv, 1.0), tv / np.where(steep, 1.0, tu))[:, None]
     cross0 = (np.where(steep, ui, vi) + sub)[:, None] * _SCALE
     along = np.where(steep, vi, ui)[:, None] * _SCALE + k
     cross = cross0 + k * slope
-    st = np.repeat(steep, len(_FINE))
+    st = np.repeat(steep, rep)
     base_u = np.where(st, cross.ravel(), along.ravel())
     base_v = np.where(st, along.ravel(), cross.ravel())
-    nu, nv = np.repeat(-tv, len(_FINE)), np.repeat(tu, len(_FINE))
-    bright = np.repeat(cc - level, len(_FINE))  # smoothed brightness of the line there (for conflicts)
-    rep = len(_FINE)
+    nu, nv = np.repeat(-tv, rep), np.repeat(tu, rep)
+    bright = np.repeat(cc - level, rep)  # smoothed brightness of the line there (for conflicts)
     return (base_u, base_v, nu, nv, st, np.repeat(chain, rep), np.repeat(piece, rep), bright,
             np.repeat(dup, rep))
 
