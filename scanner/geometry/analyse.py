@@ -39,7 +39,7 @@ class GeometryParams:
     edge: EdgeParams = EdgeParams()
     n_sections: int = 5            # heights chosen over the fluted zone when none are asked
     scan_dz_mm: float = 0.5        # coarse heights: fluted zone, flute count, tracking
-    helix_heights: int = 12        # recovered edges used per tooth for the helix (at most)
+    helix_heights: int = 8         # recovered edges used per tooth for the helix (at most)
     carry_steps: float = 8.0       # gather face points over this many laser steps each side, along the helix
     min_carry_mm: float = 0.3
     max_carry_mm: float = 1.0      # wear and tilt vary with z: do not carry further than this

@@ -34,7 +34,7 @@ class EdgeParams:
     min_face_points: int = 4           # fewer points on a face: the face is not observable
     min_face_span_mm: float = 0.06     # face points must spread at least this far along the face
     spline_degree: int = 1             # faces of a ground tool are planes; a cubic's end tangent is ~4x noisier
-    iterations: int = 6
+    iterations: int = 4
     straightness_sigmas: float = 4.0   # a bend must improve the fit by this many standard deviations
     min_bend_deg: float = 3.0          # ... and turn the face by at least this much to end it
     min_window_mm: float = 0.08
@@ -104,7 +104,7 @@ def psi_deg(direction: np.ndarray, edge_xy: np.ndarray) -> float:
 
 
 def _binned(t: np.ndarray, b: np.ndarray, t0: float, t1: float, width_mm: float) -> tuple[np.ndarray, np.ndarray]:
-    """Median offset per bin of ``width_mm`` along the face (bins with points only).
+    """Mean position and median offset per bin of ``width_mm`` along the face (bins with points only).
 
     Points carried from one laser line share that line's error, so the
     points are far from independent; bin medians are, nearly, and their
@@ -114,21 +114,48 @@ def _binned(t: np.ndarray, b: np.ndarray, t0: float, t1: float, width_mm: float)
     if not m.any():
         return np.zeros(0), np.zeros(0)
     idx = ((t[m] - t0) / width_mm).astype(int)
-    order = np.argsort(idx, kind="stable")
-    idx, tt, bb = idx[order], t[m][order], b[m][order]
-    cut = np.flatnonzero(np.diff(idx)) + 1
-    return (np.array([g.mean() for g in np.split(tt, cut)]),
-            np.array([np.median(g) for g in np.split(bb, cut)]))
+    bins, inv, counts = np.unique(idx, return_inverse=True, return_counts=True)
+    tc = np.bincount(inv, weights=t[m]) / counts
+    order = np.lexsort((b[m], inv))  # by bin, then by offset: each bin's middle element is its median
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    bs = b[m][order]
+    med = 0.5 * (bs[starts + (counts - 1) // 2] + bs[starts + counts // 2])
+    return tc, med
+
+
+def _hinge(tt: np.ndarray, bb: np.ndarray, taus: np.ndarray) -> tuple[float, float, float, float]:
+    """Best hinged line ``c0 + c1 t + c2 max(t - tau, 0)`` over ``taus``: (rss, tau, c2, rss of the plain line).
+
+    All hinges at once from their normal equations.
+    """
+    h = np.maximum(tt[None, :] - taus[:, None], 0.0)                      # (T, n)
+    one, t1 = np.ones_like(tt), tt
+    G = np.empty((len(taus), 3, 3))
+    G[:, 0, 0], G[:, 0, 1], G[:, 1, 1] = len(tt), t1.sum(), (t1 * t1).sum()
+    G[:, 0, 2] = G[:, 2, 0] = h.sum(axis=1)
+    G[:, 1, 2] = G[:, 2, 1] = h @ t1
+    G[:, 2, 2] = (h * h).sum(axis=1)
+    G[:, 1, 0] = G[:, 0, 1]
+    g = np.stack([np.full(len(taus), bb.sum()), np.full(len(taus), t1 @ bb), h @ bb], axis=1)
+    ok = np.abs(np.linalg.det(G)) > 1e-18
+    if not ok.any():
+        return np.inf, None, 0.0, np.inf
+    coef = np.linalg.solve(G[ok], g[ok][..., None])[..., 0]
+    rss = bb @ bb - np.einsum("ij,ij->i", coef, g[ok])
+    k = int(np.argmin(rss))
+    A1 = np.column_stack([one, t1])
+    r1 = bb - A1 @ np.linalg.lstsq(A1, bb, rcond=None)[0]
+    return float(max(rss[k], 0.0)), float(taus[ok][k]), float(coef[k, 2]), float(r1 @ r1)
 
 
 def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, params: EdgeParams) -> float:
     """The longest window [t0, W] over which the face is straight, judged on bin medians.
 
-    Top-down: the hinged line (straight, then bent by ``c``) that best fits
-    the window; when the bend is significant and at least ``min_bend_deg``
-    the window ends at the hinge, and the shorter window is tried again --
-    so the land ends at the secondary clearance and the rake face where the
-    flute curve begins, while the slight bow that the sheet's width and the
+    Top-down: the hinged line (straight, then bent) that best fits the
+    window; when the bend is significant and at least ``min_bend_deg`` the
+    window ends at the hinge, and the shorter window is tried again -- so the
+    land ends at the secondary clearance and the rake face where the flute
+    curve begins, while the slight bow that the sheet's width and the
     camera's blur leave right next to an edge does not cut a face short.
     """
     tc, bc = _binned(t, b, t0, t_max, params.bin_mm)
@@ -139,21 +166,12 @@ def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, para
         if m.sum() < 5 or end - lo < params.min_window_mm:
             break
         tt, bb = tc[m], bc[m]
-        A1 = np.column_stack([np.ones(len(tt)), tt])
-        r1 = bb - A1 @ np.linalg.lstsq(A1, bb, rcond=None)[0]
-        best = (np.inf, None, 0.0)
-        for tau in np.linspace(lo, tt.max() - 0.5 * params.min_window_mm, 40):
-            A = np.column_stack([A1, np.maximum(tt - tau, 0.0)])
-            coef = np.linalg.lstsq(A, bb, rcond=None)[0]
-            r = bb - A @ coef
-            if r @ r < best[0]:
-                best = (r @ r, tau, coef[2])
-        rss, tau, bend = best
+        rss, tau, bend, rss1 = _hinge(tt, bb, np.linspace(lo, tt.max() - 0.5 * params.min_window_mm, 24))
         sigma2 = max(rss / max(len(tt) - 3, 1), (0.5 * params.min_sag_mm) ** 2)
-        if tau is None or r1 @ r1 - rss <= params.straightness_sigmas ** 2 * sigma2 \
+        if tau is None or rss1 - rss <= params.straightness_sigmas ** 2 * sigma2 \
                 or abs(np.degrees(np.arctan(bend))) < params.min_bend_deg:
             break
-        end = float(tau)
+        end = tau
     return end
 
 

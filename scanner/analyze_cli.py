@@ -1,0 +1,103 @@
+"""``scanhead analyze``: a recorded scan in, a ``regrind-result/1`` document out (formats.md).
+
+    scanhead analyze SCAN [--sections Z1,Z2,...] [--reference RESULT_OR_PROFILE] [--out RESULT.json]
+                          [--ply OUT.ply] [--plots DIR]
+
+The result goes to standard output without ``--out``; progress goes to
+standard error. Bad input exits 2 with one line on standard error and writes
+no result.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["add_commands"]
+
+
+def add_commands(subparsers) -> None:
+    p = subparsers.add_parser(
+        "analyze", help="analyse a recorded scan: tool geometry (and stock removal) as regrind-result/1",
+        description="Analyse a regrind-scan/1 folder: laser lines, point cloud, sections, recovered edges, "
+                    "per-tooth rake/clearance/wedge/helix, diameter and runout; stock removal when a "
+                    "reference is given. Writes a regrind-result/1 document.")
+    p.add_argument("scan", type=Path, help="the scan folder (or its scan.json)")
+    p.add_argument("--sections", metavar="Z1,Z2,...",
+                   help="section heights in mm, tool frame, in the order wanted (default: chosen over "
+                        "the measured fluted length)")
+    p.add_argument("--reference", metavar="RESULT_OR_PROFILE",
+                   help="a regrind-result/1 JSON, a tool-family TOML or a family name in profiles/families")
+    p.add_argument("--out", type=Path, metavar="RESULT.json", help="write the result here (default: stdout)")
+    p.add_argument("--ply", type=Path, metavar="OUT.ply", help="also write the fused point cloud as PLY")
+    p.add_argument("--plots", type=Path, metavar="DIR", help="also write PNG plots (sections, edges, cloud)")
+    p.set_defaults(func=_run)
+
+
+def _fail(message: str) -> int:
+    print(f"scanhead analyze: {message}", file=sys.stderr)
+    return 2
+
+
+def _heights(text: str) -> list[float]:
+    try:
+        z = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"--sections must be comma-separated heights in mm, got {text!r}") from None
+    if not z or not all(math.isfinite(v) for v in z):
+        raise ValueError(f"--sections must be comma-separated finite heights in mm, got {text!r}")
+    return z
+
+
+class _Progress:
+    """One line per stage change or every few seconds, on standard error."""
+
+    def __init__(self) -> None:
+        self.last = (None, 0.0)
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        now = time.monotonic()
+        if stage != self.last[0] or now - self.last[1] > 2.0 or fraction >= 1.0:
+            print(f"scanhead analyze: {stage} {100 * fraction:3.0f}%", file=sys.stderr, flush=True)
+            self.last = (stage, now)
+
+
+def _write(doc: dict, out: Path | None) -> None:
+    text = json.dumps(doc, indent=1) + "\n"
+    if out is None:
+        sys.stdout.write(text)
+        return
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, out)  # a reader never sees half a result
+
+
+def _run(args) -> int:
+    # Imported here: `scanhead --help` must not pay for OpenCV and SciPy.
+    from scanner.analysis import AnalysisError, analyse_scan
+    from scanner.calibration import CalibrationError
+    from scanner.geometry import GeometryError
+    from scanner.result_format import ResultFormatError
+    from scanner.scan_format import ScanFormatError
+    from scanner.toml_schema import SchemaError
+    from scanner.vision import VisionError
+    from scanner.wear import WearError
+
+    try:
+        sections = _heights(args.sections) if args.sections is not None else None
+    except ValueError as exc:
+        return _fail(str(exc))
+    if args.out is not None and not args.out.parent.is_dir():
+        return _fail(f"{args.out}: the folder for --out does not exist")
+    try:
+        doc = analyse_scan(args.scan, sections, args.reference, args.plots, _Progress(), ply_path=args.ply)
+    except (AnalysisError, CalibrationError, GeometryError, ResultFormatError, ScanFormatError, SchemaError,
+            VisionError, WearError) as exc:
+        return _fail(str(exc))
+    except OSError as exc:
+        return _fail(f"{exc.filename or ''}: {exc.strerror or exc}".lstrip(": "))
+    _write(doc, args.out)
+    return 0
