@@ -56,9 +56,15 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _scan(args) -> int:
+def _logging() -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s",
                         stream=sys.stderr)
+    for chatty in ("transitions", "canopen", "pymodbus", "can"):  # their INFO is per message/callback
+        logging.getLogger(chatty).setLevel(logging.WARNING)
+
+
+def _scan(args) -> int:
+    _logging()
     try:
         cfg = _load(args)
     except (SchemaError, ValueError) as exc:
@@ -134,7 +140,7 @@ def _f(x, digits: int = 3) -> str:
 
 
 def _serve(args) -> int:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    _logging()
     try:
         cfg = _load(args)
     except (SchemaError, ValueError) as exc:
