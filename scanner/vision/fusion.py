@@ -94,16 +94,13 @@ def _match(a: LaserLine, b: LaserLine, tol_mm: float, cover_mm: float):
     kk = min(_CANDIDATES, len(b))
     _, cand = cKDTree(b.xyz_mm).query(a.xyz_mm, k=kk)
     cand = cand.reshape(n, kk)
-    foot = np.zeros((n, 3))
-    dist = np.full(n, np.inf)
-    seg = np.zeros(n, np.int64)
-    t = np.zeros(n)
-    for c in cand.T:
-        f, d, sg, tt = _foot_near(a.xyz_mm, b.xyz_mm, c, 2 * cover_mm)
-        d = np.where(np.abs(b.xyz_mm[c, 2] - za) <= cover_mm, d, np.inf)
-        better = d < dist
-        dist = np.where(better, d, dist)
-        foot[better], seg[better], t[better] = f[better], sg[better], tt[better]
+    # all candidates at once: (n * kk) point-candidate pairs, then the best per point
+    c = cand.ravel()
+    f, d, sg, tt = _foot_near(np.repeat(a.xyz_mm, kk, axis=0), b.xyz_mm, c, 2 * cover_mm)
+    d = np.where(np.abs(b.xyz_mm[c, 2] - np.repeat(za, kk)) <= cover_mm, d, np.inf).reshape(n, kk)
+    best = np.argmin(d, axis=1)
+    pick = np.arange(n) * kk + best
+    dist, foot, seg, t = d[np.arange(n), best], f[pick], sg[pick], tt[pick]
     nxt = np.minimum(seg + 1, len(b) - 1)
     wb = (1 - t) * b.weight[seg] + t * b.weight[nxt]
     return covered, covered & (dist <= tol_mm), foot, wb
