@@ -16,6 +16,7 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
+from scanner.vision.params import VISION_SCHEMA
 from scanner.toml_schema import Field, SchemaError, Table, load_toml, validate
 
 __all__ = [
@@ -24,7 +25,6 @@ __all__ = [
 ]
 
 STRATEGIES = ("keep_length", "keep_diameter", "min_removal")
-EXTRACTION_METHODS = ("gaussian", "thinning")
 
 _num = Field(float)
 FAMILY_SCHEMA = Table({
@@ -42,17 +42,8 @@ FAMILY_SCHEMA = Table({
     "sections": Table({
         "z_mm": Field(list, item=Field(float, gt=0), unit="mm", doc="section heights, analysed in this order"),
     }),
-    "extraction": Table({
-        "method": Field(str, choices=EXTRACTION_METHODS, doc="laser-line centre: gaussian or thinning"),
-        "threshold": Field(float, min=0, max=1, doc="background cut, fraction of the frame's full scale"),
-        "denoise_px": Field(int, required=False, default=3, min=1, max=31, unit="px"),
-        "min_line_px": Field(int, required=False, default=20, min=1, unit="px"),
-    }),
-    "thresholds": Table({
-        "edge_angle_deg": Field(float, gt=0, lt=180, unit="deg", doc="turn of the profile that is a corner"),
-        "worn_zone_mm": Field(float, min=0, unit="mm", doc="faces are fitted beyond this from the edge"),
-        "max_fit_residual_mm": Field(float, gt=0, unit="mm"),
-    }),
+    # line extraction: method and its thresholds, the vision chain's own schema (all keys optional)
+    "vision": Table(VISION_SCHEMA.fields, required=False),
     "strategy": Table({
         "default": Field(str, choices=STRATEGIES),
     }),

@@ -26,10 +26,10 @@ log = logging.getLogger(__name__)
 __all__ = ["open_station", "Service", "running_service"]
 
 
-def _analyse_folder(folder: Path, sections=None, reference=None) -> dict:
+def _analyse_folder(folder: Path, **options) -> dict:
     from scanner.analysis import analyse_scan
 
-    return analyse_scan(folder, sections=sections, reference=reference)
+    return analyse_scan(folder, **options)
 
 
 @contextlib.contextmanager

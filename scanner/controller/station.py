@@ -131,10 +131,13 @@ class Station:
         return rec
 
     async def analyse(self, request: ScanRequest, record: ScanRecord) -> dict:
-        sections = record.family.data.get("sections", {}).get("z_mm")
+        from scanner.vision import vision_params
+
+        fam = record.family
         try:
-            result = await asyncio.to_thread(self._analyse_folder, record.folder, sections=sections,
-                                             reference=record.family.source)
+            result = await asyncio.to_thread(self._analyse_folder, record.folder, sections=fam.data["sections"]["z_mm"],
+                                             reference=fam.source,
+                                             vision_params=vision_params(fam.data.get("vision"), str(fam.source)))
         except Exception as exc:
             raise ScanFailure("analysis", f"{type(exc).__name__}: {exc}") from exc
         result.setdefault("warnings", []).extend(record.warnings)

@@ -27,13 +27,11 @@ exposure_us = 1000
 laser_power_pct = 50.0
 [sections]
 z_mm = [45.0]
-[extraction]
+[vision]
 method = "gaussian"
-threshold = 0.15
-[thresholds]
-edge_angle_deg = 20.0
-worn_zone_mm = 0.2
-max_fit_residual_mm = 0.02
+min_contrast = 0.03
+min_snr = 5.0
+
 [strategy]
 default = "min_removal"
 [nominal]

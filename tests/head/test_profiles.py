@@ -27,7 +27,7 @@ def test_family_keys_for_the_nominal_reference():
                               "wedge_deg": 49.4, "helix_deg": 20.0}
     assert cfg["tolerance"] == {"diameter_mm": 0.05, "angle_deg": 1.0}
     assert cfg["sections"]["z_mm"] == [10.0, 20.0, 30.0]
-    assert cfg["extraction"]["method"] == "gaussian" and cfg["strategy"]["default"] == "min_removal"
+    assert cfg["vision"]["method"] == "gaussian" and cfg["strategy"]["default"] == "min_removal"
 
 
 def test_head_calibration_in_scan_contract_terms():
@@ -46,12 +46,12 @@ def _edit(src: Path, old: str, new: str) -> bytes:
 
 @pytest.mark.parametrize("kind, src, old, new, message", [
     ("family", FAMILY, "flutes = 2", "flutes = 2.5", "nominal.flutes: must be an integer"),
-    ("family", FAMILY, 'method = "gaussian"', 'method = "magic"', "extraction.method: must be one of"),
+    ("family", FAMILY, 'method = "gaussian"', 'method = "magic"', "vision.method: must be one of"),
     ("family", FAMILY, "step_deg = 1.0", "step_deg = -1.0", "scan.step_deg: must be > 0"),
     ("family", FAMILY, "wedge_deg = 49.4", "wedge_deg = 59.4", "rake + clearance + wedge must be 90"),
     ("family", FAMILY, "z_mm = [10.0, 20.0, 30.0]", "z_mm = []", "sections.z_mm: needs at least one"),
     ("family", FAMILY, "[tolerance]", "[tolerances]", "tolerance: missing"),
-    ("family", FAMILY, "denoise_px = 3", "denoise_pix = 3", "extraction.denoise_pix: unknown key"),
+    ("family", FAMILY, "min_snr = 5.0", "min_snr_db = 5.0", "vision.min_snr_db: unknown key"),
     ("head", HEAD, "plane = [0.0, 1.0, 0.0, 0.0]", "plane = [0.0, 2.0, 0.0, 0.0]", "laser.plane: normal"),
     ("head", HEAD, "plane = [0.0, 1.0, 0.0, 0.0]", "plane = [0.0, 1.0, 0.0]", "laser.plane: must have 4"),
     ("head", HEAD, "dist = [0.0, 0.0, 0.0, 0.0, 0.0]", "dist = [0.0]", "cameras.cam0.dist: must have 5"),
