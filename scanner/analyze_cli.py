@@ -4,8 +4,8 @@
                           [--ply OUT.ply] [--plots DIR]
 
 The result goes to standard output without ``--out``; progress goes to
-standard error. Bad input exits 2 with one line on standard error and writes
-no result.
+standard error when that is a terminal. Bad input exits 2 with one line on
+standard error and writes no result.
 """
 from __future__ import annotations
 
@@ -93,7 +93,8 @@ def _run(args) -> int:
     if args.out is not None and not args.out.parent.is_dir():
         return _fail(f"{args.out}: the folder for --out does not exist")
     try:
-        doc = analyse_scan(args.scan, sections, args.reference, args.plots, _Progress(), ply_path=args.ply)
+        progress = _Progress() if sys.stderr.isatty() else None  # a log or a pipe gets only the outcome
+        doc = analyse_scan(args.scan, sections, args.reference, args.plots, progress, ply_path=args.ply)
     except (AnalysisError, CalibrationError, GeometryError, ResultFormatError, ScanFormatError, SchemaError,
             VisionError, WearError) as exc:
         return _fail(str(exc))

@@ -94,6 +94,7 @@ class _Analyser:
             self.noise = 0.005
         self.step_rad = math.radians(self.ix.step_deg) if self.ix.step_deg > 0 else math.radians(1.0)
         self._sections: dict[float, Section] = {}
+        self.fluted_mm = self.ix.z_range_mm  # narrowed to the measured fluted zone once it is known
 
     def section(self, z: float) -> Section:
         if z not in self._sections:
@@ -105,7 +106,8 @@ class _Analyser:
         """All teeth at height ``z``; also the measured envelope (outermost points near the edges).
 
         Face points are carried along each tooth's helix over ``carry_mm``
-        each side (default: ``carry_steps`` laser steps' worth, clipped).
+        each side (default: ``carry_steps`` laser steps' worth, clipped), but
+        never from outside the fluted zone, where the flutes run out.
         """
         sec = self.section(z)
         n = tracks.n_teeth
@@ -114,7 +116,8 @@ class _Analyser:
             rate = tracks.rate_rad_per_mm[i]
             carry = self.p.carry_steps * self.step_rad / abs(rate) if abs(rate) > 1e-9 else self.p.max_carry_mm
             carry = float(np.clip(carry, self.p.min_carry_mm, self.p.max_carry_mm)) if carry_mm is None else carry_mm
-            q, key = self.ix.gather(z, carry, rate)
+            lo, hi = self.fluted_mm
+            q, key = self.ix.gather(z, max(z - carry, min(lo, z)), min(z + carry, max(hi, z)), rate)
             e = tracks.edges.get((z, i))
             if e is None:
                 phi = tracks.predict_rad(i, z)
@@ -169,6 +172,8 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
     say("section", 0.2)
     n = _modal_count(coarse)
     run = _fluted_run(heights, coarse, n) if n else None
+    if run is not None and ix.closed:  # half a coarse step beyond the outermost heights showing every tooth
+        an.fluted_mm = (max(z0, run[0] - 0.5 * dz), min(z1, run[1] + 0.5 * dz))
     if z_list_mm is None:
         if run is None:
             lo, hi = z0 + params.end_margin_mm, z1 - params.end_margin_mm

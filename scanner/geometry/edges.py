@@ -31,6 +31,7 @@ class EdgeParams:
 
     corner_gap_mm: float = 0.03        # points this close to the edge are dropped (the corner zone) ...
     edge_blur_spacings: float = 2.5    # ... and at least this many line point spacings (stripe cut off)
+    max_gap_mm: float = 0.2            # a wider corner zone than this: the faces are not resolved at the edge
     min_face_points: int = 4           # fewer points on a face: the face is not observable
     min_face_span_mm: float = 0.06     # face points must spread at least this far along the face
     spline_degree: int = 1             # faces of a ground tool are planes; a cubic's end tangent is ~4x noisier
@@ -268,6 +269,11 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
     side = {"c": rel < 0, "r": rel > 0}
     gap = max(params.corner_gap_mm, 3 * sigma0,
               params.edge_blur_spacings * spacing_mm if np.isfinite(spacing_mm) else 0.0)
+    if gap > params.max_gap_mm:
+        return _finish(index, q, e0, {}, {}, {}, sigma0, params,
+                       [f"laser line points {spacing_mm:.3f} mm apart are too coarse to resolve the faces next "
+                        f"to the edge ({gap:.2f} mm left out, at most {params.max_gap_mm:g})"],
+                       key=(key - key[0] + np.pi) % (2 * np.pi) if len(key) else key)
     window: dict[str, float] = {}
     straight: dict[str, float] = {}
     start = {"c": gap, "r": gap}  # where each face's straight run begins: past the corner gap and any wear

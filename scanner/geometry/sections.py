@@ -123,14 +123,14 @@ class CloudIndex:
         keep = order[first]
         return Section(float(z_mm), xy[keep], w[keep], self.theta_deg[line[keep]], self.closed)
 
-    def window(self, z_mm: float, half_height_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """All points with ``|z' - z| <= half_height_mm``: xyz (M, 3), weight (M,), line theta (M,) rad."""
-        lo, hi = np.searchsorted(self._z_sorted, [z_mm - half_height_mm, z_mm + half_height_mm], side="left")
+    def window(self, z0_mm: float, z1_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """All points with ``z0 <= z' <= z1``: xyz (M, 3), weight (M,), line theta (M,) rad."""
+        lo, hi = np.searchsorted(self._z_sorted, [z0_mm, z1_mm], side="left")
         idx = self._z_order[lo:hi]
         return self.xyz[idx], self.w[idx], np.radians(self.theta_deg[self.line[idx]])
 
-    def gather(self, z_mm: float, half_height_mm: float, helix_rate_rad_per_mm: float) -> tuple[np.ndarray, np.ndarray]:
-        """Points of neighbouring heights carried along the helix onto the section ``z_mm``.
+    def gather(self, z_mm: float, z0_mm: float, z1_mm: float, helix_rate_rad_per_mm: float) -> tuple[np.ndarray, np.ndarray]:
+        """Points of the heights ``z0..z1`` around ``z_mm`` carried along the helix onto the section ``z_mm``.
 
         A point at ``z'`` is turned back by ``rate * (z' - z)``: on a helical
         flute the surface at ``z'`` is the surface at ``z`` turned by that angle,
@@ -138,7 +138,7 @@ class CloudIndex:
         direction that lit it turns alike, which orders the carried points along
         the profile. Returns (xy (M, 2), key (M,) rad: that carried sheet angle).
         """
-        xyz, _, theta = self.window(z_mm, half_height_mm)
+        xyz, _, theta = self.window(z0_mm, z1_mm)
         turn = -helix_rate_rad_per_mm * (xyz[:, 2] - z_mm)
         return rotate_xy(xyz[:, :2], turn), theta + turn
 

@@ -1,0 +1,89 @@
+"""The whole chain on a rendered twin scan, through ``scanhead analyze``.
+
+To stay quick the scan covers 60 degrees only (30 steps of the 1280x960 head,
+2 cameras; its sheet offset of -2.5 mm sees tool angles 25 degrees behind the
+axis angle): one tooth of the 12 mm 4-flute end mill passes through it, so the
+test also exercises a scan of less than a full turn. The full-turn suite is
+``bench/bench_geometry.py``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+import pytest
+
+from scanner import analyze_cli
+from scanner.result_format import load_result
+from scanner.tool_model import load_tool, truth
+from scanner.twin import load_rig
+from scanner.twin.scan import render_scan
+
+HEIGHTS = [35.0, 36.6, 38.0]
+
+
+def _run(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="scanhead")
+    analyze_cli.add_commands(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+@pytest.fixture(scope="module")
+def scan(tmp_path_factory):
+    out = tmp_path_factory.mktemp("twin") / "scan"
+    tool = load_tool("endmill_4f_12")
+    render_scan(tool, load_rig("head_1280"), out, step_deg=2.0, seed=3, turns=60.0 / 360.0, workers=2)
+    return tool, out
+
+
+def test_analyze_a_rendered_scan(scan, tmp_path, capsys):
+    tool, folder = scan
+    out, plots, ply = tmp_path / "result.json", tmp_path / "plots", tmp_path / "cloud.ply"
+    code = _run(["analyze", str(folder), "--sections", ",".join(map(str, HEIGHTS)), "--out", str(out),
+                 "--plots", str(plots), "--ply", str(ply)])
+    assert code == 0
+    doc = load_result(out)
+    assert capsys.readouterr().out == ""  # the result went to the file, progress to stderr
+    assert any("less than a full turn" in w for w in doc["warnings"])
+    want = truth(tool, HEIGHTS)
+    for s, u in zip(doc["sections"], want["sections"]):
+        assert s["z_mm"] == u["z_mm"]
+        assert len(s["teeth"]) == 1  # the one edge inside the 60 degrees seen
+        t = s["teeth"][0]
+        v = min(u["teeth"], key=lambda v: abs((v["edge_angle_deg"] - t["edge_angle_deg"] + 180) % 360 - 180))
+        assert abs(t["edge_angle_deg"] - v["edge_angle_deg"]) < 0.05
+        assert t["edge_distance_mm"] == pytest.approx(v["edge_distance_mm"], abs=0.01)
+        for k in ("rake_deg", "clearance_deg", "wedge_deg"):
+            assert t[k] == pytest.approx(v[k], abs=1.0), k  # the floor: 2-degree steps, few lines
+        assert t["n_rake_points"] > 20 and t["n_clearance_points"] > 20
+    assert doc["teeth"][0]["helix_deg"] == pytest.approx(tool.helix_deg, abs=0.5)
+    assert sorted(p.name for p in plots.iterdir()) == ["cloud.png", "edges_unrolled.png", "section_0035.000.png",
+                                                        "section_0036.600.png", "section_0038.000.png"]
+    assert ply.stat().st_size > 1000
+    assert doc["analysis"]["timing_s"]["total"] > 0
+
+
+def test_result_on_stdout_and_a_height_outside_the_scan(scan, capsys):
+    _, folder = scan
+    assert _run(["analyze", str(folder), "--sections", "36.6,500"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["format"] == "regrind-result/1"
+    assert doc["sections"][1]["teeth"] == [] and any("z=500 mm is outside" in w for w in doc["warnings"])
+
+
+def test_bad_input_is_one_line_and_no_result(scan, tmp_path, capsys):
+    _, folder = scan
+    out = tmp_path / "r.json"
+    assert _run(["analyze", str(tmp_path / "nope"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "scan.json not found" in err[0] and not out.exists()
+    assert _run(["analyze", str(folder), "--sections", "1,abc", "--out", str(out)]) == 2
+    assert "--sections" in capsys.readouterr().err and not out.exists()
+    # a reference of another tool (4 teeth measured as 4, this scan sees 1)
+    ref = tmp_path / "ref.json"
+    ref.write_text(json.dumps(truth(load_tool("endmill_4f_12"), [36.6])))
+    code = _run(["analyze", str(folder), "--sections", "36.6", "--reference", str(ref), "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and not out.exists()
