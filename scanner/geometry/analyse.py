@@ -42,7 +42,7 @@ class GeometryParams:
     helix_heights: int = 8         # recovered edges used per tooth for the helix (at most)
     carry_steps: float = 8.0       # gather face points over this many laser steps each side, along the helix
     min_carry_mm: float = 0.3
-    max_carry_mm: float = 1.0      # wear and tilt vary with z: do not carry further than this
+    max_carry_mm: float = 2.0      # wear and tilt vary with z: do not carry further than this
     end_margin_mm: float = 1.0     # chosen heights stay this far inside the fluted zone
     sharp_mm: float = 0.01         # faces that stay on their lines this close to the edge: a sharp edge
     jump_angle_deg: float = 1.5    # a tooth's angle varying more than this over the sections is warned
@@ -172,8 +172,12 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
     say("section", 0.2)
     n = _modal_count(coarse)
     run = _fluted_run(heights, coarse, n) if n else None
-    if run is not None and ix.closed:  # half a coarse step beyond the outermost heights showing every tooth
-        an.fluted_mm = (max(z0, run[0] - 0.5 * dz), min(z1, run[1] + 0.5 * dz))
+    # Points are never carried from beyond the fluted zone: half a coarse step
+    # past the outermost heights that show every tooth (on a partial turn, any).
+    edged = [z for z in heights if coarse[z]]
+    zone = (run if ix.closed else (min(edged), max(edged))) if run is not None and edged else None
+    if zone is not None:
+        an.fluted_mm = (max(z0, zone[0] - 0.5 * dz), min(z1, zone[1] + 0.5 * dz))
     if z_list_mm is None:
         if run is None:
             lo, hi = z0 + params.end_margin_mm, z1 - params.end_margin_mm

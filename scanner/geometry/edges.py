@@ -30,7 +30,10 @@ class EdgeParams:
     """Tuning of the edge recovery (defaults suit 6-25 mm end mills at 0.5-2 degree steps)."""
 
     corner_gap_mm: float = 0.03        # points this close to the edge are dropped (the corner zone) ...
-    edge_blur_spacings: float = 2.5    # ... and at least this many line point spacings (stripe cut off)
+    edge_blur_spacings: float = 1.0    # ... and at least this many line point spacings (stripe cut off)
+    bias_spacings: float = 3.0         # a face bending slightly this close to the gap: the stripe's bias there
+    max_bias_bend_deg: float = 6.0     # (a land meets its secondary clearance at a sharper bend)
+    max_angle_se_deg: float = 0.35     # a face whose direction is more uncertain than this is not reported
     max_gap_mm: float = 0.2            # a wider corner zone than this: the faces are not resolved at the edge
     min_face_points: int = 4           # fewer points on a face: the face is not observable
     min_face_span_mm: float = 0.06     # face points must spread at least this far along the face
@@ -149,31 +152,37 @@ def _hinge(tt: np.ndarray, bb: np.ndarray, taus: np.ndarray) -> tuple[float, flo
     return float(max(rss[k], 0.0)), float(taus[ok][k]), float(coef[k, 2]), float(r1 @ r1)
 
 
-def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, params: EdgeParams) -> float:
-    """The longest window [t0, W] over which the face is straight, judged on bin medians.
+def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, params: EdgeParams,
+                     bias_mm: float = 0.0) -> tuple[float, float]:
+    """The straight run [S, W] of a face within [t0, t_max], judged on bin medians.
 
-    Top-down: the hinged line (straight, then bent) that best fits the
-    window; when the bend is significant and at least ``min_bend_deg`` the
-    window ends at the hinge, and the shorter window is tried again -- so the
-    land ends at the secondary clearance and the rake face where the flute
-    curve begins, while the slight bow that the sheet's width and the
-    camera's blur leave right next to an edge does not cut a face short.
+    Top-down: the hinged line (straight, then bent) that best fits the run;
+    when the bend is significant and at least ``min_bend_deg``, the run is
+    cut at the hinge and tried again. A slight bend (below
+    ``max_bias_bend_deg``) within ``bias_mm`` of the run's start is the
+    stripe's bias next to the edge (cut off by the edge, blurred by the
+    camera): the run then starts there. Any other hinge ends
+    the run -- the land at the secondary clearance, the rake face where the
+    flute curve begins.
     """
     tc, bc = _binned(t, b, t0, t_max, params.bin_mm)
-    end = float(t_max)
-    lo = t0 + params.min_window_mm
+    start, end = float(t0), float(t_max)
     for _ in range(8):
-        m = tc <= end
+        lo = start + params.min_window_mm
+        m = (tc >= start) & (tc <= end)
         if m.sum() < 5 or end - lo < params.min_window_mm:
             break
         tt, bb = tc[m], bc[m]
-        rss, tau, bend, rss1 = _hinge(tt, bb, np.linspace(lo, tt.max() - 0.5 * params.min_window_mm, 24))
+        rss, tau, bend, rss1 = _hinge(tt, bb, np.linspace(min(lo, start + 0.5 * bias_mm), tt.max() - 0.5 * params.min_window_mm, 24))
         sigma2 = max(rss / max(len(tt) - 3, 1), (0.5 * params.min_sag_mm) ** 2)
         if tau is None or rss1 - rss <= params.straightness_sigmas ** 2 * sigma2 \
                 or abs(np.degrees(np.arctan(bend))) < params.min_bend_deg:
             break
-        end = tau
-    return end
+        if tau - start < bias_mm and abs(np.degrees(np.arctan(bend))) < params.max_bias_bend_deg:
+            start = tau
+        else:
+            end = tau
+    return start, end
 
 
 def _line_fit(t: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
@@ -188,6 +197,21 @@ def _line_fit(t: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
             break
         keep = new
     return float(c0), float(c1), sigma
+
+
+def _slope_se_deg(t: np.ndarray, b: np.ndarray, bin_mm: float, sigma0: float) -> float:
+    """Standard error of a face's direction (deg), from the scatter of its bin medians.
+
+    Bins rather than points: the points carried from one laser line share
+    its error, so the points' own scatter would promise far too much.
+    """
+    tc, bc = _binned(t, b, float(t.min()), float(t.max()), bin_mm)
+    if len(tc) < 4:
+        return 0.0 if len(tc) >= 2 and np.ptp(tc) > 0 else float("inf")  # a few clusters: judged by spread
+    c1, c0 = np.polyfit(tc, bc, 1)
+    res = bc - (c0 + c1 * tc)
+    sigma = max(float(np.sqrt(res @ res / (len(tc) - 2))), 0.3 * sigma0)
+    return float(np.degrees(sigma / np.sqrt(np.sum((tc - tc.mean()) ** 2))))
 
 
 def _tls(p: np.ndarray, sigma0: float) -> tuple[np.ndarray, np.ndarray, float]:
@@ -267,8 +291,9 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
     edge, corner = q[k].copy(), q[k].copy()
     rel = (key - key[k] + np.pi) % (2 * np.pi) - np.pi
     side = {"c": rel < 0, "r": rel > 0}
-    gap = max(params.corner_gap_mm, 3 * sigma0,
-              params.edge_blur_spacings * spacing_mm if np.isfinite(spacing_mm) else 0.0)
+    spacing = spacing_mm if np.isfinite(spacing_mm) else 0.0
+    gap = max(params.corner_gap_mm, 3 * sigma0, params.edge_blur_spacings * spacing)
+    bias = params.bias_spacings * spacing
     if gap > params.max_gap_mm:
         return _finish(index, q, e0, {}, {}, {}, sigma0, params,
                        [f"laser line points {spacing_mm:.3f} mm apart are too coarse to resolve the faces next "
@@ -287,23 +312,27 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
                 c, d, s = prev[f]
                 n = np.array([-d[1], d[0]])
                 t, b = v @ d, (q - c) @ n
-                # A worn zone (chamfer, rounding, chip) next to the edge leaves the
-                # face line: the face's run starts past the last point that does.
-                near_edge = side[f] & (t >= gap) & (t < 0.5 * window[f])
-                worn = near_edge & (np.abs(b) > max(5.0 * s, 3.0 * sigma0)) & (np.abs(b) < 0.5 * window[f])
-                start[f] = float(t[worn].max() + gap) if worn.any() else gap
+                if f == "r":
+                    # A worn zone (chamfer, rounding, chip) next to the edge leaves the
+                    # rake line: the face's run starts past the last point that does.
+                    # (It lies on the rake side of the outermost point, which the
+                    # clearance side starts from.)
+                    near_edge = side[f] & (t >= gap) & (t < 0.5 * window[f])
+                    worn = near_edge & (np.abs(b) > max(5.0 * s, 3.0 * sigma0)) & (np.abs(b) < 0.5 * window[f])
+                    start[f] = float(t[worn].max() + gap) if worn.any() else gap
                 cand = side[f] & (t >= start[f])
                 pos = t
             else:
                 # First look where no wear reaches: the worn zone of a tooth lies on
                 # the rake side of the outermost point, so the rake face is first
-                # fitted away from the edge.
+                # fitted away from the edge; the land may be short, so the
+                # clearance face is first fitted close to it.
                 cand = side[f] & (dist >= (max(gap, 0.15 * reach[f]) if f == "r" else gap))
                 pos = dist
             # At first part of the reach; then as far as the face was found
             # straight -- but always far enough to hold well-spread points.
             spread = _spread_window(pos[cand], 0.0, reach[f], 2 * params.min_face_span_mm)
-            window[f] = max(straight.get(f, (0.5 if f == "r" else 0.25) * reach[f]), spread)
+            window[f] = max(straight.get(f, (0.5 if f == "r" else 0.1) * reach[f]), spread)
             m = cand & (pos <= window[f])
             if m.sum() < 2 or np.ptp(pos[m]) < params.min_face_span_mm:
                 continue
@@ -315,7 +344,7 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
             n = np.array([-d[1], d[0]])
             t, b = v @ d, (q - c) @ n
             band = side[f] & (np.abs(b) <= max(12.0 * sigma0, 0.05)) & (t >= start[f]) & (t <= reach[f])
-            straight[f] = _straight_window(t[band], b[band], start[f], reach[f], params)
+            start[f], straight[f] = _straight_window(t[band], b[band], start[f], reach[f], params, bias)
         if "c" in lines and "r" in lines:
             e = _intersect_lines(lines["c"][0], lines["c"][1], lines["r"][0], lines["r"][1])
             if e is not None and np.linalg.norm(e - corner) < 0.5 * reach["c"]:
@@ -336,6 +365,7 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
             key=None, gap=0.0) -> ToothFit:
     """Final B-spline fits of the faces, their intersection, the values and the observability verdicts."""
     faces: dict[str, FaceFit] = {}
+    vague: set[str] = set()
     names = {"c": "clearance", "r": "rake"}
     lines = lines or {}
     for f in ("c", "r"):
@@ -355,6 +385,11 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
         if n_pts < params.min_face_points or span < params.min_face_span_mm:
             reasons.append(f"{names[f]} face has too few well-spread points ({n_pts} over {span:.3f} mm)")
             continue
+        se = _slope_se_deg(t[m], b[m], params.bin_mm, sigma0)
+        if se > params.max_angle_se_deg:  # still good enough to place the edge, not to report the angle
+            reasons.append(f"{names[f]} face too short or scattered to measure its angle "
+                           f"(+-{se:.2f} deg over {span:.3f} mm, at most +-{params.max_angle_se_deg:g})")
+            vague.add(f)
         c0, c1, _ = _line_fit(t[m], b[m])
         # The smoothing target comes from the scatter about the face line: a
         # straight face then stays one line, a bent one gets knots.
@@ -377,8 +412,8 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
         values["edge_distance_mm"] = float(np.hypot(*edge))
     for f, ff in faces.items():
         ff.direction = ff.tangent(_param_at(ff, edge))
-    psi_c = psi_deg(faces["c"].direction, edge) if "c" in faces else None
-    psi_r = psi_deg(faces["r"].direction, edge) if "r" in faces else None
+    psi_c = psi_deg(faces["c"].direction, edge) if "c" in faces and "c" not in vague else None
+    psi_r = psi_deg(faces["r"].direction, edge) if "r" in faces and "r" not in vague else None
     if psi_c is not None:
         values["clearance_deg"] = psi_c
     if psi_r is not None:

@@ -26,14 +26,15 @@ class CoarseEdge:
     rho_mm: float
 
 
-def find_coarse_edges(section: Section, min_drop_fraction: float = 0.25,
-                      max_fall_steps: int = 3, min_drop_mm: float = 0.05) -> list[CoarseEdge]:
+def find_coarse_edges(section: Section, min_drop_fraction: float = 0.25, max_fall_steps: int = 3,
+                      min_drop_mm: float = 0.05, min_separation_deg: float = 15.0) -> list[CoarseEdge]:
     """Steep falls of the radius along the section (traversed in theta order).
 
     A fall is a drop of at least ``min_drop_fraction`` of the section's radial
     depth (max - min radius) and ``min_drop_mm`` within ``max_fall_steps``
     points. Each run of falling points gives one edge: the outermost point
-    just before the steepest single fall.
+    just before the steepest single fall; edges closer than
+    ``min_separation_deg`` in polar angle are one.
     """
     n = len(section)
     if n < 8:
@@ -68,7 +69,15 @@ def find_coarse_edges(section: Section, min_drop_fraction: float = 0.25,
         k = int(cand[np.argmax(rho[cand])])
         xy = section.xy_mm[k]
         edges.append(CoarseEdge(k, xy, float(np.arctan2(xy[1], xy[0]) % (2 * np.pi)), float(rho[k])))
-    return sorted(edges, key=lambda e: e.phi_rad)
+    # Falls closer than any two teeth are one edge seen twice (a sheet grazing a
+    # small tool lights its rake face over many steps, then leaves a gap): keep
+    # the outermost, which is nearest the edge.
+    edges.sort(key=lambda e: -e.rho_mm)
+    kept: list[CoarseEdge] = []
+    for e in edges:
+        if all(abs(_wrap(e.phi_rad - k.phi_rad)) >= np.radians(min_separation_deg) for k in kept):
+            kept.append(e)
+    return sorted(kept, key=lambda e: e.phi_rad)
 
 
 def _wrap(a: np.ndarray | float) -> np.ndarray | float:

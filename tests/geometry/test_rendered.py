@@ -56,7 +56,7 @@ def test_analyze_a_rendered_scan(scan, tmp_path, capsys):
         assert abs(t["edge_angle_deg"] - v["edge_angle_deg"]) < 0.05
         assert t["edge_distance_mm"] == pytest.approx(v["edge_distance_mm"], abs=0.01)
         for k in ("rake_deg", "clearance_deg", "wedge_deg"):
-            assert t[k] == pytest.approx(v[k], abs=1.0), k  # the floor: 2-degree steps, few lines
+            assert t[k] == pytest.approx(v[k], abs=0.5), k
         assert t["n_rake_points"] > 20 and t["n_clearance_points"] > 20
     assert doc["teeth"][0]["helix_deg"] == pytest.approx(tool.helix_deg, abs=0.5)
     assert sorted(p.name for p in plots.iterdir()) == ["cloud.png", "edges_unrolled.png", "section_0035.000.png",
