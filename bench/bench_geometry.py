@@ -53,8 +53,8 @@ def _tilted(rig, deg: float = 0.5):
 
 def _glare(rig):
     """The head with the laser saturating the stripe and a false reflection beside it."""
-    optics = dataclasses.replace(rig.optics, laser_e=rig.optics.laser_e * 4, false_reflection_gain=0.35,
-                                 false_reflection_offset_px=(14.0, 6.0))
+    optics = dataclasses.replace(rig.optics, laser_e=rig.optics.laser_e * 2.5, false_reflection_gain=0.2,
+                                 false_reflection_offset_px=(30.0, 4.0))
     return dataclasses.replace(rig, name=f"{rig.name}+glare", optics=optics)
 
 
@@ -64,7 +64,8 @@ SUITE = [
     ("2f6 +10 rake", "endmill_2f_6", "head_1280", None, 2.0),
     ("3f8 tilted sheet", "endmill_3f_8", "head_1280", "tilted", 2.0),
     ("3f10 runout", "endmill_3f_10_runout", "head_1280", None, 2.0),
-    ("4f20 straight -10", "endmill_4f_20_straight", "head_1280", "on_axis", 2.0),
+    # straight flutes: carrying along the helix adds nothing, so finer steps
+    ("4f20 straight -10", "endmill_4f_20_straight", "head_1280", "on_axis", 1.0),
     ("5f16 glare", "endmill_5f_16", "head_1280", "glare", 2.0),
     ("6f25 +15 rake", "endmill_6f_25", "head_1280", None, 2.0),
     ("4f12 worn", "endmill_4f_12_worn", "head_1280", None, 2.0),

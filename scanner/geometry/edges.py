@@ -402,9 +402,9 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
     elif len(faces) == 1:
         # One face only: the edge is where that face's points end (the outermost
         # point, where the profile turns) -- measured, not extrapolated.
-        (f, ff), = faces.items()
-        edge = ff.point(_param_at(ff, corner))
-        reasons.append("edge taken where the seen face ends (the other face is not observable)")
+        edge = corner.copy()
+        reasons.append("edge taken at the outermost point, where the seen face ends "
+                       "(the other face is not observable)")
     values = {"edge_angle_deg": None, "edge_distance_mm": None, "rake_deg": None,
               "clearance_deg": None, "wedge_deg": None}
     if faces:
