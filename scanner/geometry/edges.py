@@ -78,9 +78,10 @@ class ToothFit:
 
     ``rake_dir`` is ``r_f`` (unit, leaving the edge inwards along the rake
     face), ``clearance_dir`` is ``c_f``; either is None when that face was not
-    observable. ``rake_window_mm`` / ``clearance_window_mm`` are the lengths
-    from the edge over which each face was found straight and fitted (0 when
-    not observable). ``values`` holds the contract's per-tooth values (None
+    observable. ``rake_window_mm``: length from the edge of the straight rake
+    face found and fitted; ``clearance_window_mm``: length from the edge along
+    c_f over the land and the secondary clearance's straight run (0 when not
+    observable). ``values`` holds the contract's per-tooth values (None
     where not measurable) and ``reasons`` why a value is missing.
     """
 
@@ -349,7 +350,8 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
             e = _intersect_lines(lines["c"][0], lines["c"][1], lines["r"][0], lines["r"][1])
             if e is not None and np.linalg.norm(e - corner) < 0.5 * reach["c"]:
                 edge = e
-    return _finish(index, q, edge, side, window, start, sigma0, params, [], lines, corner, rel, gap)
+    return _finish(index, q, edge, side, window, start, sigma0, params, [], lines, corner, rel, gap,
+                   reach["c"])
 
 
 def _chain(q: np.ndarray, key: np.ndarray, per: int = 8) -> np.ndarray:
@@ -361,8 +363,23 @@ def _chain(q: np.ndarray, key: np.ndarray, per: int = 8) -> np.ndarray:
     return q[o[:n]].reshape(-1, per, 2).mean(axis=1)
 
 
+def _secondary_end(q: np.ndarray, on_side: np.ndarray, edge: np.ndarray, c_f: np.ndarray, land_mm: float,
+                   reach_mm: float, params: EdgeParams, sigma0: float) -> float:
+    """How far from the edge (along c_f) the clearance faces reach: the land, then the secondary's straight run."""
+    v = q - edge
+    t = v @ c_f
+    beyond = on_side & (t > land_mm) & (t <= reach_mm)
+    first = beyond & (t <= land_mm + 0.25 * (reach_mm - land_mm))
+    if first.sum() < 6 or np.ptp(t[first]) < params.min_face_span_mm:
+        return land_mm
+    c, d, _ = _tls(q[first], sigma0)
+    b = (q - c) @ np.array([-d[1], d[0]])
+    band = beyond & (np.abs(b) <= max(12.0 * sigma0, 0.05))
+    return max(land_mm, _straight_window(t[band], b[band], land_mm, reach_mm, params)[1])
+
+
 def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=None, corner=None,
-            key=None, gap=0.0) -> ToothFit:
+            key=None, gap=0.0, reach_clearance_mm=0.0) -> ToothFit:
     """Final B-spline fits of the faces, their intersection, the values and the observability verdicts."""
     faces: dict[str, FaceFit] = {}
     vague: set[str] = set()
@@ -424,7 +441,9 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
                     rake_dir=faces["r"].direction if "r" in faces else None,
                     clearance_dir=faces["c"].direction if "c" in faces else None,
                     rake_window_mm=faces["r"].window_mm[1] if "r" in faces else 0.0,
-                    clearance_window_mm=faces["c"].window_mm[1] if "c" in faces else 0.0,
+                    clearance_window_mm=_secondary_end(q, side["c"], edge, faces["c"].direction,
+                                                       faces["c"].window_mm[1], reach_clearance_mm, params, sigma0)
+                    if "c" in faces else 0.0,
                     n_rake_points=faces["r"].n_points if "r" in faces else 0,
                     n_clearance_points=faces["c"].n_points if "c" in faces else 0,
                     values=values, reasons=reasons,

@@ -105,7 +105,8 @@ def test_helical_tool_values_and_indexing(helical):
     e = tf.edge_xy_mm / np.linalg.norm(tf.edge_xy_mm)
     assert np.linalg.norm(tf.rake_dir) == pytest.approx(1.0) and tf.rake_dir @ e < 0  # inwards
     assert math.degrees(math.acos(tf.rake_dir @ tf.clearance_dir)) == pytest.approx(tf.values["wedge_deg"], abs=1e-6)
-    assert 0.4 < tf.clearance_window_mm <= 0.65  # the land (0.6 mm), not the secondary clearance
+    assert 0.5 < tf.clearance.window_mm[1] <= 0.62  # the land (0.6 mm) is fitted, not the secondary
+    assert tf.clearance_window_mm > 1.0  # the window for wear spans land and secondary clearance
 
 
 def test_angles_sum_to_ninety(helical):
