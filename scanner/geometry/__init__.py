@@ -2,7 +2,7 @@
 
 Conventions and the meaning of every value: ``/work/shared/spec/geometry.md``.
 """
-from scanner.geometry.analyse import GeometryError, GeometryParams, SectionFit, analyse_geometry
+from scanner.geometry.analyse import GeometryError, GeometryParams, SectionFit, analyse_geometry, fit_section
 from scanner.geometry.edges import EdgeParams, FaceFit, ToothFit, fit_tooth
 from scanner.geometry.helix import helix_deg
 from scanner.geometry.sections import CloudIndex, Section, section_cloud

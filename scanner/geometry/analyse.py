@@ -25,7 +25,7 @@ from scanner.geometry.sections import CloudIndex, Section
 from scanner.geometry.teeth import CoarseEdge, Tracks, find_coarse_edges, track_teeth
 from scanner.result_format import TOOTH_KEYS, build_result, section_summary
 
-__all__ = ["GeometryError", "GeometryParams", "SectionFit", "analyse_geometry"]
+__all__ = ["GeometryError", "GeometryParams", "SectionFit", "analyse_geometry", "fit_section"]
 
 ANGLE_KEYS = ("rake_deg", "clearance_deg", "wedge_deg")
 
@@ -280,6 +280,11 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
                                               "fit": time.perf_counter() - t_sections}})
     say("done", 1.0)
     return doc, fits_out
+
+
+def fit_section(cloud: OrganisedCloud, z_mm: float, params: GeometryParams = GeometryParams()) -> SectionFit:
+    """The one section at ``z_mm``, teeth recovered (the teeth's helix rates still come from the whole cloud)."""
+    return analyse_geometry(cloud, [z_mm], params)[1][0]
 
 
 def _edge_samples(fits_by_z: dict[float, list[ToothFit]]) -> dict[int, list[tuple[float, float, float]]]:

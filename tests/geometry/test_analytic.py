@@ -16,7 +16,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from synthetic import AnalyticMill, cast_cloud  # noqa: E402
 
 from scanner.cloud import LaserLine, OrganisedCloud
-from scanner.geometry import GeometryError, analyse_geometry, find_coarse_edges, section_cloud
+from scanner.geometry import GeometryError, analyse_geometry, find_coarse_edges, fit_section, section_cloud
 from scanner.geometry.sections import CloudIndex
 from scanner.result_format import TOOTH_KEYS
 
@@ -111,9 +111,11 @@ def test_helical_tool_values_and_indexing(helical):
 
 def test_angles_sum_to_ninety(helical):
     _, cloud = helical
-    doc, _ = analyse_geometry(cloud, [3.0])
-    for t in doc["sections"][0]["teeth"]:
-        assert t["rake_deg"] + t["clearance_deg"] + t["wedge_deg"] == pytest.approx(90.0, abs=1e-9)
+    fit = fit_section(cloud, 3.0)
+    assert fit.z_mm == 3.0 and len(fit.teeth) == 4
+    for tf in fit.teeth:
+        v = tf.values
+        assert v["rake_deg"] + v["clearance_deg"] + v["wedge_deg"] == pytest.approx(90.0, abs=1e-9)
 
 
 def test_positive_rake_is_null_with_a_sheet_through_the_axis_and_measured_with_an_offset_sheet():
