@@ -190,3 +190,21 @@ def test_bad_shapes_and_types(scan_dir: Path) -> None:
     refused(scan_dir, "cameras.cam0.size")
     edit(scan_dir, lambda d: (d["cameras"]["cam0"].update(size=[W, H]), d["steps"][0].update(theta_deg="0")))
     refused(scan_dir, "steps[0].theta_deg", "number")
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+@pytest.mark.parametrize("filtered", [False, True])
+def test_fast_and_libpng_decoding_agree(tmp_path: Path, dtype, filtered: bool) -> None:
+    """Our unfiltered frames take the fast path; filtered ones (other tools) go to libpng."""
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, np.iinfo(dtype).max, size=(H, W), dtype=dtype)
+    with ScanWriter(tmp_path / "s", CAL) as w:
+        w.add_step(0.0, {"cam0": img})
+    if filtered:  # rewrite as libpng's default (adaptive filters) would
+        cv2.imwrite(str(tmp_path / "s" / "cam0" / "00000.png"), img)
+    from scanner.scan_format import _decode_unfiltered_png
+    data = (tmp_path / "s" / "cam0" / "00000.png").read_bytes()
+    assert (_decode_unfiltered_png(data) is None) == filtered
+    got = open_scan(tmp_path / "s").frame(0, "cam0")
+    assert got.dtype == dtype and np.array_equal(got, img)
+    got[0, 0] = 1  # frames are writable arrays, like any decoded image
