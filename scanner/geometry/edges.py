@@ -207,8 +207,8 @@ def _slope_se_deg(t: np.ndarray, b: np.ndarray, bin_mm: float, sigma0: float) ->
     its error, so the points' own scatter would promise far too much.
     """
     tc, bc = _binned(t, b, float(t.min()), float(t.max()), bin_mm)
-    if len(tc) < 4:
-        return 0.0 if len(tc) >= 2 and np.ptp(tc) > 0 else float("inf")  # a few clusters: judged by spread
+    if len(tc) < 4:  # a few clusters (straight flutes): fine if each holds many points, else unknown
+        return 0.0 if len(tc) >= 2 and np.ptp(tc) > 0 and len(t) >= 10 * len(tc) else float("inf")
     c1, c0 = np.polyfit(tc, bc, 1)
     res = bc - (c0 + c1 * tc)
     sigma = max(float(np.sqrt(res @ res / (len(tc) - 2))), 0.3 * sigma0)
@@ -403,10 +403,10 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
             reasons.append(f"{names[f]} face has too few well-spread points ({n_pts} over {span:.3f} mm)")
             continue
         se = _slope_se_deg(t[m], b[m], params.bin_mm, sigma0)
-        if se > params.max_angle_se_deg:  # still good enough to place the edge, not to report the angle
+        if se > params.max_angle_se_deg:
             reasons.append(f"{names[f]} face too short or scattered to measure its angle "
                            f"(+-{se:.2f} deg over {span:.3f} mm, at most +-{params.max_angle_se_deg:g})")
-            vague.add(f)
+            vague.add(f)  # still good enough to place the edge
         c0, c1, _ = _line_fit(t[m], b[m])
         # The smoothing target comes from the scatter about the face line: a
         # straight face then stays one line, a bent one gets knots.
@@ -419,9 +419,10 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
     elif len(faces) == 1:
         # One face only: the edge is where that face's points end (the outermost
         # point, where the profile turns) -- measured, not extrapolated.
+        # One face only: the edge is where its points end -- the outermost point,
+        # measured, not extrapolated.
         edge = corner.copy()
-        reasons.append("edge taken at the outermost point, where the seen face ends "
-                       "(the other face is not observable)")
+        reasons.append("edge taken where the seen face ends (the other face is not observable)")
     values = {"edge_angle_deg": None, "edge_distance_mm": None, "rake_deg": None,
               "clearance_deg": None, "wedge_deg": None}
     if faces:
