@@ -417,8 +417,6 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
     if "c" in faces and "r" in faces:
         edge = _intersect_faces(faces["c"], faces["r"], edge)
     elif len(faces) == 1:
-        # One face only: the edge is where that face's points end (the outermost
-        # point, where the profile turns) -- measured, not extrapolated.
         # One face only: the edge is where its points end -- the outermost point,
         # measured, not extrapolated.
         edge = corner.copy()
