@@ -25,7 +25,7 @@ from scanner.vision.fusion import FusionCounts, fuse_lines, order_along_sheet
 from scanner.vision.params import VisionParams
 from scanner.vision.triangulation import triangulate_line
 
-__all__ = ["build_cloud", "process_step", "step_lines"]
+__all__ = ["CloudAccumulator", "build_cloud", "process_step", "step_lines"]
 
 
 def step_lines(step: int, theta_deg: float, frames: Mapping[str, np.ndarray | None], calibration: HeadCalibration,
@@ -90,6 +90,53 @@ def _backgrounds(scan: Scan) -> dict[str, np.ndarray | None]:
     return {cam: scan.background_frame(cam) for cam in scan.cameras}
 
 
+class CloudAccumulator:
+    """Collects per-step lines into an :class:`OrganisedCloud`, fusing each step as it comes.
+
+    Used by :func:`build_cloud` on a recorded scan and by the controller on
+    live frames (``add(step_lines(...), timing)`` while the axis moves on).
+    """
+
+    def __init__(self, params: VisionParams):
+        self.params = params
+        self.t_start = time.perf_counter()
+        self.timing = {"read": 0.0, "extract": 0.0, "triangulate": 0.0, "fuse": 0.0}
+        self.fused: list[LaserLine] = []
+        self.per_camera: list[LaserLine] = []
+        self.counts = FusionCounts()
+        self.empty: Counter = Counter()
+        self.points: Counter = Counter()
+        self.frames = 0
+        self.missing = 0
+
+    def add(self, lines: list[LaserLine], timing: dict[str, float]) -> None:
+        for k, v in timing.items():
+            self.timing[k] += v
+        t0 = time.perf_counter()
+        line, c = fuse_lines(lines, self.params.fuse_tol_mm, self.params.fuse_cover_mm)
+        self.timing["fuse"] += time.perf_counter() - t0
+        self.counts.add(c)
+        self.fused.append(line)
+        self.per_camera.extend(lines)
+        for ln in lines:
+            self.points[ln.camera] += len(ln)
+            if ln.reason == "frame missing":
+                self.missing += 1
+            else:
+                self.frames += 1
+                if ln.reason:
+                    self.empty[ln.reason] += 1
+
+    def cloud(self) -> OrganisedCloud:
+        timing = dict(self.timing, wall=time.perf_counter() - self.t_start)
+        stats = {"frames": self.frames, "missing_frames": self.missing,
+                 "empty_lines": dict(self.empty), "points": dict(self.points),
+                 "fusion": {"averaged": self.counts.averaged, "single": self.counts.single,
+                            "disagreed": self.counts.disagreed},
+                 "method": self.params.method, "timing_s": timing}
+        return OrganisedCloud(self.fused, self.per_camera, stats)
+
+
 def build_cloud(scan: Scan, params: VisionParams | None = None,
                 progress: Callable[[int, int], None] | None = None) -> OrganisedCloud:
     """The organised cloud of ``scan``: per-camera lines, one fused line per step, and ``stats``.
@@ -101,32 +148,12 @@ def build_cloud(scan: Scan, params: VisionParams | None = None,
     ``wall`` time of the whole build. ``progress(done, total)`` is called per step.
     """
     params = params or VisionParams()
-    t_start = time.perf_counter()
     n = len(scan.steps)
-    timing = {"read": 0.0, "extract": 0.0, "triangulate": 0.0, "fuse": 0.0}
-    fused, per_camera = [], []
-    counts = FusionCounts()
-    empty: Counter = Counter()
-    points: Counter = Counter()
-    missing = 0
+    acc = CloudAccumulator(params)
 
     def consume(results) -> None:
-        nonlocal missing
         for done, (lines, t) in enumerate(results, 1):
-            for k, v in t.items():
-                timing[k] += v
-            t0 = time.perf_counter()
-            line, c = fuse_lines(lines, params.fuse_tol_mm, params.fuse_cover_mm)
-            timing["fuse"] += time.perf_counter() - t0
-            counts.add(c)
-            fused.append(line)
-            per_camera.extend(lines)
-            for ln in lines:
-                points[ln.camera] += len(ln)
-                if ln.reason == "frame missing":
-                    missing += 1
-                elif ln.reason:
-                    empty[ln.reason] += 1
+            acc.add(lines, t)
             if progress:
                 progress(done, n)
 
@@ -138,10 +165,4 @@ def build_cloud(scan: Scan, params: VisionParams | None = None,
     else:
         backgrounds = _backgrounds(scan)
         consume(process_step(scan, i, params, backgrounds) for i in range(n))
-
-    timing["wall"] = time.perf_counter() - t_start
-    stats = {"frames": sum(len(s.frames) for s in scan.steps), "missing_frames": missing,
-             "empty_lines": dict(empty), "points": dict(points),
-             "fusion": {"averaged": counts.averaged, "single": counts.single, "disagreed": counts.disagreed},
-             "method": params.method, "timing_s": timing}
-    return OrganisedCloud(fused, per_camera, stats)
+    return acc.cloud()
