@@ -44,6 +44,7 @@ class GeometryParams:
     min_carry_mm: float = 0.3
     max_carry_mm: float = 2.0      # wear and tilt vary with z: do not carry further than this
     end_margin_mm: float = 1.0     # chosen heights stay this far inside the fluted zone
+    sharp_mm: float = 0.01         # faces on their lines this close to the corner zone: a sharp edge
     envelope_blur_mm: float = 0.02  # how far the stripe's blur at an edge pulls the outermost points in
     jump_angle_deg: float = 1.5    # a tooth's angle varying more than this over the sections is warned
     jump_length_mm: float = 0.03   # ... and its edge distance
@@ -131,12 +132,15 @@ class _Analyser:
             tf = fit_tooth(q[near], key[near], e0, reach_c, reach_r, self.noise, self.ix.spacing_mm, index=i,
                            params=self.p.edge)
             fits.append(tf)
-            # The rotating envelope: the outermost measured points -- which the
-            # stripe's blur at an edge pulls in by up to envelope_blur_mm -- but
-            # never beyond the recovered sharp edge.
-            if near.any():
+            # The rotating envelope: a sharp edge (both faces on their lines up to
+            # the corner zone) is the profile's outermost point; otherwise the
+            # outermost measured points -- which the stripe's blur at an edge
+            # pulls in by up to envelope_blur_mm -- but never beyond the edge.
+            edge = tf.values["edge_distance_mm"]
+            if edge is not None and tf.rake is not None and tf.clearance is not None and tf.worn_mm < self.p.sharp_mm:
+                env.append(edge)
+            elif near.any():
                 top = float(np.median(np.sort(np.hypot(*q[near].T))[-5:]))
-                edge = tf.values["edge_distance_mm"]
                 env.append(top if edge is None else min(edge, top + self.p.envelope_blur_mm))
         if not env and len(sec):
             env.append(float(np.median(np.sort(sec.rho_mm)[-5:])))
