@@ -96,6 +96,7 @@ class ToothFit:
     values: dict
     reasons: list[str] = field(default_factory=list)
     worn_mm: float = 0.0               # how far from the edge the faces leave their lines (0: sharp)
+    corner_mm: float = 0.0             # points this close to the edge were left out (blurred stripe)
     profile_xy_mm: np.ndarray | None = None  # the tooth's dense profile, flute -> edge -> clearance
     rake: FaceFit | None = None
     clearance: FaceFit | None = None
@@ -446,7 +447,7 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
                     n_rake_points=faces["r"].n_points if "r" in faces else 0,
                     n_clearance_points=faces["c"].n_points if "c" in faces else 0,
                     values=values, reasons=reasons,
-                    worn_mm=max([start[f] - gap for f in faces] + [0.0]),
+                    worn_mm=max([start[f] - gap for f in faces] + [0.0]), corner_mm=gap,
                     profile_xy_mm=_chain(q, key) if len(q) else None,
                     rake=faces.get("r"), clearance=faces.get("c"))
 
