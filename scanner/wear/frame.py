@@ -154,6 +154,25 @@ class ToothSection:
         """``E'`` in the tool frame."""
         return self.edge + (clearance_depth_mm * self.r_f + rake_depth_mm * self.c_f) / self.sin_beta
 
+    def intact_from_mm(self, face: str) -> float:
+        """From E along the unworn ``face`` ("rake"/"clearance"), where it is intact again (the
+        start of its last inside stretch in the window; the window's length if none)."""
+        st = self.stretch(face, 0.0)
+        return (self.rake_window_mm if face == "rake" else self.clearance_window_mm) if st is None else st[0]
+
+    def edge_recession_mm(self) -> float:
+        """From E along the wedge bisector to the worn surface (the window's reach if none)."""
+        bis = self.r_f + self.c_f
+        bis = bis / np.linalg.norm(bis)
+        reach = min(self.rake_window_mm, self.clearance_window_mm)
+        iv = line_intervals(self.local, self.edge, bis, self.tol_mm, (-self.margin(self.tol_mm), reach))
+        return max(float(iv[0, 0]), 0.0) if len(iv) else reach
+
+    def equivalent_radius_mm(self) -> float:
+        """The radius of a round edge with this tooth's recession (``recession / (1/sin(beta/2) - 1)``)."""
+        half = 0.5 * np.arccos(np.clip(self.r_f @ self.c_f, -1.0, 1.0))
+        return self.edge_recession_mm() / (1.0 / np.sin(half) - 1.0)
+
     def to_oblique(self, p_xy_mm: np.ndarray) -> np.ndarray:
         """Tool-frame points (N, 2) to (x along r_f, y along c_f)."""
         basis = np.stack([self.r_f, self.c_f], axis=1)
@@ -163,3 +182,4 @@ class ToothSection:
 def _box(x0: float, x1: float, y0: float, y1: float) -> list[tuple[np.ndarray, float]]:
     return [(np.array([-1.0, 0.0]), -x0), (np.array([1.0, 0.0]), x1),
             (np.array([0.0, -1.0]), -y0), (np.array([0.0, 1.0]), y1)]
+

@@ -42,6 +42,11 @@ class WearParams:
     min_gap_mm: float = 0.015    # a face leaving the body for less than this is an outlier, not a chip
     resolution_mm: float = 1e-4  # bisection / golden-section stop
     chip_mm: float = 0.02        # a section whose wear exceeds the tooth's median by this is chipped
+    sharp_tails_mm: tuple[float, float] | None = None  # (rake, clearance): how far from E the optics
+    #                              bend a perfect edge's faces; None: from the scan's sharpest section,
+    #                              (0, 0): exact profiles
+    blur_margin: float = 0.35    # the tails vary this much over teeth and heights (head_1280, sharp
+    #                              tool: rake 74-97 um, land 56-71 um): within them a rounding is not wear
 
 
 def _resolve(section: WornSection, tooth, reference: Reference | None, params: WearParams,
@@ -190,6 +195,26 @@ def solve_tooth(ts: Sequence[ToothSection], params: WearParams = WearParams()) -
     return out
 
 
+def sharp_tails_mm(per_tooth: dict[int, list[ToothSection] | str], params: WearParams) -> tuple[float, float]:
+    """How far from E the optics bend the faces of a perfect sharp edge (rake, clearance), mm:
+    ``params.sharp_tails_mm``, else the scan's own -- the sharpest tooth in any section (the
+    least sum of the two), times ``1 + blur_margin``.
+
+    Why: the stripe's blur pulls the points next to an edge inside the corner; what a sharp
+    edge looks like depends on the stripe, the pixel footprint and the incidence, which the
+    sections do not carry, but a sharp tooth shows it directly. The price: a tool worn on
+    every tooth in every analysed section reads as sharp up to its least wear (analyse one
+    section beyond the wear, or give the rig's tails)."""
+    if params.sharp_tails_mm is not None:
+        return params.sharp_tails_mm
+    tails = [(t.intact_from_mm("rake"), t.intact_from_mm("clearance"))
+             for ts in per_tooth.values() if not isinstance(ts, str) for t in ts]
+    if not tails:
+        return 0.0, 0.0
+    rake, clearance = min(tails, key=sum)
+    return rake * (1.0 + params.blur_margin), clearance * (1.0 + params.blur_margin)
+
+
 def _angle_warnings(per_tooth: dict[int, list[ToothSection] | str], reference: Reference) -> list[str]:
     out = []
     for i, ts in sorted(per_tooth.items()):
@@ -226,6 +251,15 @@ def stock_removal(fits: Sequence[WornSection], reference: Reference | None,
     if reference is not None:
         warnings += _angle_warnings(per_tooth, reference)
     solved = {i: (ts if isinstance(ts, str) else solve_tooth(ts, params)) for i, ts in per_tooth.items()}
+    # A departure from the faces no larger than the optics make of a sharp edge is not wear:
+    # a tooth whose faces are intact within those tails in every section takes nothing off.
+    tails = sharp_tails_mm(per_tooth, params)
+    sharp = {i: all(t.intact_from_mm("rake") <= tails[0] and t.intact_from_mm("clearance") <= tails[1]
+                    for t in ts)
+             for i, ts in per_tooth.items() if not isinstance(ts, str) and max(tails) > 0}
+    resolution = {i: {"rake_depth_mm": tails[1] * min(t.sin_beta for t in ts),
+                      "clearance_depth_mm": tails[0] * min(t.sin_beta for t in ts)}
+                  for i, ts in per_tooth.items() if not isinstance(ts, str)}
     strategies = {}
     for name in STRATEGIES:
         teeth, first_edges, missing = [], [], []
@@ -240,10 +274,13 @@ def stock_removal(fits: Sequence[WornSection], reference: Reference | None,
                 missing.append(why)
                 continue
             d_r, d_c = pair
+            if sharp.get(i):
+                d_r = d_c = 0.0
             secs = [{"z_mm": t.z_mm, "area_mm2": t.removed_area(d_r, d_c),
                      "new_edge_distance_mm": float(np.linalg.norm(t.new_edge(d_r, d_c)))} for t in ts]
             teeth.append({"index": i, "rake_depth_mm": d_r, "clearance_depth_mm": d_c,
-                          "area_mm2": float(np.mean([s["area_mm2"] for s in secs])), "sections": secs})
+                          "area_mm2": float(np.mean([s["area_mm2"] for s in secs])), "sections": secs,
+                          "below_resolution": sharp.get(i, False), "resolution_mm": resolution[i]})
             first_edges.append(secs[0]["new_edge_distance_mm"])
         entry = {"new_diameter_mm": None, "equalised_diameter_mm": None, "teeth": teeth}
         if missing:
@@ -254,4 +291,9 @@ def stock_removal(fits: Sequence[WornSection], reference: Reference | None,
             entry["equalised_diameter_mm"] = 2.0 * min(first_edges)
         strategies[name] = entry
     return {"reference": reference.source if reference is not None else None,
-            "strategies": strategies, "warnings": warnings}
+            "strategies": strategies, "warnings": warnings,
+            # the smallest wear the scan can tell from a sharp edge
+            "resolution": {"rake_tail_mm": tails[0], "clearance_tail_mm": tails[1],
+                           "rake_depth_mm": max((r["rake_depth_mm"] for r in resolution.values()), default=0.0),
+                           "clearance_depth_mm": max((r["clearance_depth_mm"] for r in resolution.values()),
+                                                     default=0.0)}}

@@ -26,7 +26,6 @@ import numpy as np
 
 from scanner.wear.frame import ToothSection
 from scanner.wear.inputs import WornSection
-from scanner.wear.polygon import line_intervals
 from scanner.wear.reference import Reference
 from scanner.wear.stock_removal import WearParams, tooth_sections
 
@@ -38,18 +37,9 @@ WEAR_KEYS = ("rake_wear_mm", "flank_wear_mm", "edge_recession_mm", "equivalent_r
 
 def section_wear(ts: ToothSection) -> dict:
     """The wear values of one tooth in one section (see the module docstring)."""
-    out = {}
-    for key, line, length in (("rake_wear_mm", "rake", ts.rake_window_mm),
-                              ("flank_wear_mm", "clearance", ts.clearance_window_mm)):
-        st = ts.stretch(line, 0.0)
-        out[key] = length if st is None else st[0]
-    bis = ts.r_f + ts.c_f
-    bis /= np.linalg.norm(bis)
-    reach = min(ts.rake_window_mm, ts.clearance_window_mm)
-    iv = line_intervals(ts.local, ts.edge, bis, ts.tol_mm, (-ts.margin(ts.tol_mm), reach))
-    out["edge_recession_mm"] = max(float(iv[0, 0]), 0.0) if len(iv) else reach
-    half = 0.5 * np.arccos(np.clip(ts.r_f @ ts.c_f, -1.0, 1.0))
-    out["equivalent_radius_mm"] = out["edge_recession_mm"] / (1.0 / np.sin(half) - 1.0)
+    out = {"rake_wear_mm": ts.intact_from_mm("rake"), "flank_wear_mm": ts.intact_from_mm("clearance")}
+    out["edge_recession_mm"] = ts.edge_recession_mm()
+    out["equivalent_radius_mm"] = ts.equivalent_radius_mm()
     body = ts.edge + ts.window_xy @ np.stack([ts.r_f, ts.c_f])
     r_worn = float(np.hypot(body[:, 0], body[:, 1]).max()) if len(body) else 0.0
     out["edge_distance_loss_mm"] = max(float(np.linalg.norm(ts.edge)) - r_worn, 0.0)

@@ -8,7 +8,7 @@ from scanner.wear import Reference, WearParams, stock_removal
 from scanner.wear.frame import ToothSection
 from scanner.wear.stock_removal import solve_tooth, tooth_sections
 
-FINE = WearParams(tol_mm=1e-5)
+FINE = WearParams(tol_mm=1e-5, sharp_tails_mm=(0.0, 0.0))  # exact polygons: no optics blur
 # (params, depth tolerance of the single-face strategies, of min_removal's pair, relative area)
 CASES = [(WearParams(), 0.003, 0.005, 0.025), (FINE, 0.0003, 0.001, 0.002)]
 
