@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Callable
 
 from scanner.geometry import GeometryParams, analyse_geometry
+from scanner.result_format import json_safe
 from scanner.scan_format import open_scan
 from scanner.vision import VisionParams, build_cloud, write_ply
 
@@ -78,4 +79,4 @@ def analyse_scan(scan_folder: str | Path, sections: list[float] | None = None, r
         "wear": t_wear - t_geometry, "total": time.perf_counter() - t0}
     doc["analysis"]["cloud"] = {k: cloud.stats.get(k) for k in ("frames", "missing_frames", "points", "fusion")}
     say("done", 1.0)
-    return doc
+    return json_safe(doc)

@@ -14,7 +14,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-__all__ = ["FORMAT", "ResultFormatError", "TOOTH_KEYS", "build_result", "section_summary", "load_result"]
+__all__ = ["FORMAT", "ResultFormatError", "TOOTH_KEYS", "build_result", "json_safe", "section_summary", "load_result"]
 
 FORMAT = "regrind-result/1"
 TOOTH_KEYS = ("edge_angle_deg", "edge_distance_mm", "rake_deg", "clearance_deg", "wedge_deg")
@@ -28,12 +28,14 @@ class ResultFormatError(ValueError):
         super().__init__(f"{file}: {key}: {problem}")
 
 
-def _clean(x: Any) -> Any:
-    """JSON-safe: numpy scalars to Python, NaN to null."""
+def json_safe(x: Any) -> Any:
+    """JSON-safe copy: numpy scalars and arrays to Python, NaN to null."""
     if isinstance(x, Mapping):
-        return {k: _clean(v) for k, v in x.items()}
+        return {k: json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
+        return [json_safe(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return json_safe(x.tolist())
     if isinstance(x, np.generic):
         x = x.item()
     if isinstance(x, float) and not math.isfinite(x):
@@ -89,7 +91,7 @@ def build_result(sections: list[dict], helix_deg: Mapping[int, float | None],
            "stock_removal": stock_removal,
            "warnings": list(warnings or [])}
     doc.update(extra)
-    return _clean(doc)
+    return json_safe(doc)
 
 
 def _number_or_null(v: Any, file: Path, key: str) -> None:
