@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Callable
 
 from scanner.geometry import GeometryParams, analyse_geometry
+from scanner.cloud import OrganisedCloud
 from scanner.result_format import json_safe
 from scanner.scan_format import open_scan
 from scanner.vision import VisionParams, build_cloud, write_ply
@@ -26,27 +27,30 @@ class AnalysisError(ValueError):
     """The scan cannot be analysed as asked (one clear line)."""
 
 
-def analyse_scan(scan_folder: str | Path, sections: list[float] | None = None, reference: str | Path | None = None,
+def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = None, reference: str | Path | None = None,
                  plots_dir: str | Path | None = None, progress: Progress | None = None,
                  ply_path: str | Path | None = None, vision_params: VisionParams | None = None,
-                 geometry_params: GeometryParams = GeometryParams()) -> dict:
+                 geometry_params: GeometryParams = GeometryParams(), cloud: OrganisedCloud | None = None) -> dict:
     """Analyse the ``regrind-scan/1`` folder ``scan_folder``; returns the result document.
 
     ``sections``: heights (mm, tool frame) in the order wanted, None to let
     geometry choose them over the measured fluted zone. ``reference``: a
     ``regrind-result/1`` file, a tool-family TOML or family name, for the
     ``stock_removal`` block. ``plots_dir``/``ply_path``: optional outputs.
-    Timings per stage (seconds) are in ``analysis.timing_s``.
+    Timings per stage (seconds) are in ``analysis.timing_s``. ``cloud``: the
+    organised cloud of this scan when it was already built from the live
+    frames during the scan (the controller does); vision is then not run again.
     """
     say = progress or (lambda stage, frac: None)
     t0 = time.perf_counter()
-    scan = open_scan(scan_folder)
+    scan = open_scan(scan_folder) if cloud is None else None  # a live cloud needs no recorded frames
     ref = None
     if reference is not None:
         from scanner.wear import load_reference  # only analyses with a reference need wear
         ref = load_reference(reference)  # before the long part: a bad reference fails at once
     t_open = time.perf_counter()
-    cloud = build_cloud(scan, vision_params, progress=lambda done, total: say("vision", done / total))
+    if cloud is None:
+        cloud = build_cloud(scan, vision_params, progress=lambda done, total: say("vision", done / total))
     t_vision = time.perf_counter()
     doc, fits = analyse_geometry(cloud, sections, geometry_params,
                                  progress=lambda stage, frac: say(stage, frac))

@@ -6,10 +6,11 @@ backends. It does not know whether they are real or twins; only
 :func:`open_station` (which opens them from the station configuration) does.
 
 Per step: move the axis, arm the cameras, expose (the head lights the laser
-only for the exposure), collect the frames. Frames go to disk as a
-``regrind-scan/1`` folder as they arrive, so a scan is never lost and
-``scanhead analyze`` can redo its analysis; the analysis runs on that folder
-through the same code as ``scanhead analyze``.
+only for the exposure), collect the frames. Each step's laser lines are
+extracted in a worker thread while the axis moves on, so when the last frame
+arrives only geometry and wear are left. Frames also go to disk as a
+``regrind-scan/1`` folder as they arrive (``record_frames``), so a scan is
+never lost and ``scanhead analyze`` can redo its analysis with the same code.
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import asyncio
 import json
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -27,7 +29,9 @@ import numpy as np
 from scanner.calibration import HeadCalibration
 from scanner.controller.machine import ScanFailure, ScanRequest
 from scanner.controller.station_config import StationConfig
+from scanner.cloud import OrganisedCloud
 from scanner.scan_format import ScanWriter
+from scanner.vision import CloudAccumulator, VisionParams, step_lines, vision_params
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +64,8 @@ class ScanRecord:
 
     folder: Path
     family: FamilyProfile
+    vision: VisionParams
+    cloud: OrganisedCloud
     steps: int
     missed_frames: int
     seconds: float
@@ -98,52 +104,71 @@ class Station:
         sc = family.data["scan"]
         exposure_us = sc.get("exposure_us", self.config.raw["scan"]["exposure_us"])
         power = sc.get("laser_power_pct", self.config.raw["scan"]["laser_power_pct"])
+        try:
+            vision = vision_params(family.data.get("vision"), str(family.source))
+        except ValueError as exc:
+            raise ScanFailure("profile", str(exc)) from None
         stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
         folder = self.data_dir / "scans" / f"{stamp}-{request.profile_number}"
+        record = self.config.raw["scan"]["record_frames"]
         writer = ScanWriter(folder, self.calibration, tool_id=self.tool_id,
                             extra={"scanhead": {"family": str(family.source), "profile_number": request.profile_number,
-                                                "started_utc": stamp}})
+                                                "started_utc": stamp}}) if record else None
         t0 = time.monotonic()
         missed = 0
         warnings: list[str] = []
 
-        # A laser-off exposure first: the background the analysis subtracts.
-        frames = await self._exposure(exposure_us, power, laser=False)
-        writer.set_background({c: f for c, f in frames.items() if f is not None})
+        # A laser-off exposure first: the background the extraction subtracts.
+        background = {c: f for c, f in (await self._exposure(exposure_us, power, laser=False)).items()
+                      if f is not None}
+        if record:
+            writer.set_background(background)
 
+        def extract(i: int, theta: float, frames: dict) -> tuple[list, dict]:
+            timing = {"extract": 0.0, "triangulate": 0.0}
+            return step_lines(i, theta, frames, self.calibration, vision, background, timing), timing
+
+        acc = CloudAccumulator(vision)
+        pending = []
         thetas = family.thetas_deg
-        for i, theta in enumerate(thetas):
-            measured = await self._device("axis", self.axis.move_to, float(theta))
-            frames = await self._exposure(exposure_us, power, laser=True)
-            got = {c: f for c, f in frames.items() if f is not None}
-            if len(got) < len(frames):
-                missed += len(frames) - len(got)
-                warnings.append(f"step {i} (theta {measured:.3f} deg): no frame from "
-                                f"{', '.join(sorted(set(frames) - set(got)))}")
-            writer.add_step(measured, got)
-            await progress(100.0 * (i + 1) / len(thetas))
-        writer.close()
+        with ThreadPoolExecutor(1, thread_name_prefix="extract") as pool:
+            for i, theta in enumerate(thetas):
+                measured = await self._device("axis", self.axis.move_to, float(theta))
+                frames = await self._exposure(exposure_us, power, laser=True)
+                got = {c: f for c, f in frames.items() if f is not None}
+                if len(got) < len(frames):
+                    missed += len(frames) - len(got)
+                    warnings.append(f"step {i} (theta {measured:.3f} deg): no frame from "
+                                    f"{', '.join(sorted(set(frames) - set(got)))}")
+                pending.append(pool.submit(extract, i, measured, got))
+                if record:
+                    await asyncio.to_thread(writer.add_step, measured, got)
+                while pending and pending[0].done():  # keep memory to the frames still being extracted
+                    acc.add(*pending.pop(0).result())
+                await progress(100.0 * (i + 1) / len(thetas))
+            for fut in pending:
+                acc.add(*await asyncio.wrap_future(fut))
+        if record:
+            writer.close()
         if missed > len(thetas):  # more than half the frames of a two-camera head
             raise ScanFailure("camera", f"{missed} of {len(thetas) * len(self.cameras)} frames missing")
-        rec = ScanRecord(folder, family, len(thetas), missed, time.monotonic() - t0, warnings)
+        rec = ScanRecord(folder, family, vision, acc.cloud(), len(thetas), missed, time.monotonic() - t0, warnings)
         self.last_record = rec
-        log.info("scan recorded: %s, %d steps, %d frames missed, %.1f s", folder, rec.steps, missed, rec.seconds)
+        log.info("scan done: %d steps, %d frames missed, %.1f s%s", rec.steps, missed, rec.seconds,
+                 f", recorded in {folder}" if record else "")
         return rec
 
     async def analyse(self, request: ScanRequest, record: ScanRecord) -> dict:
-        from scanner.vision import vision_params
-
         fam = record.family
         try:
-            result = await asyncio.to_thread(self._analyse_folder, record.folder, sections=fam.data["sections"]["z_mm"],
-                                             reference=fam.source,
-                                             vision_params=vision_params(fam.data.get("vision"), str(fam.source)))
+            result = await asyncio.to_thread(self._analyse_folder, None, sections=fam.data["sections"]["z_mm"],
+                                             reference=fam.source, vision_params=record.vision, cloud=record.cloud)
         except Exception as exc:
             raise ScanFailure("analysis", f"{type(exc).__name__}: {exc}") from exc
         result.setdefault("warnings", []).extend(record.warnings)
         if request.strategy:
             result["selected_strategy"] = request.strategy
-        out = self.data_dir / "results" / f"{record.folder.name}.json"
+        out = self.data_dir / "results" / f"{record.folder.name}.json"  # named after the scan, recorded or not
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(result, indent=1))
         log.info("result written: %s", out)

@@ -71,6 +71,13 @@ def test_complete_scan_from_start_to_acknowledged_result(tmp_path: Path):
         assert math.isclose(v[f"tooth{t['index']}.rake_deg"], t["rake_deg"], rel_tol=1e-6, abs_tol=1e-6)
     assert result["stock_removal"] is not None  # the family's nominal geometry is the reference
 
+    # the live analysis (lines extracted while the axis moved) is the offline one of the recording
+    from scanner.analysis import analyse_scan
+    offline = analyse_scan(record.folder, sections=[s["z_mm"] for s in result["sections"]],
+                           reference=tmp_path / "family.toml", vision_params=record.vision)
+    assert offline["tool"] == result["tool"] and offline["teeth"] == result["teeth"]
+    assert offline["stock_removal"]["strategies"] == result["stock_removal"]["strategies"]
+
     # and it measures the tool: the twin's ground truth at the family's heights
     true = truth(load_tool(cfg.raw["sim"]["tool"]), [s["z_mm"] for s in result["sections"]])
     assert abs(result["tool"]["diameter_mm"] - true["tool"]["diameter_mm"]) < 0.02
