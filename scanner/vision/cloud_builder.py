@@ -83,7 +83,16 @@ def _init_worker(scan: Scan, params: VisionParams) -> None:
 
 
 def _worker_step(step_index: int):
-    return process_step(_WORKER["scan"], step_index, _WORKER["params"], _WORKER["backgrounds"])
+    # fused in the worker too: the calling process only collects (fusion is ~7 ms a step)
+    lines, timing = process_step(_WORKER["scan"], step_index, _WORKER["params"], _WORKER["backgrounds"])
+    return lines, timing, _fuse(lines, _WORKER["params"], timing)
+
+
+def _fuse(lines: list[LaserLine], params: VisionParams, timing: dict[str, float]) -> tuple[LaserLine, FusionCounts]:
+    t0 = time.perf_counter()
+    fused = fuse_lines(lines, params.fuse_tol_mm, params.fuse_cover_mm)
+    timing["fuse"] = timing.get("fuse", 0.0) + time.perf_counter() - t0
+    return fused
 
 
 def _backgrounds(scan: Scan) -> dict[str, np.ndarray | None]:
@@ -109,12 +118,14 @@ class CloudAccumulator:
         self.frames = 0
         self.missing = 0
 
-    def add(self, lines: list[LaserLine], timing: dict[str, float]) -> None:
+    def add(self, lines: list[LaserLine], timing: dict[str, float],
+            fused: tuple[LaserLine, FusionCounts] | None = None) -> None:
+        """One step's per-camera lines; ``fused`` when a worker has fused them already."""
+        if fused is None:
+            fused = _fuse(lines, self.params, timing)
         for k, v in timing.items():
             self.timing[k] += v
-        t0 = time.perf_counter()
-        line, c = fuse_lines(lines, self.params.fuse_tol_mm, self.params.fuse_cover_mm)
-        self.timing["fuse"] += time.perf_counter() - t0
+        line, c = fused
         self.counts.add(c)
         self.fused.append(line)
         self.per_camera.extend(lines)
@@ -152,8 +163,8 @@ def build_cloud(scan: Scan, params: VisionParams | None = None,
     acc = CloudAccumulator(params)
 
     def consume(results) -> None:
-        for done, (lines, t) in enumerate(results, 1):
-            acc.add(lines, t)
+        for done, (lines, t, *fused) in enumerate(results, 1):
+            acc.add(lines, t, *fused)
             if progress:
                 progress(done, n)
 
