@@ -50,6 +50,19 @@ def _load(args) -> "StationConfig":
     return cfg
 
 
+def _run_reporting(coro, command: str) -> int:
+    """Run; a device that cannot be opened or fails is one line on stderr, exit 1."""
+    from firmware_host.head import HeadError
+    from machine_interface.axis import AxisError
+    from machine_interface.nc import NcLinkError
+
+    try:
+        return asyncio.run(coro)
+    except (AxisError, HeadError, NcLinkError, OSError, SchemaError) as exc:
+        print(f"scanhead {command}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -70,7 +83,7 @@ def _scan(args) -> int:
     except (SchemaError, ValueError) as exc:
         print(f"scanhead scan: {exc}", file=sys.stderr)
         return 2
-    return asyncio.run(_scan_async(cfg, args))
+    return _run_reporting(_scan_async(cfg, args), "scan")
 
 
 async def _scan_async(cfg, args) -> int:
@@ -146,7 +159,7 @@ def _serve(args) -> int:
     except (SchemaError, ValueError) as exc:
         print(f"scanhead serve: {exc}", file=sys.stderr)
         return 2
-    return asyncio.run(_serve_async(cfg))
+    return _run_reporting(_serve_async(cfg), "serve")
 
 
 async def _serve_async(cfg) -> int:
