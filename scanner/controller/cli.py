@@ -77,13 +77,22 @@ def _logging() -> None:
 
 
 def _scan(args) -> int:
+    return _command(args, "scan", lambda cfg: _scan_async(cfg, args))
+
+
+def _serve(args) -> int:
+    return _command(args, "serve", _serve_async)
+
+
+def _command(args, name: str, coroutine) -> int:
+    """Load the station (exit 2 on a bad one), then run (exit 1 on a device error)."""
     _logging()
     try:
         cfg = _load(args)
     except (SchemaError, ValueError) as exc:
-        print(f"scanhead scan: {exc}", file=sys.stderr)
+        print(f"scanhead {name}: {exc}", file=sys.stderr)
         return 2
-    return _run_reporting(_scan_async(cfg, args), "scan")
+    return _run_reporting(coroutine(cfg), name)
 
 
 async def _scan_async(cfg, args) -> int:
@@ -150,16 +159,6 @@ def _print_nc_view(read, result_path: Path, record) -> None:
 
 def _f(x, digits: int = 3) -> str:
     return "null" if x is None else f"{x:.{digits}f}"
-
-
-def _serve(args) -> int:
-    _logging()
-    try:
-        cfg = _load(args)
-    except (SchemaError, ValueError) as exc:
-        print(f"scanhead serve: {exc}", file=sys.stderr)
-        return 2
-    return _run_reporting(_serve_async(cfg), "serve")
 
 
 async def _serve_async(cfg) -> int:
