@@ -11,13 +11,17 @@ short z range), compared with its unworn twin as the reference (an earlier
   dense (a profile gathered along the helix) and raw (one height alone);
 - the tool model's worn presets, exact and dense.
 
-The full chain (twin frames -> vision -> geometry -> wear) is not run here:
-rendering a scan takes far longer than this benchmark may.
+- ``--rendered DIR``: the full chain on twin scans (frames -> vision -> geometry ->
+  wear) of the sharp tool and the worn presets: the false wear a sharp tool shows and
+  the depth and area errors of worn ones, with the optics' blur at the edges. Scans are
+  cached in DIR (rendered there when missing: 3-5 minutes each on ``head_1280`` at
+  2 degrees on this machine); each analysis takes about 15 s.
 
 Prints, per case, strategy and tooth, the error of every depth (um) and area
 (%) against ``truth_stock_removal``; target depths 5 um, areas 5 %; floor 20 um.
 
     .venv/bin/python bench/bench_wear.py [--step-deg 0.02] [--raw-step-deg 0.25] [--noise-um 2]
+        [--rendered DIR [--rig head_1280] [--scan-step-deg 2]]
 """
 from __future__ import annotations
 
@@ -104,7 +108,7 @@ def compare(name: str, block: dict, true: dict, kinds: dict[int, str], seconds: 
                   f"{1e3 * got['clearance_depth_mm']:9.1f} {ec:+7.1f} {got['area_mm2']:9.4f} {ea:+7.1f}")
         d_new = entry["new_diameter_mm"]
         d_true = true["strategies"][strat]["new_diameter_mm"]
-        if d_new is not None:
+        if d_new is not None and d_true is not None:
             print(f"{strat:14s} new diameter {d_new:.4f} mm (truth {d_true:.4f}, {1e3 * (d_new - d_true):+.1f} um), "
                   f"equalised {entry['equalised_diameter_mm']:.4f} "
                   f"(truth {true['strategies'][strat]['equalised_diameter_mm']:.4f})")
@@ -152,6 +156,53 @@ def run_preset(name: str, noise_mm: float) -> None:
                 time.perf_counter() - t0, len(z_list))
 
 
+# (tool preset, sections): one height where every tooth is still sharp (the optics' own blur
+# is measured there), the others across the wear
+RENDERED = (("endmill_4f_12", [40.0, 46.0, 52.0]),
+            ("endmill_4f_12_chamfered", [40.0, 50.0, 54.0]),
+            ("endmill_4f_12_worn", [38.0, 53.0, 56.0]),
+            ("paper_table1_worn", [45.0, 62.0, 66.0]))
+
+
+def run_rendered(folder: Path, rig: str, step_deg: float) -> None:
+    """The full chain on twin scans: what the sharp tool reads as wear, the worn presets' errors."""
+    from scanner.geometry import analyse_geometry
+    from scanner.scan_format import open_scan
+    from scanner.twin import load_rig
+    from scanner.twin.scan import render_scan
+    from scanner.vision import build_cloud
+
+    for name, z_list in RENDERED:
+        tool = load_tool(name)
+        scan_dir = folder / f"{name}_{rig}_{step_deg:g}deg"
+        if not (scan_dir / "scan.json").exists():
+            t0 = time.perf_counter()
+            render_scan(tool, load_rig(rig), scan_dir, step_deg=step_deg, seed=0)
+            print(f"(rendered {scan_dir} in {time.perf_counter() - t0:.0f} s)")
+        t0 = time.perf_counter()
+        _, fits = analyse_geometry(build_cloud(open_scan(scan_dir), None), z_list)
+        t1 = time.perf_counter()
+        block = stock_removal(fits, None)
+        t2 = time.perf_counter()
+        order = result_index(tool, z_list[0])
+        kinds = {i: "sharp" for i in range(tool.flutes)}
+        for w in tool.wear:
+            kinds[order[w.tooth]] = "+".join(k for k in (kinds[order[w.tooth]], w.kind) if k != "sharp")
+        true = truth_stock_removal(tool, z_list) or _zero_removal(tool.flutes)
+        res = block["resolution"]
+        compare(f"rendered {name} on {rig} at {step_deg:g} deg, z = {', '.join(f'{z:g}' for z in z_list)} "
+                f"(vision + geometry {t1 - t0:.1f} s not counted); edge blur {1e3 * res['edge_blur_mm']:.1f} um, "
+                f"smallest chamfer told from sharp {1e3 * res['smallest_chamfer_mm']:.1f} um",
+                block, true, kinds, t2 - t1, len(z_list))
+
+
+def _zero_removal(flutes: int) -> dict:
+    """The truth of a sharp tool: nothing to take off."""
+    teeth = [{"index": i, "rake_depth_mm": 0.0, "clearance_depth_mm": 0.0, "area_mm2": 0.0} for i in range(flutes)]
+    return {"strategies": {s: {"teeth": teeth, "new_diameter_mm": None, "equalised_diameter_mm": None}
+                           for s in ("keep_length", "keep_diameter", "min_removal")}}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--step-deg", type=float, default=0.02,
@@ -160,6 +211,9 @@ def main(argv=None) -> int:
     ap.add_argument("--raw-step-deg", type=float, default=0.25,
                     help="step of the raw case: one height's section alone")
     ap.add_argument("--noise-um", type=float, default=2.0, help="profile noise of the sampled case")
+    ap.add_argument("--rendered", type=Path, help="also run the full chain on twin scans cached in this folder")
+    ap.add_argument("--rig", default="head_1280", help="rig of the rendered scans")
+    ap.add_argument("--scan-step-deg", type=float, default=2.0, help="axis step of the rendered scans")
     args = ap.parse_args(argv)
 
     sharp, tool = worn_tool()
@@ -191,6 +245,8 @@ def main(argv=None) -> int:
 
     for name in PRESETS:
         run_preset(name, args.noise_um * 1e-3)
+    if args.rendered is not None:
+        run_rendered(args.rendered, args.rig, args.scan_step_deg)
     return 0
 
 

@@ -72,6 +72,7 @@ class ToothSection:
     local: np.ndarray        # worn polygon cropped around the window, tool frame
     window_xy: np.ndarray    # worn polygon inside the window, oblique (x, y)
     sin_beta: float
+    corner: object = None    # the fitted worn corner (scanner.wear.blur.CornerFit) when the blur was undone
 
     @classmethod
     def build(cls, z_mm: float, index: int, profile_xy_mm: np.ndarray, edge: np.ndarray, r_f: np.ndarray,

@@ -20,6 +20,7 @@ import numpy as np
 
 from scanner.wear.frame import (ToothSection, clearance_deg, clearance_dir_from_deg, rake_deg,
                                 rake_dir_from_deg)
+from scanner.wear.blur import CornerFit, fit_corner, fit_sigma, restore_corner, smallest_chamfer_mm
 from scanner.wear.inputs import WornSection
 from scanner.wear.polygon import smooth
 from scanner.wear.reference import Reference, WearError
@@ -42,15 +43,13 @@ class WearParams:
     min_gap_mm: float = 0.015    # a face leaving the body for less than this is an outlier, not a chip
     resolution_mm: float = 1e-4  # bisection / golden-section stop
     chip_mm: float = 0.02        # a section whose wear exceeds the tooth's median by this is chipped
-    sharp_tails_mm: tuple[float, float] | None = None  # (rake, clearance): how far from E the optics
-    #                              bend a perfect edge's faces; None: from the scan's sharpest section,
-    #                              (0, 0): exact profiles
-    blur_margin: float = 0.35    # the tails vary this much over teeth and heights (head_1280, sharp
-    #                              tool: rake 74-97 um, land 56-71 um): within them a rounding is not wear
+    edge_blur_mm: float | None = None  # the optics' blur at an edge (scanner.wear.blur); None: from the
+    #                              scan's sharpest section, 0: none (exact profiles)
+    corner_radius_mm: float = 0.45  # the worn corner is fitted on the tooth's points this close to E
 
 
 def _resolve(section: WornSection, tooth, reference: Reference | None, params: WearParams,
-             warnings: list[str]) -> ToothSection | str:
+             warnings: list[str], blur_mm: float = 0.0) -> ToothSection | str:
     """The tooth's frame in this section, faces the scan lacks taken from the reference;
     or why there is none."""
     z, i = section.z_mm, tooth.index
@@ -81,27 +80,63 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
     # A tooth may carry its own dense profile (an open chain along the boundary, e.g. gathered
     # along the helix); closed through the axis it bounds the tooth's body near the edge.
     chain = getattr(tooth, "profile_xy_mm", None)
-    poly = (np.vstack([chain, np.zeros((1, 2))]) if chain is not None and len(chain) >= 3
-            else np.asarray(section.profile_xy_mm, float))
+    chain = chain if chain is not None and len(chain) >= 3 else None
     # a face within 3 sigma of the profile, smoothed against the noise, is on it
     sigmas = [f.sigma_mm for f in (getattr(tooth, "rake", None), getattr(tooth, "clearance", None))
               if f is not None and getattr(f, "sigma_mm", None) is not None and math.isfinite(f.sigma_mm)]
     sigma = params.noise_mm if params.noise_mm is not None else max(sigmas, default=0.0)
+    corner = None
+    if chain is not None and blur_mm > 0:
+        # the optics round the edge: fit the worn corner they blurred, use it blur-free
+        # the better face's noise: a face fit spoilt by the wear next to it is noisier
+        noise = max(min(sigmas, default=sigma) if params.noise_mm is None else sigma, params.tol_mm)
+        leg = smallest_chamfer_mm(dirs["rake"], dirs["clearance"], blur_mm, noise)
+        corner = fit_corner(chain, edge, dirs["rake"], dirs["clearance"], blur_mm, params.corner_radius_mm,
+                            noise, leg)
+        chain = restore_corner(chain, edge, dirs["rake"], dirs["clearance"], corner, blur_mm)
+    poly = np.vstack([chain, np.zeros((1, 2))]) if chain is not None else np.asarray(section.profile_xy_mm, float)
     poly, counts = smooth(poly, params.smooth_mm if sigma > 0 else 0.0)
-    return ToothSection.build(z, i, poly, edge, dirs["rake"], dirs["clearance"], windows["rake"],
-                              windows["clearance"], params.tol_mm, params.min_gap_mm, sigma, counts)
+    ts = ToothSection.build(z, i, poly, edge, dirs["rake"], dirs["clearance"], windows["rake"],
+                            windows["clearance"], params.tol_mm, params.min_gap_mm, sigma, counts)
+    ts.corner = corner
+    return ts
+
+
+def edge_blur_mm(sections: Sequence[WornSection], params: WearParams) -> float:
+    """The optics' blur at an edge (mm): ``params.edge_blur_mm``, else the scan's own -- the
+    median over the teeth of its sharpest section of the blur a sharp corner needs to look
+    like each tooth (:func:`scanner.wear.blur.fit_sigma`).
+
+    Why from the scan: the blur depends on the stripe, the pixel footprint and the
+    incidence, which the sections do not carry; sharp teeth show it directly (a worn one
+    needs more). The price: on a tool worn on most teeth of every analysed section the
+    blur is overestimated and small wear is missed (analyse one section beyond the wear,
+    or give the rig's value)."""
+    if params.edge_blur_mm is not None:
+        return params.edge_blur_mm
+    per_z = []
+    for s in sections:
+        got = [fit_sigma(t.profile_xy_mm, t.edge_xy_mm, t.rake_dir, t.clearance_dir)
+               for t in s.teeth if getattr(t, "profile_xy_mm", None) is not None and len(t.profile_xy_mm) >= 3
+               and t.edge_xy_mm is not None and t.rake_dir is not None and t.clearance_dir is not None]
+        if got:
+            per_z.append(float(np.median(got)))
+    return min(per_z, default=0.0)
 
 
 def tooth_sections(sections: Sequence[WornSection], reference: Reference | None = None,
-                   params: WearParams = WearParams()) -> tuple[dict[int, list[ToothSection] | str], list[str]]:
-    """Per tooth index, its frames in all sections with teeth (or the first reason it has none)."""
+                   params: WearParams = WearParams(), blur_mm: float | None = None
+                   ) -> tuple[dict[int, list[ToothSection] | str], list[str]]:
+    """Per tooth index, its frames in all sections with teeth (or the first reason it has none);
+    ``blur_mm``: the optics' blur at an edge (default :func:`edge_blur_mm`)."""
     warnings = [f"section z = {s.z_mm:g} mm has no teeth: not used for wear and stock removal"
                 for s in sections if not s.teeth]
     sections = [s for s in sections if s.teeth]
+    blur = edge_blur_mm(sections, params) if blur_mm is None else blur_mm
     out: dict[int, list[ToothSection] | str] = {}
     for s in sections:
         for t in s.teeth:
-            got = _resolve(s, t, reference, params, warnings)
+            got = _resolve(s, t, reference, params, warnings, blur)
             prev = out.get(t.index, [])
             if isinstance(prev, str):
                 continue
@@ -195,26 +230,6 @@ def solve_tooth(ts: Sequence[ToothSection], params: WearParams = WearParams()) -
     return out
 
 
-def sharp_tails_mm(per_tooth: dict[int, list[ToothSection] | str], params: WearParams) -> tuple[float, float]:
-    """How far from E the optics bend the faces of a perfect sharp edge (rake, clearance), mm:
-    ``params.sharp_tails_mm``, else the scan's own -- the sharpest tooth in any section (the
-    least sum of the two), times ``1 + blur_margin``.
-
-    Why: the stripe's blur pulls the points next to an edge inside the corner; what a sharp
-    edge looks like depends on the stripe, the pixel footprint and the incidence, which the
-    sections do not carry, but a sharp tooth shows it directly. The price: a tool worn on
-    every tooth in every analysed section reads as sharp up to its least wear (analyse one
-    section beyond the wear, or give the rig's tails)."""
-    if params.sharp_tails_mm is not None:
-        return params.sharp_tails_mm
-    tails = [(t.intact_from_mm("rake"), t.intact_from_mm("clearance"))
-             for ts in per_tooth.values() if not isinstance(ts, str) for t in ts]
-    if not tails:
-        return 0.0, 0.0
-    rake, clearance = min(tails, key=sum)
-    return rake * (1.0 + params.blur_margin), clearance * (1.0 + params.blur_margin)
-
-
 def _angle_warnings(per_tooth: dict[int, list[ToothSection] | str], reference: Reference) -> list[str]:
     out = []
     for i, ts in sorted(per_tooth.items()):
@@ -246,20 +261,12 @@ def stock_removal(fits: Sequence[WornSection], reference: Reference | None,
     if not analysed:
         raise WearError("stock removal needs at least one analysed section with teeth")
     warnings = reference.check(analysed) if reference is not None else []
-    per_tooth, w = tooth_sections(fits, reference, params)
+    blur = edge_blur_mm(analysed, params)
+    per_tooth, w = tooth_sections(fits, reference, params, blur)
     warnings += w
     if reference is not None:
         warnings += _angle_warnings(per_tooth, reference)
     solved = {i: (ts if isinstance(ts, str) else solve_tooth(ts, params)) for i, ts in per_tooth.items()}
-    # A departure from the faces no larger than the optics make of a sharp edge is not wear:
-    # a tooth whose faces are intact within those tails in every section takes nothing off.
-    tails = sharp_tails_mm(per_tooth, params)
-    sharp = {i: all(t.intact_from_mm("rake") <= tails[0] and t.intact_from_mm("clearance") <= tails[1]
-                    for t in ts)
-             for i, ts in per_tooth.items() if not isinstance(ts, str) and max(tails) > 0}
-    resolution = {i: {"rake_depth_mm": tails[1] * min(t.sin_beta for t in ts),
-                      "clearance_depth_mm": tails[0] * min(t.sin_beta for t in ts)}
-                  for i, ts in per_tooth.items() if not isinstance(ts, str)}
     strategies = {}
     for name in STRATEGIES:
         teeth, first_edges, missing = [], [], []
@@ -274,13 +281,11 @@ def stock_removal(fits: Sequence[WornSection], reference: Reference | None,
                 missing.append(why)
                 continue
             d_r, d_c = pair
-            if sharp.get(i):
-                d_r = d_c = 0.0
             secs = [{"z_mm": t.z_mm, "area_mm2": t.removed_area(d_r, d_c),
                      "new_edge_distance_mm": float(np.linalg.norm(t.new_edge(d_r, d_c)))} for t in ts]
             teeth.append({"index": i, "rake_depth_mm": d_r, "clearance_depth_mm": d_c,
                           "area_mm2": float(np.mean([s["area_mm2"] for s in secs])), "sections": secs,
-                          "below_resolution": sharp.get(i, False), "resolution_mm": resolution[i]})
+                          "corners": [_corner_entry(t) for t in ts]})
             first_edges.append(secs[0]["new_edge_distance_mm"])
         entry = {"new_diameter_mm": None, "equalised_diameter_mm": None, "teeth": teeth}
         if missing:
@@ -292,8 +297,15 @@ def stock_removal(fits: Sequence[WornSection], reference: Reference | None,
         strategies[name] = entry
     return {"reference": reference.source if reference is not None else None,
             "strategies": strategies, "warnings": warnings,
-            # the smallest wear the scan can tell from a sharp edge
-            "resolution": {"rake_tail_mm": tails[0], "clearance_tail_mm": tails[1],
-                           "rake_depth_mm": max((r["rake_depth_mm"] for r in resolution.values()), default=0.0),
-                           "clearance_depth_mm": max((r["clearance_depth_mm"] for r in resolution.values()),
-                                                     default=0.0)}}
+            # the optics' blur at an edge and the smallest chamfer leg the scan tells from a sharp edge
+            "resolution": {"edge_blur_mm": blur,
+                           "smallest_chamfer_mm": float(np.median([t.corner.min_leg_mm for ts in per_tooth.values()
+                                                                   if not isinstance(ts, str) for t in ts
+                                                                   if t.corner] or [0.0]))}}
+
+
+def _corner_entry(t: ToothSection) -> dict:
+    """The fitted worn corner of one section (legs along r_f / c_f, 0 when sharp), for the result."""
+    c: CornerFit | None = t.corner
+    return {"z_mm": t.z_mm} | ({} if c is None else {"a_mm": c.a_mm, "b_mm": c.b_mm, "rms_mm": c.rms_mm,
+                                                      "sharp": c.a_mm == 0.0})

@@ -7,7 +7,7 @@ import pytest
 from scanner.paths import profiles_dir
 from scanner.result_format import ResultFormatError, build_result, section_summary
 from scanner.toml_schema import SchemaError
-from scanner.wear import ReferenceMismatchError, WearError, WearParams, load_reference, stock_removal
+from scanner.wear import ReferenceMismatchError, WearError, load_reference, stock_removal
 
 
 def test_family_profile(tooth):
@@ -32,7 +32,7 @@ def test_earlier_result(tmp_path, tooth):
     ref = load_reference(_result(tmp_path / "old.json", 1, 6.02))
     assert (ref.kind, ref.flutes, ref.source) == ("result", 1, "result old.json")
     assert ref.tooth_value(0, "rake_deg") == 5.0
-    block = stock_removal([tooth(chamfer=(0.1, 0.1)).section()], ref, WearParams(sharp_tails_mm=(0.0, 0.0)))
+    block = stock_removal([tooth(chamfer=(0.1, 0.1)).section()], ref)
     assert block["reference"] == "result old.json"
     # 12.00 measured vs 12.04 before: within the 5 % refusal, beyond nothing else
     assert block["strategies"]["keep_length"]["teeth"][0]["clearance_depth_mm"] > 0

@@ -8,7 +8,7 @@ from scanner.wear import Reference, WearParams, stock_removal
 from scanner.wear.frame import ToothSection
 from scanner.wear.stock_removal import solve_tooth, tooth_sections
 
-FINE = WearParams(tol_mm=1e-5, sharp_tails_mm=(0.0, 0.0))  # exact polygons: no optics blur
+FINE = WearParams(tol_mm=1e-5)
 # (params, depth tolerance of the single-face strategies, of min_removal's pair, relative area)
 CASES = [(WearParams(), 0.003, 0.005, 0.025), (FINE, 0.0003, 0.001, 0.002)]
 
@@ -232,7 +232,7 @@ def test_tooth_profile_chain_is_preferred(tooth):
     ang = np.linspace(0, 2 * np.pi, 60, endpoint=False)
     sec.profile_xy_mm = 3.0 * np.column_stack([np.cos(ang), np.sin(ang)])   # useless coarse profile
     sec.teeth[0].profile_xy_mm = chain
-    _, sol = _solve(sec, FINE)
+    _, sol = _solve(sec, WearParams(tol_mm=1e-5, edge_blur_mm=0.0))  # an exact chain: no optics to undo
     assert sol["keep_length"][1] == pytest.approx(0.1 * math.sin(t.beta_rad), abs=3e-4)
 
 

@@ -1,0 +1,150 @@
+"""The optics' blur at an edge, and the worn corner it hides.
+
+The laser stripe is a few pixels wide; where the lit curve turns at a cutting
+edge, the extracted centre line is pulled inside the corner. Measured on the
+twin's rendered scans (``docs/wear.md``), a tooth's profile near its edge is the
+true boundary smoothed along its arc length by a Gaussian of ``sigma_mm``
+(about the stripe's footprint on the tool: 65-70 um on ``head_1280``): on a
+sharp tooth that model fits the points to their noise (rms 1.0-1.5 um). Left
+as it is, the rounding reads as 60-90 um of wear on a sharp tool.
+
+So the corner is not taken as measured: its shape is fitted as a chamfer
+``(a, b)`` -- from ``E + a r_f`` to ``E + b c_f``, the unworn faces beyond --
+blurred by ``sigma_mm``, and the fitted (unblurred) corner replaces the measured
+points next to the edge. A chamfer with a leg below what the fit resolves is a
+sharp edge. Pure functions; lengths mm, points (N, 2) in the tool frame.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+from scipy.optimize import least_squares, minimize_scalar
+from scipy.spatial import cKDTree
+
+__all__ = ["CornerFit", "blur_chain", "fit_sigma", "fit_corner", "restore_corner", "smallest_chamfer_mm"]
+
+_STEP_MM = 0.002   # arc-length sampling of model curves (the distance error it leaves is < 1 um)
+
+
+def _resample(chain: np.ndarray, step_mm: float = _STEP_MM) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(chain, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    u = np.linspace(0.0, s[-1], max(int(s[-1] / step_mm) + 1, 2))
+    return np.stack([np.interp(u, s, chain[:, 0]), np.interp(u, s, chain[:, 1])], axis=1)
+
+
+def blur_chain(chain_xy_mm: np.ndarray, sigma_mm: float) -> np.ndarray:
+    """An open polyline as the optics see it: resampled along its arc length and smoothed
+    by a Gaussian of ``sigma_mm`` there (the ends, within 4 sigma, are left out)."""
+    dense = _resample(np.asarray(chain_xy_mm, float))
+    if sigma_mm <= 0:
+        return dense
+    cut = int(4.0 * sigma_mm / _STEP_MM) + 1
+    return gaussian_filter1d(dense, sigma_mm / _STEP_MM, axis=0, mode="nearest")[cut:-cut]
+
+
+def _corner(edge, r_f, c_f, a_mm: float, b_mm: float, reach_mm: float) -> np.ndarray:
+    """Clearance face -> chamfer -> rake face, out to ``reach_mm`` from E."""
+    return np.array([edge + reach_mm * c_f, edge + b_mm * c_f, edge + a_mm * r_f, edge + reach_mm * r_f])
+
+
+@dataclass(frozen=True)
+class CornerFit:
+    """The fitted worn corner: chamfer legs along r_f (``a_mm``) and c_f (``b_mm``), 0 when sharp."""
+
+    a_mm: float
+    b_mm: float
+    rms_mm: float
+    n_points: int
+    min_leg_mm: float            # shorter legs than this are not told from a sharp edge
+
+
+def _near(points, edge, radius_mm):
+    return points[np.linalg.norm(points - edge, axis=1) < radius_mm]
+
+
+def _residuals(points, edge, r_f, c_f, a, b, sigma, reach):
+    curve = blur_chain(_corner(edge, r_f, c_f, a, b, reach), sigma)
+    return cKDTree(curve).query(points)[0]
+
+
+def fit_sigma(profile_xy_mm: np.ndarray, edge, r_f, c_f, radius_mm: float = 0.3,
+              noise_mm: float = 0.002) -> float:
+    """The blur a sharp corner at E would need to look like this profile (mm): on a sharp
+    tooth, the optics' own; on a worn one, larger."""
+    pts = _near(np.asarray(profile_xy_mm, float), edge, radius_mm)
+    reach = radius_mm + 0.5
+
+    def cost(s):
+        r = _residuals(pts, edge, r_f, c_f, 0.0, 0.0, s, reach)
+        return float(np.sum(np.log1p((r / (3.0 * noise_mm)) ** 2)))  # robust: the secondary's bend
+
+    return float(minimize_scalar(cost, bounds=(0.002, 0.2), method="bounded", options={"xatol": 2e-4}).x)
+
+
+def smallest_chamfer_mm(r_f, c_f, sigma_mm: float, noise_mm: float, sigmas: float = 3.0) -> float:
+    """The smallest chamfer (equal legs, mm) whose blurred profile departs from a blurred
+    sharp corner by ``sigmas`` times the profile noise somewhere: the least wear the scan
+    can tell from a sharp edge."""
+    r_f, c_f = np.asarray(r_f, float), np.asarray(c_f, float)
+    origin = np.zeros(2)
+    reach = 0.5 + 5.0 * sigma_mm
+    sharp = cKDTree(blur_chain(_corner(origin, r_f, c_f, 0.0, 0.0, reach), sigma_mm))
+
+    def departs(leg):
+        return sharp.query(blur_chain(_corner(origin, r_f, c_f, leg, leg, reach), sigma_mm))[0].max() >= \
+            sigmas * noise_mm
+
+    lo, hi = 0.0, 0.4
+    if not departs(hi):
+        return hi
+    while hi - lo > 2e-4:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if departs(mid) else (mid, hi)
+    return hi
+
+
+def fit_corner(profile_xy_mm: np.ndarray, edge, r_f, c_f, sigma_mm: float, radius_mm: float = 0.45,
+               noise_mm: float = 0.002, min_leg_mm: float = 0.01) -> CornerFit:
+    """The chamfer that, blurred by ``sigma_mm``, best explains the profile within
+    ``radius_mm`` of E (robust to the secondary clearance's bend and outliers); legs
+    shorter than ``min_leg_mm`` on either face: sharp."""
+    edge, r_f, c_f = (np.asarray(v, float) for v in (edge, r_f, c_f))
+    pts = _near(np.asarray(profile_xy_mm, float), edge, radius_mm)
+    reach = radius_mm + 5.0 * sigma_mm
+    best = None
+    for start in ((0.03, 0.03), (0.1, 0.1), (0.2, 0.2), (0.08, 0.2), (0.2, 0.08)):
+        r = least_squares(lambda p: _residuals(pts, edge, r_f, c_f, abs(p[0]), abs(p[1]), sigma_mm, reach),
+                          start, loss="soft_l1", f_scale=3.0 * noise_mm, diff_step=1e-3, x_scale=0.05)
+        if best is None or r.cost < best.cost:
+            best = r
+    a, b = (float(abs(v)) for v in best.x)
+    rms = float(np.sqrt(np.mean(best.fun ** 2))) if len(best.fun) else 0.0
+    # sharp only if the legs are below what the noise lets us tell AND a sharp corner
+    # explains the points about as well (a bad face fit inflates the noise: never wear away)
+    sharp_rms = float(np.sqrt(np.mean(_residuals(pts, edge, r_f, c_f, 0.0, 0.0, sigma_mm, reach) ** 2)))
+    if min(a, b) < min_leg_mm and sharp_rms <= max(1.5 * rms, rms + noise_mm):
+        a = b = 0.0
+    return CornerFit(a, b, rms, len(pts), min_leg_mm)
+
+
+def restore_corner(chain_xy_mm: np.ndarray, edge, r_f, c_f, fit: CornerFit, sigma_mm: float) -> np.ndarray:
+    """The tooth's chain with its points next to E (within the chamfer plus 3 sigma, where
+    the blur moves them) replaced by the fitted corner: the profile blur-free optics would see."""
+    chain = np.asarray(chain_xy_mm, float)
+    edge, r_f, c_f = (np.asarray(v, float) for v in (edge, r_f, c_f))
+    zone = max(fit.a_mm, fit.b_mm) + 3.0 * sigma_mm
+    d = np.linalg.norm(chain - edge, axis=1)
+    k = int(np.argmin(d))
+    lo, hi = k, k
+    while lo > 0 and d[lo - 1] < zone:
+        lo -= 1
+    while hi < len(chain) - 1 and d[hi + 1] < zone:
+        hi += 1
+    model = _corner(edge, r_f, c_f, fit.a_mm, fit.b_mm, zone)
+    # the chain's order: does it come from the clearance side (nearer the c_f line) or the rake side?
+    before = chain[max(lo - 1, 0)] - edge
+    from_clearance = abs(before @ np.array([-c_f[1], c_f[0]])) < abs(before @ np.array([-r_f[1], r_f[0]]))
+    return np.vstack([chain[:lo], model if from_clearance else model[::-1], chain[hi + 1:]])
