@@ -44,6 +44,10 @@ class EdgeParams:
     min_window_mm: float = 0.08
     min_sag_mm: float = 0.002          # floor of the bin scatter when judging a bend
     bin_mm: float = 0.02               # straightness is judged on bin medians of this length along the face
+    max_extrapolation_mm: float = 0.01  # a face extended to the edge must place it this well (else: not seen)
+
+
+_NAMES = {"c": "clearance", "r": "rake"}
 
 
 @dataclass
@@ -305,6 +309,8 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
     straight: dict[str, float] = {}
     start = {"c": gap, "r": gap}  # where each face's straight run begins: past the corner gap and any wear
     lines: dict[str, tuple] = {}
+    band_mm = max(12.0 * sigma0, 0.05)  # how far from a face's line its points may lie
+    unseen: dict[str, str] = {}  # why a face was not fitted, where more is known than "too few points"
     for it in range(params.iterations):
         prev, lines = lines, {}
         v = q - edge
@@ -322,7 +328,9 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
                     near_edge = side[f] & (t >= gap) & (t < 0.5 * window[f])
                     worn = near_edge & (np.abs(b) > max(5.0 * s, 3.0 * sigma0)) & (np.abs(b) < 0.5 * window[f])
                     start[f] = float(t[worn].max() + gap) if worn.any() else gap
-                cand = side[f] & (t >= start[f])
+                # Near the previous line only: carried points of another face (a helix
+                # carries rake points to sheet angles before the edge) must not tilt it.
+                cand = side[f] & (t >= start[f]) & (np.abs(b) <= band_mm)
                 pos = t
             else:
                 # First look where no wear reaches: the worn zone of a tooth lies on
@@ -341,18 +349,30 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
             c, d, s = _tls(q[m], sigma0)
             if d @ (c - edge) < 0:
                 d = -d
+            # A face seen only far from the edge must be extended over the unseen
+            # stretch: its direction's uncertainty grows into the edge's position
+            # there. Beyond max_extrapolation_mm it would not place the edge --
+            # typically a positive rake the sheet does not light, whose flute
+            # bottom is lit: a short curved piece, not the face.
+            se = _slope_se_deg((q[m] - edge) @ d, (q[m] - c) @ np.array([-d[1], d[0]]), params.bin_mm, sigma0)
+            reach_err = pos[m].min() * np.tan(np.radians(min(se, 89.0)))  # se is inf when unknown
+            if reach_err > params.max_extrapolation_mm:
+                unseen[f] = (f"{_NAMES[f]} face not seen next to the edge (nearest points {pos[m].min():.2f} mm "
+                             f"away, too few or scattered to extend to it: +-{1000 * reach_err:.0f} um)")
+                continue
+            unseen.pop(f, None)
             lines[f] = (c, d, s)
             # where the face stops being straight, judged on a band wide enough to see it bend
             n = np.array([-d[1], d[0]])
             t, b = v @ d, (q - c) @ n
-            band = side[f] & (np.abs(b) <= max(12.0 * sigma0, 0.05)) & (t >= start[f]) & (t <= reach[f])
+            band = side[f] & (np.abs(b) <= band_mm) & (t >= start[f]) & (t <= reach[f])
             start[f], straight[f] = _straight_window(t[band], b[band], start[f], reach[f], params, bias)
         if "c" in lines and "r" in lines:
             e = _intersect_lines(lines["c"][0], lines["c"][1], lines["r"][0], lines["r"][1])
             if e is not None and np.linalg.norm(e - corner) < 0.5 * reach["c"]:
                 edge = e
     return _finish(index, q, edge, side, window, start, sigma0, params, [], lines, corner, rel, gap,
-                   reach["c"])
+                   reach["c"], unseen)
 
 
 def _chain(q: np.ndarray, key: np.ndarray, per: int = 8) -> np.ndarray:
@@ -380,16 +400,17 @@ def _secondary_end(q: np.ndarray, on_side: np.ndarray, edge: np.ndarray, c_f: np
 
 
 def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=None, corner=None,
-            key=None, gap=0.0, reach_clearance_mm=0.0) -> ToothFit:
+            key=None, gap=0.0, reach_clearance_mm=0.0, unseen=None) -> ToothFit:
     """Final B-spline fits of the faces, their intersection, the values and the observability verdicts."""
     faces: dict[str, FaceFit] = {}
     vague: set[str] = set()
-    names = {"c": "clearance", "r": "rake"}
+    names = _NAMES
     lines = lines or {}
+    unseen = unseen or {}
     for f in ("c", "r"):
         if f not in lines:
             if side:
-                reasons.append(f"{names[f]} face not seen (too few points along it near the edge)")
+                reasons.append(unseen.get(f, f"{names[f]} face not seen (too few points along it near the edge)"))
             continue
         c, d, s = lines[f]
         n = np.array([-d[1], d[0]])
