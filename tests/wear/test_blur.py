@@ -1,0 +1,136 @@
+"""The optics' blur at the edge: a sharp tooth must read as sharp, a chamfered one its depth.
+
+Fast tests blur exact tooth chains with the model ``scanner.wear.blur`` fits (a
+Gaussian along the arc length: on rendered twin scans it fits a sharp tooth's
+points to their noise, ``docs/wear.md``), sampled as sparsely as geometry's chains
+(one point per ~20 um) with 1.3 um noise. The rendered-scan test runs the whole
+chain on twin scans (minutes: ``SCANHEAD_SLOW=1``).
+"""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+from scanner.wear import WearParams, WornSection, stock_removal
+from scanner.wear.blur import blur_chain, fit_corner, fit_sigma, smallest_chamfer_mm
+
+SIGMA_MM = 0.065   # head_1280's blur at an edge, as measured on its rendered scans
+NOISE_MM = 0.0013
+
+
+def _chain(t, sigma_mm=SIGMA_MM, step_mm=0.02, seed=0):
+    """The tooth's open chain (flute -> rake -> edge -> land -> secondary) as the optics see it."""
+    poly = t.polygon()
+    exact = np.roll(poly, -5, axis=0)[:-2]
+    blurred = blur_chain(exact, sigma_mm) if sigma_mm > 0 else exact
+    seg = np.linalg.norm(np.diff(blurred, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    u = np.arange(0.0, s[-1], step_mm) + np.random.default_rng(seed).uniform(0, step_mm)
+    u = u[u < s[-1]]
+    pts = np.stack([np.interp(u, s, blurred[:, 0]), np.interp(u, s, blurred[:, 1])], axis=1)
+    return pts + np.random.default_rng(seed + 1).normal(0.0, NOISE_MM, pts.shape)
+
+
+def _section(teeth, z_mm, seed):
+    sec = WornSection(z_mm, np.zeros((0, 2)), [])
+    for k, t in enumerate(teeth):
+        wt = t.worn_tooth(k, profile_xy_mm=_chain(t, seed=seed + 10 * k))
+        sec.teeth.append(wt)
+    sec.profile_xy_mm = np.vstack([wt.profile_xy_mm for wt in sec.teeth])
+    return sec
+
+
+def test_sigma_of_a_sharp_corner_is_the_blur(tooth):
+    t = tooth()
+    got = fit_sigma(_chain(t), t.edge, t.r_f, t.c_f)
+    assert got == pytest.approx(SIGMA_MM, abs=0.004)
+    assert fit_sigma(_chain(t, sigma_mm=0.03), t.edge, t.r_f, t.c_f) == pytest.approx(0.03, abs=0.004)
+
+
+def test_corner_fit(tooth):
+    sharp = tooth()
+    c = fit_corner(_chain(sharp), sharp.edge, sharp.r_f, sharp.c_f, SIGMA_MM, noise_mm=NOISE_MM,
+                   min_leg_mm=smallest_chamfer_mm(sharp.r_f, sharp.c_f, SIGMA_MM, NOISE_MM))
+    assert (c.a_mm, c.b_mm) == (0.0, 0.0) and c.rms_mm < 2.5 * NOISE_MM
+    worn = tooth(chamfer=(0.10, 0.15))
+    c = fit_corner(_chain(worn), worn.edge, worn.r_f, worn.c_f, SIGMA_MM, noise_mm=NOISE_MM)
+    assert c.a_mm == pytest.approx(0.10, abs=0.01) and c.b_mm == pytest.approx(0.15, abs=0.01)
+
+
+def test_smallest_chamfer_grows_with_blur_and_noise(tooth):
+    t = tooth()
+    small = smallest_chamfer_mm(t.r_f, t.c_f, 0.03, 0.001)
+    assert 0.003 < small < smallest_chamfer_mm(t.r_f, t.c_f, 0.065, 0.001) < smallest_chamfer_mm(
+        t.r_f, t.c_f, 0.065, 0.003) < 0.06
+
+
+def test_blurred_sharp_teeth_read_zero_and_a_chamfer_its_depth(tooth):
+    """Section 10: both teeth sharp (the scan's blur is measured there); section 12: tooth 0
+    chamfered. Without undoing the blur the sharp tooth reads tens of um of wear."""
+    sharp = tooth()
+    worn = tooth(chamfer=(0.10, 0.15))
+    fits = [_section([sharp, tooth(phi_deg=120.0)], 10.0, 0), _section([worn, tooth(phi_deg=120.0)], 12.0, 1)]
+    params = WearParams(noise_mm=NOISE_MM)   # geometry hands its face fits' sigma; these teeth have none
+    block = stock_removal(fits, None, params)
+    sin_b = math.sin(sharp.beta_rad)
+    res = block["resolution"]
+    assert res["edge_blur_mm"] == pytest.approx(SIGMA_MM, abs=0.004)
+    assert 0.0 < res["smallest_chamfer_mm"] < 0.03
+    for name, d_r, d_c in (("keep_length", 0.0, 0.10 * sin_b), ("keep_diameter", 0.15 * sin_b, 0.0)):
+        t0, t1 = block["strategies"][name]["teeth"]
+        assert t0["rake_depth_mm"] == pytest.approx(d_r, abs=0.01), name
+        assert t0["clearance_depth_mm"] == pytest.approx(d_c, abs=0.01), name
+        assert (t1["rake_depth_mm"], t1["clearance_depth_mm"]) == (0.0, 0.0), name
+        assert [c["sharp"] for c in t1["corners"]] == [True, True]
+    t0, t1 = block["strategies"]["min_removal"]["teeth"]
+    assert (t1["rake_depth_mm"], t1["clearance_depth_mm"]) == (0.0, 0.0)
+    assert 0 < t0["area_mm2"] <= min(block["strategies"][s]["teeth"][0]["area_mm2"]
+                                     for s in ("keep_length", "keep_diameter")) + 1e-9
+    raw = stock_removal(fits, None, WearParams(noise_mm=NOISE_MM, edge_blur_mm=0.0))
+    assert raw["strategies"]["keep_length"]["teeth"][1]["clearance_depth_mm"] > 0.03  # the false wear
+
+
+@pytest.mark.skipif(not os.environ.get("SCANHEAD_SLOW"), reason="renders two twin scans (minutes); SCANHEAD_SLOW=1")
+def test_rendered_twin_scans(tmp_path):
+    """The whole chain on head_1280 at 2 deg: the sharp tool reads 0 on every tooth; on the
+    chamfered one, every tooth whose faces geometry recovered (angles within 1 deg of the
+    truth) has its depths within the 20 um floor."""
+    from scanner.geometry import analyse_geometry
+    from scanner.scan_format import open_scan
+    from scanner.tool_model import load_tool, truth, truth_stock_removal
+    from scanner.twin import load_rig
+    from scanner.twin.scan import render_scan
+    from scanner.vision import build_cloud
+
+    def analysed(name, z_list):
+        tool = load_tool(name)
+        folder = render_scan(tool, load_rig("head_1280"), tmp_path / name, step_deg=2.0, seed=0)
+        _, fits = analyse_geometry(build_cloud(open_scan(folder), None), z_list)
+        return tool, fits
+
+    _, fits = analysed("endmill_4f_12", [40.0, 46.0, 52.0])
+    for entry in stock_removal(fits, None)["strategies"].values():
+        assert all(t["rake_depth_mm"] == 0.0 and t["clearance_depth_mm"] == 0.0 for t in entry["teeth"])
+
+    z_list = [40.0, 50.0, 54.0]
+    tool, fits = analysed("endmill_4f_12_chamfered", z_list)
+    block, true = stock_removal(fits, None), truth_stock_removal(tool, z_list)
+    want = truth(tool, z_list)
+    good = set()
+    for f, sec in zip(fits, want["sections"]):
+        for t in f.teeth:
+            v = next(v for v in sec["teeth"] if v["index"] == t.index)
+            if t.values.get("clearance_deg") is not None and abs(t.values["clearance_deg"] - v["clearance_deg"]) < 1.0 \
+                    and abs(t.values["rake_deg"] - v["rake_deg"]) < 1.0:
+                good.add((f.z_mm, t.index))
+    checked = 0
+    for name in ("keep_length", "keep_diameter"):
+        for got, exp in zip(block["strategies"][name]["teeth"], true["strategies"][name]["teeth"]):
+            if all((z, got["index"]) in good for z in z_list):
+                checked += 1
+                assert got["rake_depth_mm"] == pytest.approx(exp["rake_depth_mm"], abs=0.02)
+                assert got["clearance_depth_mm"] == pytest.approx(exp["clearance_depth_mm"], abs=0.02)
+    assert checked >= 2
