@@ -3,29 +3,31 @@
 The laser stripe is a few pixels wide; where the lit curve turns at a cutting
 edge, the extracted centre line is pulled inside the corner. Measured on the
 twin's rendered scans (``docs/wear.md``), a tooth's profile near its edge is the
-true boundary smoothed along its arc length by a Gaussian of ``sigma_mm``
-(about the stripe's footprint on the tool: 65-70 um on ``head_1280``): on a
-sharp tooth that model fits the points to their noise (rms 1.0-1.5 um). Left
-as it is, the rounding reads as 60-90 um of wear on a sharp tool.
+true boundary with each point replaced by the Gaussian-weighted mean (``sigma_mm``,
+by distance in the plane: about the stripe's footprint on the tool, 44-48 um on
+``head_1280``) of the boundary around it: it fits a sharp tooth's points to their
+noise (rms 1.5-2 um) and a chamfered one's with the same sigma. Left
+as it is, the rounding reads as 66-93 um of wear on a sharp tool.
 
 So the corner is not taken as measured: its shape is fitted as a chamfer
 ``(a, b)`` -- from ``E + a r_f`` to ``E + b c_f``, the unworn faces beyond --
 blurred by ``sigma_mm``, and the fitted (unblurred) corner replaces the measured
-points next to the edge. A chamfer with a leg below what the fit resolves is a
-sharp edge. Pure functions; lengths mm, points (N, 2) in the tool frame.
+points next to the edge. A chamfer with a leg below what the noise resolves, or that
+explains the points not much better than a sharp corner, is a sharp edge. Pure
+functions; lengths mm, points (N, 2) in the tool frame.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 from scipy.optimize import least_squares, minimize_scalar
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 __all__ = ["CornerFit", "blur_chain", "fit_sigma", "fit_corner", "restore_corner", "smallest_chamfer_mm"]
 
-_STEP_MM = 0.002   # arc-length sampling of model curves (the distance error it leaves is < 1 um)
+_STEP_MM = 0.004   # sampling of model curves (the distance error it leaves is < 1 um)
 
 
 def _resample(chain: np.ndarray, step_mm: float = _STEP_MM) -> np.ndarray:
@@ -36,13 +38,16 @@ def _resample(chain: np.ndarray, step_mm: float = _STEP_MM) -> np.ndarray:
 
 
 def blur_chain(chain_xy_mm: np.ndarray, sigma_mm: float) -> np.ndarray:
-    """An open polyline as the optics see it: resampled along its arc length and smoothed
-    by a Gaussian of ``sigma_mm`` there (the ends, within 4 sigma, are left out)."""
+    """An open polyline as the optics see it: every point replaced by the Gaussian-weighted
+    mean (``sigma_mm``, by distance in the plane) of the curve around it -- an acute corner,
+    whose faces are near each other, is pulled in more than an obtuse one. Sampled every
+    few um; the ends, within 4 sigma, are left out."""
     dense = _resample(np.asarray(chain_xy_mm, float))
     if sigma_mm <= 0:
         return dense
+    w = np.exp(-cdist(dense, dense, "sqeuclidean") / (2.0 * sigma_mm ** 2))
     cut = int(4.0 * sigma_mm / _STEP_MM) + 1
-    return gaussian_filter1d(dense, sigma_mm / _STEP_MM, axis=0, mode="nearest")[cut:-cut]
+    return ((w @ dense) / w.sum(axis=1)[:, None])[cut:-cut]
 
 
 def _corner(edge, r_f, c_f, a_mm: float, b_mm: float, reach_mm: float) -> np.ndarray:
@@ -107,7 +112,7 @@ def smallest_chamfer_mm(r_f, c_f, sigma_mm: float, noise_mm: float, sigmas: floa
 
 
 def fit_corner(profile_xy_mm: np.ndarray, edge, r_f, c_f, sigma_mm: float, radius_mm: float = 0.45,
-               noise_mm: float = 0.002, min_leg_mm: float = 0.01) -> CornerFit:
+               noise_mm: float = 0.002, min_leg_mm: float = 0.01, sharp_ratio: float = 2.0) -> CornerFit:
     """The chamfer that, blurred by ``sigma_mm``, best explains the profile within
     ``radius_mm`` of E (robust to the secondary clearance's bend and outliers); legs
     shorter than ``min_leg_mm`` on either face: sharp."""
@@ -122,10 +127,12 @@ def fit_corner(profile_xy_mm: np.ndarray, edge, r_f, c_f, sigma_mm: float, radiu
             best = r
     a, b = (float(abs(v)) for v in best.x)
     rms = float(np.sqrt(np.mean(best.fun ** 2))) if len(best.fun) else 0.0
-    # sharp only if the legs are below what the noise lets us tell AND a sharp corner
-    # explains the points about as well (a bad face fit inflates the noise: never wear away)
+    # sharp if the legs are below what the noise lets us tell, or if a sharp corner explains
+    # the points nearly as well: the model is not exact and the chain's points share their
+    # laser line's error, so a chamfer always fits a little better (on head_1280's sharp
+    # teeth the sharp rms is up to 1.8x the chamfer's; on its chamfers at least 2.4x)
     sharp_rms = float(np.sqrt(np.mean(_residuals(pts, edge, r_f, c_f, 0.0, 0.0, sigma_mm, reach) ** 2)))
-    if min(a, b) < min_leg_mm and sharp_rms <= max(1.5 * rms, rms + noise_mm):
+    if min(a, b) < min_leg_mm or sharp_rms <= sharp_ratio * rms:
         a = b = 0.0
     return CornerFit(a, b, rms, len(pts), min_leg_mm)
 

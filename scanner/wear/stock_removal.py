@@ -94,10 +94,14 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
         corner = fit_corner(chain, edge, dirs["rake"], dirs["clearance"], blur_mm, params.corner_radius_mm,
                             noise, leg)
         chain = restore_corner(chain, edge, dirs["rake"], dirs["clearance"], corner, blur_mm)
+    # one point out of the body is noise, not a chip: a gap must span two of the chain's spacings
+    min_gap = params.min_gap_mm
+    if chain is not None:
+        min_gap = max(min_gap, 2.0 * float(np.median(np.linalg.norm(np.diff(chain, axis=0), axis=1))))
     poly = np.vstack([chain, np.zeros((1, 2))]) if chain is not None else np.asarray(section.profile_xy_mm, float)
     poly, counts = smooth(poly, params.smooth_mm if sigma > 0 else 0.0)
     ts = ToothSection.build(z, i, poly, edge, dirs["rake"], dirs["clearance"], windows["rake"],
-                            windows["clearance"], params.tol_mm, params.min_gap_mm, sigma, counts)
+                            windows["clearance"], params.tol_mm, min_gap, sigma, counts)
     ts.corner = corner
     return ts
 
