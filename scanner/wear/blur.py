@@ -27,7 +27,8 @@ from scipy.spatial.distance import cdist
 
 __all__ = ["CornerFit", "blur_chain", "fit_sigma", "fit_corner", "restore_corner", "smallest_chamfer_mm"]
 
-_STEP_MM = 0.004   # sampling of model curves (the distance error it leaves is < 1 um)
+_STEP_MM = 0.006   # sampling of model curves for the blur (smooth after it) ...
+_QUERY_MM = 0.001  # ... and for distances to them (nearest sample: < 0.5 um off the curve)
 
 
 def _resample(chain: np.ndarray, step_mm: float = _STEP_MM) -> np.ndarray:
@@ -71,7 +72,7 @@ def _near(points, edge, radius_mm):
 
 
 def _residuals(points, edge, r_f, c_f, a, b, sigma, reach):
-    curve = blur_chain(_corner(edge, r_f, c_f, a, b, reach), sigma)
+    curve = _resample(blur_chain(_corner(edge, r_f, c_f, a, b, reach), sigma), _QUERY_MM)
     return cKDTree(curve).query(points)[0]
 
 
@@ -96,7 +97,7 @@ def smallest_chamfer_mm(r_f, c_f, sigma_mm: float, noise_mm: float, sigmas: floa
     r_f, c_f = np.asarray(r_f, float), np.asarray(c_f, float)
     origin = np.zeros(2)
     reach = 0.5 + 5.0 * sigma_mm
-    sharp = cKDTree(blur_chain(_corner(origin, r_f, c_f, 0.0, 0.0, reach), sigma_mm))
+    sharp = cKDTree(_resample(blur_chain(_corner(origin, r_f, c_f, 0.0, 0.0, reach), sigma_mm), _QUERY_MM))
 
     def departs(leg):
         return sharp.query(blur_chain(_corner(origin, r_f, c_f, leg, leg, reach), sigma_mm))[0].max() >= \
