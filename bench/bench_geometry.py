@@ -52,7 +52,17 @@ def _tilted(rig, deg: float = 0.5):
 
 
 def _glare(rig):
-    """The head with the laser saturating the stripe and a false reflection beside it."""
+    """The head with the laser saturating the stripe and a false reflection beside it.
+
+    Kept as it is on purpose: a ghost at 0.2 gain is milder than vision's own
+    reflection case (0.5 gain, 14 px; bench_vision.py), only farther (30 px),
+    so it lands where the real stripe is cut off or shadowed -- where a real
+    secondary reflection off a ground face does. Fusion drops the points the
+    cameras contradict each other on (a third), but keeps the ghost where
+    only one camera sees the spot: ~10 % of the fused points lie > 20 um off
+    the surface. Geometry must survive that (faces fitted near their line,
+    faces that cannot place the edge refused), not be spared it.
+    """
     optics = dataclasses.replace(rig.optics, laser_e=rig.optics.laser_e * 2.5, false_reflection_gain=0.2,
                                  false_reflection_offset_px=(30.0, 4.0))
     return dataclasses.replace(rig, name=f"{rig.name}+glare", optics=optics)

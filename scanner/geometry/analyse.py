@@ -45,6 +45,8 @@ class GeometryParams:
     max_carry_mm: float = 2.0      # wear and tilt vary with z: do not carry further than this
     end_margin_mm: float = 1.0     # chosen heights stay this far inside the fluted zone
     sharp_mm: float = 0.01         # faces on their lines this close to the corner zone: a sharp edge
+    min_cutoff_teeth: int = 5      # sharp two-face edges needed to measure the stripe's cut-off at an edge
+    max_disagreement: float = 0.1  # fused points the cameras contradicted each other on, beyond which: warned
     envelope_blur_mm: float = 0.02  # how far the stripe's blur at an edge pulls the outermost points in
     jump_angle_deg: float = 1.5    # a tooth's angle varying more than this over the sections is warned
     jump_length_mm: float = 0.03   # ... and its edge distance
@@ -170,6 +172,13 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
     if not ix.closed:
         warnings.append(f"the scan covers {ix.turn_deg + ix.step_deg:.0f} deg, less than a full turn: "
                         "teeth outside it are not measured and the flute count may be short")
+    fusion = cloud.stats.get("fusion") or {}
+    seen = sum(fusion.get(k, 0) for k in ("averaged", "single", "disagreed"))
+    if seen and fusion.get("disagreed", 0) > params.max_disagreement * seen:
+        # the contradicted points are gone, but whatever made them (reflections)
+        # may have left points only one camera saw: values rest on fewer checks
+        warnings.append(f"the cameras contradict each other on {100 * fusion['disagreed'] / seen:.0f} % of the "
+                        "points (reflections?): those are dropped, single-camera points are not cross-checked")
     dz = params.scan_dz_mm
     heights = [float(z) for z in np.arange(z0 + 0.5 * dz, z1, dz)] or [0.5 * (z0 + z1)]
     coarse = {z: find_coarse_edges(an.section(z)) for z in heights}
@@ -237,6 +246,7 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
         for j, z in enumerate(todo):
             per_z[z], env[z] = an.fit_height(z, tracks, mean_rho, depth)
             say("fit", 0.4 + 0.5 * (j + 1) / len(todo))
+        warnings += _extend_one_face_edges([tf for fl in per_z.values() for tf in fl], params)
         # Indices by increasing recovered edge angle at the first section (the contract).
         key = [(tf.values["edge_angle_deg"] if tf.values["edge_angle_deg"] is not None
                 else math.degrees(tracks.predict_rad(tf.index, ref))) for tf in per_z[ref]]
@@ -300,6 +310,42 @@ def _edge_samples(fits_by_z: dict[float, list[ToothFit]]) -> dict[int, list[tupl
                 out.setdefault(tf.index, []).append((z, math.atan2(tf.edge_xy_mm[1], tf.edge_xy_mm[0]),
                                                      float(np.hypot(*tf.edge_xy_mm))))
     return out
+
+
+def _extend_one_face_edges(fits: list[ToothFit], params: GeometryParams) -> list[str]:
+    """Edges whose rake face is not seen moved from the outermost point onto the sharp edge (in place).
+
+    The stripe is cut off and blurred next to an edge, so the outermost
+    measured point falls short of it along the clearance face -- by about two
+    line point spacings, not a constant of ours: it is measured on this scan's
+    sharp teeth whose faces are both seen (outermost point to recovered edge,
+    median). Without such teeth the edge stays at the outermost point.
+    """
+    sharp = [float((tf.outermost_xy_mm - tf.edge_xy_mm) @ tf.clearance_dir) for tf in fits
+             if tf.values["rake_deg"] is not None and tf.values["clearance_deg"] is not None
+             and tf.outermost_xy_mm is not None and tf.worn_mm < params.sharp_mm]
+    one_face = [tf for tf in fits if tf.rake is None and tf.clearance is not None and tf.outermost_xy_mm is not None]
+    if not one_face:
+        return []
+    if len(sharp) < params.min_cutoff_teeth:
+        return [f"{len(one_face)} edge(s) whose rake face is not seen are taken at the outermost measured point, "
+                f"short of the edge by the stripe's cut-off there (not measurable on this scan: {len(sharp)} sharp "
+                f"two-face edge(s), at least {params.min_cutoff_teeth} needed)"]
+    cut = float(np.median(sharp))
+    spread = float(np.percentile(sharp, 90) - np.percentile(sharp, 10))
+    if cut < 0 or spread > max(cut, 2 * params.envelope_blur_mm):
+        return [f"{len(one_face)} edge(s) whose rake face is not seen are taken at the outermost measured point: "
+                f"the stripe's cut-off at the edge is not consistent over the {len(sharp)} sharp edges "
+                f"(median {1000 * cut:.0f} um, 10-90 % spread {1000 * spread:.0f} um)"]
+    for tf in one_face:
+        e = tf.outermost_xy_mm - cut * tf.clearance_dir
+        tf.edge_xy_mm = e
+        tf.values["edge_angle_deg"] = float(np.degrees(np.arctan2(e[1], e[0])) % 360.0)
+        tf.values["edge_distance_mm"] = float(np.hypot(*e))
+        tf.reasons = [r for r in tf.reasons if not r.startswith("edge taken where")]
+        tf.reasons.append(f"edge placed {1000 * cut:.0f} um beyond the outermost point along the clearance face "
+                          f"(the stripe's cut-off, median of {len(sharp)} sharp edges; +-{500 * spread:.0f} um)")
+    return []
 
 
 def _refine_rates(tracks: Tracks, fits_by_z: dict[float, list[ToothFit]]) -> None:

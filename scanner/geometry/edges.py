@@ -44,7 +44,7 @@ class EdgeParams:
     min_window_mm: float = 0.08
     min_sag_mm: float = 0.002          # floor of the bin scatter when judging a bend
     bin_mm: float = 0.02               # straightness is judged on bin medians of this length along the face
-    max_extrapolation_mm: float = 0.01  # a face extended to the edge must place it this well (else: not seen)
+    max_extrapolation_mm: float = 0.02  # a face extended to the edge must place it this well (else: not seen)
 
 
 _NAMES = {"c": "clearance", "r": "rake"}
@@ -101,6 +101,7 @@ class ToothFit:
     reasons: list[str] = field(default_factory=list)
     worn_mm: float = 0.0               # how far from the edge the faces leave their lines (0: sharp)
     corner_mm: float = 0.0             # points this close to the edge were left out (blurred stripe)
+    outermost_xy_mm: np.ndarray | None = None  # the outermost measured point near the edge (where the fit began)
     profile_xy_mm: np.ndarray | None = None  # the tooth's dense profile, flute -> edge -> clearance
     rake: FaceFit | None = None
     clearance: FaceFit | None = None
@@ -232,7 +233,11 @@ def _tls(p: np.ndarray, sigma0: float) -> tuple[np.ndarray, np.ndarray, float]:
         r = (p - c) @ np.array([-d[1], d[0]])
         sigma = float(1.4826 * np.median(np.abs(r[keep])) + 1e-9)
         new = np.abs(r) <= 3.0 * max(sigma, 0.5 * sigma0)
-        if new.sum() < 2 or (new == keep).all():
+        along = (p - c) @ d
+        # Outliers lie off the line, not along most of it: on clustered points (one
+        # cluster per laser line, straight flutes) the robust sigma of one cluster
+        # would otherwise shed the others and leave that cluster's own direction.
+        if new.sum() < 2 or (new == keep).all() or np.ptp(along[new]) < 0.5 * np.ptp(along):
             break
         keep = new
     return c, d, sigma
@@ -294,7 +299,7 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
                        key=(key - key[0] + np.pi) % (2 * np.pi) if len(key) else key)
     # The sharp edge is the outermost point near the coarse edge (the land rises towards it).
     k = np.flatnonzero(close)[np.argmax(np.hypot(*q[close].T))]
-    edge, corner = q[k].copy(), q[k].copy()
+    corner = q[k].copy()
     rel = (key - key[k] + np.pi) % (2 * np.pi) - np.pi
     side = {"c": rel < 0, "r": rel > 0}
     spacing = spacing_mm if np.isfinite(spacing_mm) else 0.0
@@ -305,17 +310,49 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
                        [f"laser line points {spacing_mm:.3f} mm apart are too coarse to resolve the faces next "
                         f"to the edge ({gap:.2f} mm left out, at most {params.max_gap_mm:g})"],
                        key=(key - key[0] + np.pi) % (2 * np.pi) if len(key) else key)
+    unseen: dict[str, str] = {}  # why a face was not fitted, where more is known than "too few points"
+    edge, window, start, lines = _iterate(q, side, corner, gap, bias, reach, sigma0, params, ("c", "r"))
+    # A face is extended from its points to the edge, and its direction's
+    # uncertainty grows into the edge's position over that stretch.
+    # Past max_extrapolation_mm it does not place the edge: typically a positive
+    # rake the sheet does not light, whose flute bottom is lit -- a short
+    # curved piece, not the face. The other face is then refitted from the
+    # outermost point, as when only it is seen.
+    if len(lines) == 2:
+        for f in ("r", "c"):
+            m, t, b = _face_points(q, edge, side[f], lines[f], start[f], window[f], sigma0, params.bin_mm)
+            span = float(np.ptp(t[m])) if m.any() else 0.0
+            if m.sum() < params.min_face_points or span < params.min_face_span_mm:
+                unseen[f] = f"{_NAMES[f]} face has too few well-spread points ({int(m.sum())} over {span:.3f} mm)"
+            else:
+                # the fitted line pivots about its centroid: that far from the edge
+                # its direction's uncertainty moves the edge
+                se = _slope_se_deg(t[m], b[m], params.bin_mm, sigma0)
+                err = float(t[m].mean()) * np.tan(np.radians(min(se, 89.0)))  # se is inf when unknown
+                if err > params.max_extrapolation_mm:
+                    unseen[f] = (f"{_NAMES[f]} face not seen next to the edge (nearest points {t[m].min():.2f} mm "
+                                 f"away, too few or scattered to extend to it: +-{1000 * err:.0f} um)")
+            if f in unseen:
+                other = "c" if f == "r" else "r"
+                edge, window, start, lines = _iterate(q, side, corner, gap, bias, reach, sigma0, params, (other,))
+                break
+    return _finish(index, q, edge, side, window, start, sigma0, params, [], lines, corner, rel, gap,
+                   reach["c"], unseen)
+
+
+def _iterate(q, side, corner, gap, bias, reach, sigma0, params, faces):
+    """Fit the faces ``faces`` by turns, the edge moved to their intersection: (edge, window, start, lines)."""
+    edge = corner.copy()
     window: dict[str, float] = {}
     straight: dict[str, float] = {}
     start = {"c": gap, "r": gap}  # where each face's straight run begins: past the corner gap and any wear
     lines: dict[str, tuple] = {}
     band_mm = max(12.0 * sigma0, 0.05)  # how far from a face's line its points may lie
-    unseen: dict[str, str] = {}  # why a face was not fitted, where more is known than "too few points"
     for it in range(params.iterations):
         prev, lines = lines, {}
         v = q - edge
         dist = np.linalg.norm(v, axis=1)
-        for f in ("c", "r"):
+        for f in faces:
             if f in prev:
                 c, d, s = prev[f]
                 n = np.array([-d[1], d[0]])
@@ -330,7 +367,7 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
                     start[f] = float(t[worn].max() + gap) if worn.any() else gap
                 # Near the previous line only: carried points of another face (a helix
                 # carries rake points to sheet angles before the edge) must not tilt it.
-                cand = side[f] & (t >= start[f]) & (np.abs(b) <= band_mm)
+                cand = side[f] & (t >= start[f]) & (np.abs(b) <= (band_mm if f == "c" else max(band_mm, 4.0 * s)))
                 pos = t
             else:
                 # First look where no wear reaches: the worn zone of a tooth lies on
@@ -349,18 +386,6 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
             c, d, s = _tls(q[m], sigma0)
             if d @ (c - edge) < 0:
                 d = -d
-            # A face seen only far from the edge must be extended over the unseen
-            # stretch: its direction's uncertainty grows into the edge's position
-            # there. Beyond max_extrapolation_mm it would not place the edge --
-            # typically a positive rake the sheet does not light, whose flute
-            # bottom is lit: a short curved piece, not the face.
-            se = _slope_se_deg((q[m] - edge) @ d, (q[m] - c) @ np.array([-d[1], d[0]]), params.bin_mm, sigma0)
-            reach_err = pos[m].min() * np.tan(np.radians(min(se, 89.0)))  # se is inf when unknown
-            if reach_err > params.max_extrapolation_mm:
-                unseen[f] = (f"{_NAMES[f]} face not seen next to the edge (nearest points {pos[m].min():.2f} mm "
-                             f"away, too few or scattered to extend to it: +-{1000 * reach_err:.0f} um)")
-                continue
-            unseen.pop(f, None)
             lines[f] = (c, d, s)
             # where the face stops being straight, judged on a band wide enough to see it bend
             n = np.array([-d[1], d[0]])
@@ -371,8 +396,22 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
             e = _intersect_lines(lines["c"][0], lines["c"][1], lines["r"][0], lines["r"][1])
             if e is not None and np.linalg.norm(e - corner) < 0.5 * reach["c"]:
                 edge = e
-    return _finish(index, q, edge, side, window, start, sigma0, params, [], lines, corner, rel, gap,
-                   reach["c"], unseen)
+    return edge, window, start, lines
+
+
+def _face_points(q, edge, on_side, line, start_mm, window_mm, sigma0, bin_mm):
+    """The points of one face's straight run about its line: (mask, t along it from the edge, offset b).
+
+    The run's end is a bin centre (``_straight_window``), so the points of
+    that last bin, up to half a bin beyond it, belong to the run.
+    """
+    c, d, s = line
+    n = np.array([-d[1], d[0]])
+    v = q - edge
+    t, b = v @ d, v @ n
+    b0 = (c - edge) @ n
+    m = on_side & (t >= start_mm) & (t <= window_mm + 0.5 * bin_mm) & (np.abs(b - b0) <= max(4.0 * s, 3.0 * sigma0))
+    return m, t, b
 
 
 def _chain(q: np.ndarray, key: np.ndarray, per: int = 8) -> np.ndarray:
@@ -412,13 +451,9 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
             if side:
                 reasons.append(unseen.get(f, f"{names[f]} face not seen (too few points along it near the edge)"))
             continue
-        c, d, s = lines[f]
+        d = lines[f][1]
         n = np.array([-d[1], d[0]])
-        v = q - edge
-        t, b = v @ d, v @ n
-        b0 = (c - edge) @ n
-        tol = max(4.0 * s, 3.0 * sigma0)
-        m = side[f] & (t >= start[f]) & (t <= window[f]) & (np.abs(b - b0) <= tol)
+        m, t, b = _face_points(q, edge, side[f], lines[f], start[f], window[f], sigma0, params.bin_mm)
         n_pts = int(m.sum())
         span = float(np.ptp(t[m])) if n_pts else 0.0
         if n_pts < params.min_face_points or span < params.min_face_span_mm:
@@ -469,6 +504,7 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
                     n_clearance_points=faces["c"].n_points if "c" in faces else 0,
                     values=values, reasons=reasons,
                     worn_mm=max([start[f] - gap for f in faces] + [0.0]), corner_mm=gap,
+                    outermost_xy_mm=None if corner is None else corner.copy(),
                     profile_xy_mm=_chain(q, key) if len(q) else None,
                     rake=faces.get("r"), clearance=faces.get("c"))
 

@@ -192,3 +192,14 @@ def test_too_short_a_scan_for_a_helix():
     doc, _ = analyse_geometry(cast_cloud(mill, (0.0, 0.1), dz_mm=0.02))
     assert all(t["helix_deg"] is None for t in doc["teeth"])
     assert any("helix not measurable" in w for w in doc["warnings"])
+
+
+def test_cameras_contradicting_each_other_is_warned():
+    mill = AnalyticMill(helix_deg=20.0)
+    cloud = cast_cloud(mill, (0.0, 4.0), dz_mm=0.04)
+    cloud.stats["fusion"] = {"averaged": 600, "single": 200, "disagreed": 200}
+    doc, _ = analyse_geometry(cloud, [2.0])
+    assert any("contradict each other on 20 %" in w for w in doc["warnings"])
+    cloud.stats["fusion"] = {"averaged": 900, "single": 90, "disagreed": 10}
+    doc, _ = analyse_geometry(cloud, [2.0])
+    assert not any("contradict" in w for w in doc["warnings"])

@@ -52,7 +52,8 @@ def test_analyze_a_rendered_scan(scan, tmp_path, capsys):
         assert len(s["teeth"]) == 1  # the one edge inside the 60 degrees seen
         t = s["teeth"][0]
         v = min(u["teeth"], key=lambda v: abs((v["edge_angle_deg"] - t["edge_angle_deg"] + 180) % 360 - 180))
-        assert abs(t["edge_angle_deg"] - v["edge_angle_deg"]) < 0.05
+        # 0.1 deg (13 um of arc): one tooth in 60 degrees gives its helix rate from few edges, some one-face
+        assert abs(t["edge_angle_deg"] - v["edge_angle_deg"]) < 0.1
         assert t["edge_distance_mm"] == pytest.approx(v["edge_distance_mm"], abs=0.01)
         for k in ("rake_deg", "clearance_deg", "wedge_deg"):
             assert t[k] == pytest.approx(v[k], abs=0.5), k

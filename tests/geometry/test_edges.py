@@ -1,0 +1,56 @@
+"""Edge recovery on hand-made face points: what may place an edge, and what may not.
+
+A 10 mm radius tooth at (10, 0): clearance 6 deg, rake +15 deg, 1 um noise.
+The points' key is the sheet angle that lit them (clearance side before the
+edge, rake side after it), as ``CloudIndex.gather`` gives them.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scanner.geometry.edges import fit_tooth
+
+EDGE = np.array([10.0, 0.0])
+
+
+def _direction(psi_deg: float) -> np.ndarray:
+    """Face direction at EDGE, ``psi`` from -e_t turning towards -e_r (edges.py's convention)."""
+    p = np.radians(psi_deg)
+    return np.array([-np.sin(p), -np.cos(p)])
+
+
+def _face(psi_deg, t0, t1, n, rng, sign):
+    t = np.linspace(t0, t1, n)
+    pts = EDGE + t[:, None] * _direction(psi_deg) + rng.normal(0, 0.001, (n, 2))
+    return pts, sign * (1e-3 + t * 1e-2)
+
+
+@pytest.mark.parametrize("rake_seen", [True, False])
+def test_a_far_curved_piece_on_the_rake_side_does_not_place_the_edge(rake_seen):
+    rng = np.random.default_rng(4)
+    clearance, kc = _face(6.0, 0.005, 0.8, 400, rng, -1)
+    parts, keys = [clearance], [kc]
+    if rake_seen:
+        rake, kr = _face(75.0, 0.005, 1.5, 600, rng, +1)
+        parts.append(rake)
+        keys.append(kr)
+    # A lit flute bottom 2 mm from the edge, curving away from the rake face's line
+    # (the unlit rake face of a positive rake under an offset sheet).
+    # (6f25 on the twin: 10-15 points 2.0-2.2 mm out, spanning 0.1-0.3 mm, a few um of scatter.)
+    a = np.radians(np.linspace(0.0, 15.0, 12))
+    centre = EDGE + 2.0 * _direction(75.0) + 0.6 * _direction(165.0)
+    flute = centre - 0.6 * np.column_stack([np.cos(a), np.sin(a)]) @ np.array([_direction(165.0), _direction(75.0)])
+    parts.append(flute + rng.normal(0, 0.003, flute.shape))
+    keys.append(0.5 + np.arange(len(flute)) * 1e-3)
+    q, key = np.concatenate(parts), np.concatenate(keys)
+    tf = fit_tooth(q, key, EDGE, 3.0, 2.2, 0.001, 0.01)
+    assert tf.values["clearance_deg"] == pytest.approx(6.0, abs=0.2)
+    if rake_seen:
+        assert tf.values["rake_deg"] == pytest.approx(15.0, abs=0.2)
+        assert np.linalg.norm(tf.edge_xy_mm - EDGE) < 0.003
+    else:
+        assert tf.values["rake_deg"] is None and tf.rake_dir is None
+        assert any("not seen next to the edge" in r for r in tf.reasons), tf.reasons
+        # the edge stays where the measured points end, not where the flute's piece would put it
+        assert np.linalg.norm(tf.edge_xy_mm - EDGE) < 0.01
