@@ -348,7 +348,7 @@ def _iterate(q, side, corner, gap, bias, reach, sigma0, params, faces):
     start = {"c": gap, "r": gap}  # where each face's straight run begins: past the corner gap and any wear
     lines: dict[str, tuple] = {}
     band_mm = max(12.0 * sigma0, 0.05)  # how far from a face's line its points may lie
-    for it in range(params.iterations):
+    for _ in range(params.iterations):
         prev, lines = lines, {}
         v = q - edge
         dist = np.linalg.norm(v, axis=1)
@@ -366,7 +366,9 @@ def _iterate(q, side, corner, gap, bias, reach, sigma0, params, faces):
                     worn = near_edge & (np.abs(b) > max(5.0 * s, 3.0 * sigma0)) & (np.abs(b) < 0.5 * window[f])
                     start[f] = float(t[worn].max() + gap) if worn.any() else gap
                 # Near the previous line only: carried points of another face (a helix
-                # carries rake points to sheet angles before the edge) must not tilt it.
+                # carries rake points to sheet angles before the edge) or a false
+                # reflection must not tilt it. The rake face's own scatter can be
+                # wider (a partial turn's rough helix rate smears it): 4 sigma of it.
                 cand = side[f] & (t >= start[f]) & (np.abs(b) <= (band_mm if f == "c" else max(band_mm, 4.0 * s)))
                 pos = t
             else:
