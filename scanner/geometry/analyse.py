@@ -43,7 +43,8 @@ class GeometryParams:
     carry_steps: float = 8.0       # gather face points over this many laser steps each side, along the helix
     min_carry_mm: float = 0.3
     max_carry_mm: float = 2.0      # wear and tilt vary with z: do not carry further than this
-    end_margin_mm: float = 1.0     # chosen heights stay this far inside the fluted zone
+    end_margin_mm: float = 3.0     # chosen heights stay this far inside the fluted zone (> max_carry_mm: the
+                                   # faces of a height are gathered from up to max_carry_mm around it)
     sharp_mm: float = 0.01         # faces on their lines this close to the corner zone: a sharp edge
     min_cutoff_teeth: int = 5      # sharp two-face edges needed to measure the stripe's cut-off at an edge
     max_disagreement: float = 0.1  # fused points the cameras contradicted each other on, beyond which: warned
