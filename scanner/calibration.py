@@ -69,8 +69,10 @@ class Camera:
             raise CalibrationError(f"{key}.K", "must be [[fx,s,cx],[0,fy,cy],[0,0,1]] with fx, fy > 0")
         dist = _array(d["dist"], (5,), f"{key}.dist")
         R = _array(d["R"], (3, 3), f"{key}.R")
-        if np.abs(R @ R.T - np.eye(3)).max() > _ORTHO_TOL or np.linalg.det(R) < 0:
+        if np.abs(R @ R.T - np.eye(3)).max() > _ORTHO_TOL:
             raise CalibrationError(f"{key}.R", "must be a rotation matrix (orthonormal, det +1)")
+        if np.linalg.det(R) < 0:
+            raise CalibrationError(f"{key}.R", "must be a rotation, not a reflection (det -1; a rotation has det +1)")
         t = _array(d["t"], (3,), f"{key}.t")
         return cls(name, (size[0], size[1]), K, dist, R, t)
 

@@ -11,11 +11,11 @@ on them when it exists. Keys are documented in ``docs/profiles.md``.
 """
 from __future__ import annotations
 
-import math
 import tomllib
 from pathlib import Path
 from typing import Any
 
+from scanner.calibration import CalibrationError, HeadCalibration
 from scanner.vision.params import VISION_SCHEMA
 from scanner.toml_schema import Field, SchemaError, Table, load_toml, validate
 
@@ -97,27 +97,14 @@ def _check_family(cfg: dict, source: str) -> dict:
 
 
 def _check_head(cfg: dict, source: str) -> dict:
-    nx, ny, nz, _ = cfg["laser"]["plane"]
-    if abs(math.sqrt(nx * nx + ny * ny + nz * nz) - 1.0) > 1e-6:
-        raise SchemaError(source, "laser.plane", "normal [nx, ny, nz] must have unit length")
     if not cfg["cameras"]:
         raise SchemaError(source, "cameras", "needs at least one [cameras.<name>] table")
     for name, raw in cfg["cameras"].items():
-        key = f"cameras.{name}"
-        cam = cfg["cameras"][name] = _CAMERA.check(raw, source, key)
-        K = cam["K"]
-        if K[1][0] or K[2][0] or K[2][1] or K[2][2] != 1.0 or K[0][0] <= 0 or K[1][1] <= 0:
-            raise SchemaError(source, f"{key}.K", "must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
-        R = cam["R"]
-        for a in range(3):
-            for b in range(3):
-                dot = sum(R[a][k] * R[b][k] for k in range(3))
-                if abs(dot - (a == b)) > 1e-6:
-                    raise SchemaError(source, f"{key}.R", "must be a rotation (orthonormal rows)")
-        det = (R[0][0] * (R[1][1] * R[2][2] - R[1][2] * R[2][1]) - R[0][1] * (R[1][0] * R[2][2] - R[1][2] * R[2][0])
-               + R[0][2] * (R[1][0] * R[2][1] - R[1][1] * R[2][0]))
-        if det < 0:
-            raise SchemaError(source, f"{key}.R", "must be a rotation, not a reflection (det = -1)")
+        cfg["cameras"][name] = _CAMERA.check(raw, source, f"cameras.{name}")
+    try:  # the same checks (unit normal, K form, proper rotation) as a scan's calibration
+        HeadCalibration.from_dict(cfg["laser"], cfg["cameras"])
+    except CalibrationError as exc:
+        raise SchemaError(source, exc.key, exc.problem) from None
     return cfg
 
 
