@@ -48,7 +48,8 @@ def open_station(config: StationConfig, world=None):
         calibration = world.calibration
         port = world.head_port if head_cfg["port"] == "sim" else head_cfg["port"]
     else:
-        calibration = HeadCalibration.from_dict(*_calibration_tables(load_head_calibration(config.path(config.raw["calibration"]))))
+        head_profile = load_head_calibration(config.path(config.raw["calibration"]))
+        calibration = HeadCalibration.from_dict(head_profile["laser"], head_profile["cameras"])
         port = head_cfg["port"]
     with contextlib.ExitStack() as stack:
         axis = open_axis(load_drive_profile(config.path(ax["drive_profile"])), interface=ax["interface"],
@@ -66,10 +67,6 @@ def open_station(config: StationConfig, world=None):
         bits = {n: c["trigger_bit"] for n, c in config.raw["cameras"].items()}
         yield Station(config, axis, head, cameras, bits, calibration, _analyse_folder,
                       tool_id=world.tool_id if world is not None else None)
-
-
-def _calibration_tables(head_profile: dict) -> tuple[dict, dict]:
-    return head_profile["laser"], head_profile["cameras"]
 
 
 class Service:

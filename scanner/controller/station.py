@@ -26,6 +26,7 @@ from typing import Any, Awaitable, Callable
 
 import numpy as np
 
+from firmware_host.head import InterlockOpen
 from scanner.calibration import HeadCalibration
 from scanner.controller.machine import ScanFailure, ScanRequest
 from scanner.controller.station_config import StationConfig
@@ -189,10 +190,9 @@ class Station:
         except ScanFailure:
             raise
         except Exception as exc:
-            name = type(exc).__name__
-            if "Interlock" in name:
+            if isinstance(exc, InterlockOpen):
                 code = "interlock"
-            raise ScanFailure(code, f"{name}: {exc}") from exc
+            raise ScanFailure(code, f"{type(exc).__name__}: {exc}") from exc
 
     async def _exposure(self, exposure_us: int, power_pct: float, laser: bool) -> dict[str, np.ndarray | None]:
         for cam in self.cameras.values():
