@@ -113,9 +113,10 @@ def _decode_unfiltered_png(data: bytes) -> np.ndarray | None:
     tools' scans) returns None and goes to OpenCV. Integrity: the deflate
     stream's Adler-32 is checked by the inflate.
     """
-    if data[:8] != _PNG_SIG or data[12:16] != b"IHDR":
+    ihdr = _ihdr(data)
+    if ihdr is None:
         return None
-    w, h, depth, colour, _, _, interlace = struct.unpack(">IIBBBBB", data[16:29])
+    w, h, depth, colour, interlace = ihdr
     if colour != 0 or depth not in (8, 16) or interlace != 0:
         return None
     parts, i = [], 8
@@ -153,6 +154,14 @@ def _check_image(img: np.ndarray, size_px: tuple[int, int], path: Path, key: str
         raise ScanFormatError(path, key, f"frame is {w}x{h}, camera size is {size_px[0]}x{size_px[1]}")
 
 
+def _ihdr(data: bytes) -> tuple[int, int, int, int, int] | None:
+    """(width, height, bit depth, colour type, interlace) from a PNG's first 33 bytes; None if not a PNG."""
+    if len(data) < 33 or data[:8] != _PNG_SIG or data[12:16] != b"IHDR":
+        return None
+    w, h, depth, colour, _, _, interlace = struct.unpack(">IIBBBBB", data[16:29])
+    return w, h, depth, colour, interlace
+
+
 def _check_png_header(path: Path, key: str, size_px: tuple[int, int]) -> None:
     """Validate a frame from its PNG IHDR only (33 bytes), without decoding pixels."""
     try:
@@ -162,9 +171,10 @@ def _check_png_header(path: Path, key: str, size_px: tuple[int, int]) -> None:
         raise ScanFormatError(path, key, "frame file missing") from None
     except OSError as exc:
         raise ScanFormatError(path, key, f"frame unreadable ({exc.strerror})") from None
-    if len(head) < 33 or head[:8] != _PNG_SIG or head[12:16] != b"IHDR":
+    ihdr = _ihdr(head)
+    if ihdr is None:
         raise ScanFormatError(path, key, "frame is not a PNG file")
-    w, h, depth, colour = struct.unpack(">IIBB", head[16:26])
+    w, h, depth, colour, _ = ihdr
     if colour != 0:
         raise ScanFormatError(path, key, "frame must be single-channel greyscale PNG")
     if depth not in (8, 16):
