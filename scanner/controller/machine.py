@@ -188,8 +188,7 @@ class ScanController:
             if t.cancelled() or t is not self._task:
                 return  # aborted, failed or superseded: the machine has moved on
             exc = t.exception()
-            loop.create_task(self.fail(exc) if exc is not None else
-                             (then(t.result()) if t.result() is not None else then()))
+            loop.create_task(self.fail(exc) if exc is not None else then(t.result()))
 
         task.add_done_callback(done)
 
