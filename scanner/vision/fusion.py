@@ -22,7 +22,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from scanner.cloud import LaserLine
 
@@ -46,63 +45,69 @@ def order_along_sheet(xyz_mm: np.ndarray) -> np.ndarray:
     return np.lexsort((np.hypot(xyz_mm[:, 0], xyz_mm[:, 1]), xyz_mm[:, 2]))
 
 
-_CANDIDATES = 4  # nearest vertices of the other line whose segments are tried
-
-
-def _foot_near(p: np.ndarray, line: np.ndarray, j: np.ndarray, gap_mm: float):
-    """Nearest point (foot, distance, segment, t) of ``p`` on the two segments at vertex ``j``."""
-    n = len(line)
-    seg_len = np.linalg.norm(np.diff(line, axis=0), axis=1)
-    gap_after = np.r_[seg_len > gap_mm, True]              # vertex v ends a seen run (the last one always)
-    run_start = np.r_[True, gap_after[:-1]]
-    best_d = np.linalg.norm(p - line[j], axis=1)           # a lone vertex: itself
-    foot = line[j].copy()
-    seg_a = np.minimum(j, max(n - 2, 0))
-    seg_t = np.where(j > seg_a, 1.0, 0.0)
-    for a in (j - 1, j):
-        valid = (a >= 0) & (a < n - 1)
-        a = np.clip(a, 0, max(n - 2, 0))
-        b = np.minimum(a + 1, n - 1)
-        d_ab = line[b] - line[a]
-        ll = np.sum(d_ab * d_ab, axis=1)
-        valid &= (ll > 0) & (ll <= gap_mm ** 2)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            t = np.where(valid, np.sum((p - line[a]) * d_ab, axis=1) / ll, 0.0)
-            ext = np.where(valid, 0.5 * gap_mm / np.sqrt(ll), 0.0)
-        t = np.clip(t, np.where(run_start[a], -ext, 0.0), 1.0 + np.where(gap_after[b], ext, 0.0))
-        f = line[a] + t[:, None] * d_ab
-        d = np.where(valid, np.linalg.norm(p - f, axis=1), np.inf)
-        better = d < best_d
-        best_d = np.where(better, d, best_d)
-        foot[better] = f[better]
-        seg_a = np.where(better, a, seg_a)
-        seg_t = np.where(better, np.clip(t, 0.0, 1.0), seg_t)
-    return foot, best_d, seg_a, seg_t
-
-
 def _match(a: LaserLine, b: LaserLine, tol_mm: float, cover_mm: float):
-    """For each point of ``a``: covered by ``b``?, agreeing?, its foot on ``b`` and b's weight there."""
-    n = len(a)
-    if len(b) == 0:
+    """For each point of ``a``: covered by ``b``?, agreeing?, its foot on ``b`` and b's weight there.
+
+    The other line near a point's height is every vertex of ``b`` within
+    ``cover_mm`` in z and the segments at them (the nearest of those). ``b``
+    is ordered along the sheet, so these vertices are one index range found by
+    binary search on z: a few (point, vertex) pairs per point, all at once.
+    """
+    n, m = len(a), len(b)
+    pa, pb, za, zb = a.xyz_mm, b.xyz_mm, a.xyz_mm[:, 2], b.xyz_mm[:, 2]
+    if np.any(zb[1:] < zb[:-1]):
+        raise ValueError(f"fusion: line {b.camera} of step {b.step} is not ordered along the sheet")
+    # vertex range per point: the binary search's bounds a hair wide (za -/+ cover_mm rounds
+    # differently from |dz| <= cover_mm, which decides below) and from one vertex lower, whose
+    # segment ends at the first near vertex
+    reach = cover_mm + 1e-9
+    lo = np.maximum(np.searchsorted(zb, za - reach, "left") - 1, 0)
+    hi = np.searchsorted(zb, za + reach, "right")
+    count = np.maximum(hi - lo, 0)
+    if not count.any():
         return np.zeros(n, bool), np.zeros(n, bool), np.zeros((n, 3)), np.zeros(n)
-    zb = np.sort(b.xyz_mm[:, 2])
-    za = a.xyz_mm[:, 2]
-    k = np.searchsorted(zb, za)
-    near = np.minimum(np.abs(za - zb[np.clip(k - 1, 0, len(zb) - 1)]), np.abs(zb[np.clip(k, 0, len(zb) - 1)] - za))
-    covered = near <= cover_mm
-    # the other line near this height: segments at the nearest vertices that lie within cover_mm in z
-    kk = min(_CANDIDATES, len(b))
-    _, cand = cKDTree(b.xyz_mm).query(a.xyz_mm, k=kk)
-    cand = cand.reshape(n, kk)
-    # all candidates at once: (n * kk) point-candidate pairs, then the best per point
-    c = cand.ravel()
-    f, d, sg, tt = _foot_near(np.repeat(a.xyz_mm, kk, axis=0), b.xyz_mm, c, 2 * cover_mm)
-    d = np.where(np.abs(b.xyz_mm[c, 2] - np.repeat(za, kk)) <= cover_mm, d, np.inf).reshape(n, kk)
-    best = np.argmin(d, axis=1)
-    pick = np.arange(n) * kk + best
-    dist, foot, seg, t = d[np.arange(n), best], f[pick], sg[pick], tt[pick]
-    nxt = np.minimum(seg + 1, len(b) - 1)
-    wb = (1 - t) * b.weight[seg] + t * b.weight[nxt]
+    gap = 2 * cover_mm
+    # b's segments once, segment v from vertex v to v + 1 (the last one, zero, is never used):
+    # usable when not a gap; a seen run's first segment extends backwards, its last forwards
+    d_ab = np.diff(pb, axis=0, append=pb[-1:])
+    ll = np.einsum("ij,ij->i", d_ab, d_ab)
+    seg_ok = (ll > 0) & (ll <= gap ** 2)
+    gap_after = np.r_[np.sqrt(ll[:-1]) > gap, True]     # vertex v ends a seen run (the last one always)
+    with np.errstate(divide="ignore"):
+        ext = np.where(seg_ok, 0.5 * gap / np.sqrt(ll), 0.0)
+    t_lo = np.where(np.r_[True, gap_after[:-1]], -ext, 0.0)
+    t_hi = 1.0 + np.where(np.r_[gap_after[1:], True], ext, 0.0)
+    own = np.repeat(np.arange(n), count)                 # pair -> point of a
+    start = np.cumsum(count) - count
+    j = lo[own] + np.arange(len(own)) - start[own]        # pair -> vertex of b
+    zp = za[own]
+    near = np.abs(zb[j] - zp) <= cover_mm
+    use_seg = seg_ok[j] & (near | (np.abs(zb[np.minimum(j + 1, m - 1)] - zp) <= cover_mm))
+    # squared distances from |e - t d|^2 = e.e - t (2 e.d - t d.d): no (pairs, 3) foot per pair
+    # row gathers by take(axis=0): several times faster than fancy indexing of (N, 3) arrays
+    e, d_j, ll_j = pa.take(own, axis=0) - pb.take(j, axis=0), d_ab.take(j, axis=0), ll[j]
+    ee, ed = np.einsum("ij,ij->i", e, e), np.einsum("ij,ij->i", e, d_j)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.minimum(np.maximum(np.where(use_seg, ed / ll_j, 0.0), t_lo[j]), t_hi[j])
+    d_seg = np.where(use_seg, ee - t * (2 * ed - t * ll_j), np.inf)
+    d_vtx = np.where(near, ee, np.inf)
+    on_seg = d_seg < d_vtx                               # a tie is the vertex itself
+    d = np.where(on_seg, d_seg, d_vtx)
+    # the nearest pair of each point, the first of equals (pairs of a point are contiguous)
+    has = count > 0
+    dist2 = np.full(n, np.inf)
+    dist2[has] = np.minimum.reduceat(d, start[has])
+    best = np.flatnonzero(d == dist2[own])
+    best = best[np.r_[True, own[best[1:]] != own[best[:-1]]]]
+    k = j[best]                                          # one per point that has pairs, in order
+    t_k = np.where(on_seg[best], t[best], 0.0)
+    foot, wb = np.zeros((n, 3)), np.zeros(n)
+    foot[has] = pb.take(k, axis=0) + t_k[:, None] * d_j.take(best, axis=0)
+    tc = np.minimum(np.maximum(t_k, 0.0), 1.0)
+    wb[has] = (1 - tc) * b.weight[k] + tc * b.weight[np.minimum(k + 1, m - 1)]
+    covered = np.zeros(n, bool)
+    covered[own[near]] = True
+    dist = np.sqrt(np.maximum(dist2, 0.0))
     return covered, covered & (dist <= tol_mm), foot, wb
 
 
@@ -115,14 +120,12 @@ def fuse_lines(lines: list[LaserLine], tol_mm: float = 0.03, cover_mm: float = 0
     """
     if not lines:
         raise ValueError("fuse_lines needs at least one line")
-    counts = FusionCounts()
+    counts = FusionCounts(single=len(lines[0]) if len(lines) == 1 else 0)
     acc = lines[0]
     for other in lines[1:]:
-        acc, c = _fuse_pair(acc, other, tol_mm, cover_mm)
+        acc, c = _fuse_pair(acc, other, tol_mm, cover_mm)   # ordered along the sheet already
         counts.add(c)
-    if len(lines) == 1:
-        counts.single = len(acc)
-    order = order_along_sheet(acc.xyz_mm)
+    order = order_along_sheet(acc.xyz_mm) if len(lines) == 1 else slice(None)
     reason = acc.reason if len(acc) == 0 else ""
     if len(acc) == 0 and not reason:
         reason = "; ".join(f"{ln.camera}: {ln.reason}" for ln in lines if ln.reason) or "no points"
@@ -144,4 +147,5 @@ def _fuse_pair(a: LaserLine, b: LaserLine, tol_mm: float, cover_mm: float) -> tu
     counts = FusionCounts(averaged=int(agree_a.sum()), single=int(only_a.sum() + only_b.sum()),
                           disagreed=int((cov_a & ~agree_a).sum() + (cov_b & ~agree_b).sum()))
     reason = "" if len(xyz) else "; ".join(r for r in (a.reason, b.reason) if r) or "cameras disagree everywhere"
-    return LaserLine(a.step, a.theta_deg, "fused", xyz, uv, w, reason), counts
+    order = order_along_sheet(xyz)  # a third camera's pair needs this line ordered too
+    return LaserLine(a.step, a.theta_deg, "fused", xyz[order], uv[order], w[order], reason), counts

@@ -1,21 +1,11 @@
 """Extraction, triangulation and fusion on the optical twin's frames, against its truth."""
 import numpy as np
-import pytest
 from scipy.spatial import cKDTree
 
-from scanner.tool_model import load_tool, signed_distance_mm
-from scanner.twin import load_rig, render_frame, true_stripe_px
+from scanner.tool_model import signed_distance_mm
+from scanner.twin import render_frame, true_stripe_px
 from scanner.vision import VisionParams, extract_line, fuse_lines, step_lines
 from scanner.vision.synthetic import distance_to_polyline_px
-
-THETAS = (10.0, 55.0)
-
-
-@pytest.fixture(scope="module")
-def twin():
-    tool, rig = load_tool("endmill_4f_12"), load_rig("head_1280")
-    frames = {(th, cam): render_frame(tool, rig, cam, th, seed=7) for th in THETAS for cam in rig.calibration.cameras}
-    return tool, rig, frames
 
 
 def centre_errors(img, truth):
@@ -44,7 +34,7 @@ def test_centres_on_a_saturated_twin_frame(twin):
 def test_fused_points_lie_on_the_tool_within_micrometres(twin):
     tool, rig, frames = twin
     calib = rig.calibration
-    for th in THETAS:
+    for th in sorted({th for th, _ in frames}):
         lines = step_lines(4, th, {cam: frames[(th, cam)] for cam in calib.cameras}, calib, VisionParams())
         assert [ln.camera for ln in lines] == list(calib.cameras) and all(ln.theta_deg == th for ln in lines)
         fused, counts = fuse_lines(lines)
