@@ -66,6 +66,7 @@ class FaceFit:
     window_mm: tuple[float, float]
     n_points: int
     sigma_mm: float
+    angle_se_deg: float                # standard error of the face's direction (from its bin medians)
     direction: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def point(self, t: float) -> np.ndarray:
@@ -160,7 +161,7 @@ def _hinge(tt: np.ndarray, bb: np.ndarray, taus: np.ndarray) -> tuple[float, flo
 
 
 def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, params: EdgeParams,
-                     bias_mm: float = 0.0) -> tuple[float, float]:
+                     bias_mm: float = 0.0, corner_mm: float = 0.0) -> tuple[float, float]:
     """The straight run [S, W] of a face within [t0, t_max], judged on bin medians.
 
     Top-down: the hinged line (straight, then bent) that best fits the run;
@@ -170,7 +171,9 @@ def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, para
     stripe's bias next to the edge (cut off by the edge, blurred by the
     camera): the run then starts there. Any other hinge ends
     the run -- the land at the secondary clearance, the rake face where the
-    flute curve begins.
+    flute curve begins -- ``corner_mm`` before it: the stripe's blur rounds
+    that bend too, and a land's last blurred points tilt a short land's fit
+    by a degree.
     """
     tc, bc = _binned(t, b, t0, t_max, params.bin_mm)
     start, end = float(t0), float(t_max)
@@ -188,7 +191,7 @@ def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, para
         if tau - start < bias_mm and abs(np.degrees(np.arctan(bend))) < params.max_bias_bend_deg:
             start = tau
         else:
-            end = tau
+            end = max(tau - corner_mm, start + params.min_window_mm)
     return start, end
 
 
@@ -357,14 +360,17 @@ def _iterate(q, side, corner, gap, bias, reach, sigma0, params, faces):
                 c, d, s = prev[f]
                 n = np.array([-d[1], d[0]])
                 t, b = v @ d, (q - c) @ n
-                if f == "r":
-                    # A worn zone (chamfer, rounding, chip) next to the edge leaves the
-                    # rake line: the face's run starts past the last point that does.
-                    # (It lies on the rake side of the outermost point, which the
-                    # clearance side starts from.)
-                    near_edge = side[f] & (t >= gap) & (t < 0.5 * window[f])
-                    worn = near_edge & (np.abs(b) > max(5.0 * s, 3.0 * sigma0)) & (np.abs(b) < 0.5 * window[f])
-                    start[f] = float(t[worn].max() + gap) if worn.any() else gap
+                # A worn zone (chamfer, rounding, chip) next to the edge leaves the
+                # face's line: the run starts past the last point that does, and
+                # past the stripe's blur there. (A chamfer lies on the rake side of
+                # the outermost point; a rounding reaches onto the land too.)
+                # The land's window ends in the bend to the secondary, so there a
+                # worn zone ends at the first stretch of points on the line; the
+                # rake face's may hold such stretches (a chip's floor), so
+                # there any point off the line within half the window counts.
+                near_edge = side[f] & (t >= gap) & (t < 0.5 * window[f]) & (np.abs(b) < 0.5 * window[f])
+                start[f] = _worn_end(t[near_edge], np.abs(b[near_edge]) > max(5.0 * s, 3.0 * sigma0), gap,
+                                     params.bin_mm, 0.5 * window[f] if f == "r" else max(gap, bias))
                 # Near the previous line only: carried points of another face (a helix
                 # carries rake points to sheet angles before the edge) or a false
                 # reflection must not tilt it. The rake face's own scatter can be
@@ -393,12 +399,37 @@ def _iterate(q, side, corner, gap, bias, reach, sigma0, params, faces):
             n = np.array([-d[1], d[0]])
             t, b = v @ d, (q - c) @ n
             band = side[f] & (np.abs(b) <= band_mm) & (t >= start[f]) & (t <= reach[f])
-            start[f], straight[f] = _straight_window(t[band], b[band], start[f], reach[f], params, bias)
+            start[f], straight[f] = _straight_window(t[band], b[band], start[f], reach[f], params, bias, gap)
         if "c" in lines and "r" in lines:
             e = _intersect_lines(lines["c"][0], lines["c"][1], lines["r"][0], lines["r"][1])
             if e is not None and np.linalg.norm(e - corner) < 0.5 * reach["c"]:
                 edge = e
     return edge, window, start, lines
+
+
+def _worn_end(t: np.ndarray, off: np.ndarray, gap_mm: float, bin_mm: float, stretch_mm: float) -> float:
+    """Where a worn zone next to the edge ends: ``gap_mm`` past the last point ``off`` its face's line
+    in the bins, from the corner gap outwards, where most points are off it -- until a stretch
+    of ``stretch_mm`` is on the line.
+
+    A face is worn from the edge on (a chamfer, a rounding, a chip), the stripe
+    blurred at each bend of it; points leaving the line beyond such a stretch
+    (the bend to the secondary clearance, a reflection) are not wear.
+    """
+    if not len(t):
+        return gap_mm
+    idx = ((t - gap_mm) // bin_mm).astype(int)
+    n_bins = int(idx.max()) + 1
+    total = np.bincount(idx, minlength=n_bins)
+    worn = np.flatnonzero(np.bincount(idx, weights=off.astype(float), minlength=n_bins) > 0.5 * total)
+    if not len(worn):
+        return gap_mm
+    apart = np.diff(np.r_[-1, worn]) * bin_mm > stretch_mm
+    if apart[0]:
+        return gap_mm
+    last = worn[:np.argmax(apart)][-1] if apart.any() else worn[-1]
+    in_run = off & (idx <= last)
+    return float(t[in_run].max() + gap_mm) if in_run.any() else gap_mm
 
 
 def _face_points(q, edge, on_side, line, start_mm, window_mm, sigma0, bin_mm):
@@ -472,7 +503,7 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
         res = b[m] - (c0 + c1 * t[m])
         sigma = max(float(np.sqrt(np.mean(res ** 2))), 0.3 * sigma0)
         sp = _spline_face(t[m], b[m], sigma, edge, d, params.spline_degree)
-        faces[f] = FaceFit(edge.copy(), d, n, sp, (float(t[m].min()), float(t[m].max())), n_pts, sigma)
+        faces[f] = FaceFit(edge.copy(), d, n, sp, (float(t[m].min()), float(t[m].max())), n_pts, sigma, se)
     if "c" in faces and "r" in faces:
         edge = _intersect_faces(faces["c"], faces["r"], edge)
     elif len(faces) == 1:

@@ -55,8 +55,9 @@ def test_analyze_a_rendered_scan(scan, tmp_path, capsys):
         # 0.1 deg (13 um of arc): one tooth in 60 degrees gives its helix rate from few edges, some one-face
         assert abs(t["edge_angle_deg"] - v["edge_angle_deg"]) < 0.1
         assert t["edge_distance_mm"] == pytest.approx(v["edge_distance_mm"], abs=0.01)
-        for k in ("rake_deg", "clearance_deg", "wedge_deg"):
-            assert t[k] == pytest.approx(v[k], abs=0.5), k
+        # a partial turn's rough helix rate costs the rake ~0.35 deg here; the wedge adds both faces' errors
+        for k, tol in (("rake_deg", 0.5), ("clearance_deg", 0.5), ("wedge_deg", 0.7)):
+            assert t[k] == pytest.approx(v[k], abs=tol), k
         assert t["n_rake_points"] > 20 and t["n_clearance_points"] > 20
     assert doc["teeth"][0]["helix_deg"] == pytest.approx(tool.helix_deg, abs=0.5)
     assert sorted(p.name for p in plots.iterdir()) == ["cloud.png", "edges_unrolled.png", "section_0035.000.png",
