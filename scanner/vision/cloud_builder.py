@@ -8,7 +8,10 @@ runs in the calling process in step order.
 """
 from __future__ import annotations
 
+import ctypes
+import logging
 import multiprocessing
+import os
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
@@ -25,7 +28,37 @@ from scanner.vision.fusion import FusionCounts, fuse_lines, order_along_sheet
 from scanner.vision.params import VisionParams
 from scanner.vision.triangulation import triangulate_line
 
-__all__ = ["CloudAccumulator", "build_cloud", "process_step", "step_lines"]
+__all__ = ["CloudAccumulator", "build_cloud", "keep_frame_memory", "process_step", "step_lines"]
+
+_log = logging.getLogger(__name__)
+
+# glibc mallopt parameters and the values frame-by-frame work wants (a 2560x1920 frame is 5 MB;
+# one frame's temporaries peak at a few tens of MB)
+_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD = -1, -2, -3
+_MALLOPT = ((_M_MMAP_THRESHOLD, 32 << 20),    # the most mallopt accepts on 64-bit glibc
+            (_M_TRIM_THRESHOLD, 512 << 20), (_M_TOP_PAD, 64 << 20))
+
+
+def keep_frame_memory() -> bool:
+    """Make this process keep freed frame-sized buffers for the next frame (glibc only).
+
+    By default glibc serves every multi-MB temporary with its own mmap and gives
+    it back on free, so each frame pays page faults and kernel zeroing for each
+    temporary again (the 720-frame benchmark scan: 1.0 M minor faults, 2.1 s of
+    system time). Serving them from the heap and not trimming it keeps them
+    mapped and reused. Process-wide and idempotent; call it in any process that
+    extracts frames one after another (the pool workers, the in-process build,
+    the live scan's extraction). Returns whether glibc took all settings;
+    elsewhere (not glibc) it changes nothing and returns False.
+    """
+    if "CS_GNU_LIBC_VERSION" not in os.confstr_names:
+        return False  # another C library: its allocator, its own policy
+    mallopt = ctypes.CDLL(None).mallopt
+    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+    refused = [param for param, value in _MALLOPT if mallopt(param, value) != 1]
+    if refused:
+        _log.warning("glibc mallopt refused parameters %s: frames keep paying page faults", refused)
+    return not refused
 
 
 def step_lines(step: int, theta_deg: float, frames: Mapping[str, np.ndarray | None], calibration: HeadCalibration,
@@ -78,6 +111,7 @@ _WORKER: dict = {}
 
 
 def _init_worker(scan: Scan, params: VisionParams) -> None:
+    keep_frame_memory()
     cv2.setNumThreads(1)  # the pool is the parallelism; OpenCV's own threads would fight it for 2 cores
     _WORKER.update(scan=scan, params=params, backgrounds=_backgrounds(scan))
 
@@ -174,6 +208,7 @@ def build_cloud(scan: Scan, params: VisionParams | None = None,
                                  initargs=(scan, params)) as pool:
             consume(pool.map(_worker_step, range(n), chunksize=max(1, min(8, n // (4 * params.workers)))))
     else:
+        keep_frame_memory()
         backgrounds = _backgrounds(scan)
         consume(process_step(scan, i, params, backgrounds) for i in range(n))
     return acc.cloud()

@@ -32,9 +32,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy import ndimage
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
+from numpy.lib.stride_tricks import sliding_window_view
 
 from scanner.vision.line import LineCentres, order_along_line
 from scanner.vision.params import VisionParams
@@ -99,10 +97,11 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     above = inner > int(thr)
     rowmax = above & (inner >= c[1:-1, :-2]) & (inner > c[1:-1, 2:])
     colmax = above & (inner >= c[:-2, 1:-1]) & (inner > c[2:, 1:-1])
-    vi, ui = np.nonzero(rowmax | colmax)
-    if len(vi) == 0:
+    hits = np.flatnonzero(rowmax | colmax)  # flat, then divmod: 2-D nonzero is ~10x slower here
+    if len(hits) == 0:
         return None
-    is_row, is_col = rowmax[vi, ui], colmax[vi, ui]
+    is_row, is_col = rowmax.ravel()[hits], colmax.ravel()[hits]
+    vi, ui = np.divmod(hits, inner.shape[1])
     vi, ui = vi + 1, ui + 1
 
     def g(dv, du):  # coarse values around the hits, as float
@@ -198,8 +197,27 @@ def _label_pieces(shape, vi, ui, steep):
 
 
 def _components(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    graph = coo_matrix((np.ones(len(src), np.int8), (src, dst)), shape=(n, n))
-    return connected_components(graph, directed=False)[1].astype(np.int64)
+    """Connected-component labels (each component named by its smallest node) of the graph of edges src-dst.
+
+    By hand rather than scipy.sparse.csgraph: on a few hundred hits scipy's
+    graph validation costs several times the work, and importing scipy.sparse
+    takes 0.3 s in every pool worker. Hooking each edge's larger root onto the
+    smaller and compressing the paths; hits are numbered along the image rows,
+    so one or two rounds settle a frame.
+    """
+    label = np.arange(n)
+    while True:
+        ls, ld = label[src], label[dst]
+        apart = ls != ld
+        if not apart.any():
+            return label
+        ls, ld = ls[apart], ld[apart]
+        np.minimum.at(label, np.maximum(ls, ld), np.minimum(ls, ld))
+        while True:
+            root = label[label]
+            if np.array_equal(root, label):
+                break
+            label = root
 
 
 def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray):
@@ -360,7 +378,8 @@ def _follow_chains(scan, cross, chain, keep, tol_px: float, half_window: int = 4
     ends = np.r_[starts[1:], len(ch)]
     for a, b in zip(starts, ends):  # one iteration per chain (a handful per frame), not per pixel
         idx = order[a:b]
-        med = ndimage.median_filter(cross[idx], size=2 * half_window + 1, mode="nearest")
+        med = np.median(sliding_window_view(np.pad(cross[idx], half_window, mode="edge"), 2 * half_window + 1),
+                        axis=1)
         out[idx] = np.abs(cross[idx] - med) <= tol_px
     return out
 

@@ -13,7 +13,6 @@ import dataclasses
 
 import cv2
 import numpy as np
-from skimage.morphology import skeletonize
 
 from scanner.vision.line import LineCentres, order_along_line
 from scanner.vision.params import VisionParams
@@ -42,6 +41,10 @@ def extract_thinning(frame: Frame, params: VisionParams) -> LineCentres:
     """Centres as the Zhang-Suen skeleton of the thresholded line (pieces < ``min_chain_px`` dropped)."""
     if frame.problem:
         return LineCentres.empty(frame.problem)
+    # imported here: scikit-image brings scipy.ndimage (~0.3 s per pool worker), which the
+    # default Gaussian method never needs
+    from skimage.morphology import skeletonize
+
     mask = threshold_mask(frame, params)
     skel = skeletonize(mask > 0).view(np.uint8)
     count, lab, stats, _ = cv2.connectedComponentsWithStats(skel, connectivity=8)

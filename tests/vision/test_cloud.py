@@ -1,4 +1,8 @@
 """build_cloud end to end on a recorded scan of analytic stripes (a cylinder with runout), and PLY export."""
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from plyfile import PlyData
@@ -131,3 +135,36 @@ def test_ply_binary_and_ascii(scan, tmp_path):
     assert rows.shape == (n, 7) and n == sum(len(ln) for ln in cloud.per_camera)
     with pytest.raises(ValueError, match="which"):
         write_ply(cloud, tmp_path / "x.ply", which="both")
+
+
+FAULTS_PER_FRAME = """
+import resource, sys, zlib
+import numpy as np
+from scanner.vision import keep_frame_memory
+if sys.argv[1] == "keep":
+    assert keep_frame_memory()
+data = zlib.compress(np.random.default_rng(0).integers(0, 8, 1920 * 2560, np.uint8).tobytes(), 1)
+
+def frame():  # a 2560x1920 frame's buffers, alive together: inflated bytes, writable copy, temporaries
+    raw = zlib.decompress(data)
+    a = np.frombuffer(raw, np.uint8).copy()
+    b = a + 1
+    return int((b // 2)[0])
+
+frame()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(10):
+    frame()
+print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 10)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux") or "CS_GNU_LIBC_VERSION" not in os.confstr_names,
+                    reason="glibc only")
+def test_keep_frame_memory_stops_page_faults_on_every_frame():
+    def faults(mode):
+        out = subprocess.run([sys.executable, "-c", FAULTS_PER_FRAME, mode], capture_output=True, text=True, check=True)
+        return float(out.stdout)
+    # a 5 MB buffer is 1280 pages: faulted in again on every frame by default, reused once kept
+    assert faults("default") > 1000
+    assert faults("keep") < 100
