@@ -119,20 +119,20 @@ def _decode_unfiltered_png(data: bytes) -> np.ndarray | None:
     w, h, depth, colour, interlace = ihdr
     if colour != 0 or depth not in (8, 16) or interlace != 0:
         return None
-    parts, i = [], 8
+    view, parts, i = memoryview(data), [], 8
     while i + 8 <= len(data):
         n = int.from_bytes(data[i:i + 4], "big")
         kind = data[i + 4:i + 8]
         if kind == b"IDAT":
-            parts.append(data[i + 8:i + 8 + n])
+            parts.append(view[i + 8:i + 8 + n])
         elif kind == b"IEND":
             break
         i += 12 + n
-    try:
-        raw = zlib_ng.decompress(b"".join(parts))
+    row = 1 + w * depth // 8
+    try:  # the output buffer sized once: grown step by step it is reallocated and copied
+        raw = zlib_ng.decompress(b"".join(parts), bufsize=h * row)
     except zlib_ng.error:
         return None
-    row = 1 + w * depth // 8
     if len(raw) != h * row:
         return None
     rows = np.frombuffer(raw, np.uint8).reshape(h, row)

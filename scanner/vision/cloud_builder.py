@@ -1,10 +1,10 @@
 """``build_cloud``: a recorded scan to an organised cloud, frame by frame.
 
-Frames are decoded, extracted and triangulated one step at a time (in a
-small process pool when ``params.workers > 1``: PNG decoding and extraction
-are the cost and parallelise per step); only the extracted lines travel back,
-so memory stays one step's frames per worker however long the scan. Fusion
-runs in the calling process in step order.
+Frames are decoded, extracted, triangulated and fused one step at a time (in
+a small process pool when ``params.workers > 1``: PNG decoding and extraction
+are the cost and parallelise per step); only the lines travel back, so memory
+stays one step's frames per worker however long the scan. The calling process
+collects the steps in order.
 """
 from __future__ import annotations
 
@@ -117,7 +117,7 @@ def _init_worker(scan: Scan, params: VisionParams) -> None:
 
 
 def _worker_step(step_index: int):
-    # fused in the worker too: the calling process only collects (fusion is ~7 ms a step)
+    # fused in the worker too: the calling process only collects (fusion is ~1.6 ms a step)
     lines, timing = process_step(_WORKER["scan"], step_index, _WORKER["params"], _WORKER["backgrounds"])
     return lines, timing, _fuse(lines, _WORKER["params"], timing)
 
@@ -206,7 +206,8 @@ def build_cloud(scan: Scan, params: VisionParams | None = None,
         ctx = multiprocessing.get_context("spawn")  # safe whatever threads the caller runs
         with ProcessPoolExecutor(params.workers, mp_context=ctx, initializer=_init_worker,
                                  initargs=(scan, params)) as pool:
-            consume(pool.map(_worker_step, range(n), chunksize=max(1, min(8, n // (4 * params.workers)))))
+            # small tasks (2 steps, ~80 ms): the last one decides when the pool is done
+            consume(pool.map(_worker_step, range(n), chunksize=2))
     else:
         keep_frame_memory()
         backgrounds = _backgrounds(scan)
