@@ -254,8 +254,8 @@ def _profiles(frame: Frame, bu, bv, nu, nv, hw: int):
     X = bu[:, None] + s * nu[:, None]
     Y = bv[:, None] + s * nv[:, None]
     P, cmax, inside = _bilinear(frame.image, X, Y)
-    if frame.raw is not frame.image:
-        _, cmax, _ = _bilinear(frame.raw, X, Y)
+    if frame.raw is not frame.image:  # saturation is the raw frame's: a second look only if it clips at all
+        cmax = _bilinear(frame.raw, X, Y)[1] if frame.clipped else np.zeros_like(cmax)
     # local background: the darker end of the profile (ambient light and vignetting vary over a frame)
     ends = np.minimum(P[:, :3].mean(axis=1), P[:, -3:].mean(axis=1))
     return P - ends[:, None], cmax >= frame.saturated, inside

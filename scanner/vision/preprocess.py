@@ -26,6 +26,7 @@ class Frame:
     at and above which a pixel of the *raw* frame is clipped, ``level_dn`` the
     background median and ``noise_dn`` its robust sigma (1.4826 MAD).
     ``problem`` is non-empty when the frame cannot hold a line (dark, washed out).
+    ``clipped``: some raw pixel is at the clip level (else no sample can be saturated).
     """
 
     image: np.ndarray
@@ -35,6 +36,7 @@ class Frame:
     level_dn: float
     noise_dn: float
     problem: str
+    clipped: bool
 
 
 def prepare_frame(image: np.ndarray, params: VisionParams, background: np.ndarray | None = None,
@@ -65,12 +67,13 @@ def prepare_frame(image: np.ndarray, params: VisionParams, background: np.ndarra
     level, noise = background_stats(work)
     problem = ""
     peak = float(work.max())
+    clipped = (peak if work is img else float(img.max())) >= sat
     if float(np.mean(img[::_NOISE_STRIDE, ::_NOISE_STRIDE] >= sat)) > 0.25:
         problem = "no line: frame is washed out (more than 25% of pixels saturated)"
     elif peak - level < params.min_contrast * full:
         problem = (f"no line: frame has no contrast (background {level:.0f}, max {peak:.0f} of {full:.0f})"
                    if peak > params.min_contrast * full else f"no line: frame is dark (max {peak:.0f} of {full:.0f})")
-    return Frame(work, img, full, sat, level, noise, problem)
+    return Frame(work, img, full, sat, level, noise, problem, clipped)
 
 
 def background_stats(image: np.ndarray, stride: int = _NOISE_STRIDE) -> tuple[float, float]:
