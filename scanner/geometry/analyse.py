@@ -43,6 +43,7 @@ class GeometryParams:
     carry_steps: float = 8.0       # gather face points over this many laser steps each side, along the helix
     min_carry_mm: float = 0.3
     max_carry_mm: float = 2.0      # wear and tilt vary with z: do not carry further than this
+    min_carry_fraction: float = 0.6  # a height with less than this share of the carry on one side gets no angles
     end_margin_mm: float = 3.0     # chosen heights stay this far inside the fluted zone (> max_carry_mm: the
                                    # faces of a height are gathered from up to max_carry_mm around it)
     sharp_mm: float = 0.01         # faces on their lines this close to the corner zone: a sharp edge
@@ -134,6 +135,14 @@ class _Analyser:
             near = np.linalg.norm(q - e0, axis=1) <= 1.2 * max(reach_c, reach_r)
             tf = fit_tooth(q[near], key[near], e0, reach_c, reach_r, self.noise, self.ix.spacing_mm, index=i,
                            params=self.p.edge)
+            short = min(z - lo, hi - z)
+            if short < self.p.min_carry_fraction * carry and any(tf.values[k] is not None for k in ANGLE_KEYS):
+                # Gathered mostly from one side: 1 mm from the zone's end (half the
+                # carry) that biased rakes by 0.7-2.7 deg on bench tools. The edge
+                # (~20 um) stays.
+                tf.values.update({k: None for k in ANGLE_KEYS})
+                tf.reasons.append(f"faces gathered mostly from one side ({max(short, 0.0):.2f} mm from the end of the "
+                                  f"fluted zone, {carry:.2f} mm carried): rake, clearance and wedge not reported")
             fits.append(tf)
             # The rotating envelope: a sharp edge (both faces on their lines up to
             # the corner zone) is the profile's outermost point; otherwise the
@@ -186,12 +195,15 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
     say("section", 0.2)
     n = _modal_count(coarse)
     run = _fluted_run(heights, coarse, n) if n else None
-    # Points are never carried from beyond the fluted zone: half a coarse step
-    # past the outermost heights that show every tooth (on a partial turn, any).
+    # Points are never carried from beyond the fluted zone: the outermost heights
+    # that show every tooth (on a partial turn, any). Not past them: within the
+    # next coarse step the flutes may run out, and the shank's points carried
+    # along the helix would stand above a tooth's edge (the paper tool's first
+    # section 0.3 mm inside the zone read rake -88 deg).
     edged = [z for z in heights if coarse[z]]
     zone = (run if ix.closed else (min(edged), max(edged))) if run is not None and edged else None
     if zone is not None:
-        an.fluted_mm = (max(z0, zone[0] - 0.5 * dz), min(z1, zone[1] + 0.5 * dz))
+        an.fluted_mm = (max(z0, zone[0]), min(z1, zone[1]))
     if z_list_mm is None:
         if run is None:
             lo, hi = z0 + params.end_margin_mm, z1 - params.end_margin_mm
@@ -255,7 +267,7 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
         samples = _edge_samples({z: per_z[z] for z in todo})
         for i in range(n):
             old = int(np.argsort(key)[i])
-            s = samples[old]
+            s = samples.get(old, [])  # a tooth may have no recovered edge at any height
             if len({zz for zz, _, _ in s}) < 2:
                 helix_by_tooth[i] = None
                 warnings.append(f"tooth {i}: helix not measurable (recovered edge at fewer than two heights)")

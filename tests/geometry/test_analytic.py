@@ -203,3 +203,13 @@ def test_cameras_contradicting_each_other_is_warned():
     cloud.stats["fusion"] = {"averaged": 900, "single": 90, "disagreed": 10}
     doc, _ = analyse_geometry(cloud, [2.0])
     assert not any("contradict" in w for w in doc["warnings"])
+
+
+def test_a_height_near_the_end_of_the_fluted_zone_has_edges_but_no_angles(helical):
+    mill, cloud = helical
+    doc, _ = analyse_geometry(cloud, [0.6, 4.0])
+    near, mid = doc["sections"]
+    assert [t["edge_distance_mm"] is not None for t in near["teeth"]] == [True] * mill.flutes
+    assert all(t[k] is None for t in near["teeth"] for k in ("rake_deg", "clearance_deg", "wedge_deg"))
+    assert all(t[k] is not None for t in mid["teeth"] for k in ("rake_deg", "clearance_deg", "wedge_deg"))
+    assert sum("z=0.6 mm" in w and "gathered mostly from one side" in w for w in doc["warnings"]) == mill.flutes

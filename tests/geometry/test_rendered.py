@@ -46,6 +46,7 @@ def test_analyze_a_rendered_scan(scan, tmp_path, capsys):
     doc = load_result(out)
     assert capsys.readouterr().out == ""  # the result went to the file, progress to stderr
     assert any("less than a full turn" in w for w in doc["warnings"])
+    assert any(w.startswith("section z=35 mm, tooth 0: faces gathered mostly from one side") for w in doc["warnings"])
     want = truth(tool, HEIGHTS)
     for s, u in zip(doc["sections"], want["sections"]):
         assert s["z_mm"] == u["z_mm"]
@@ -57,7 +58,10 @@ def test_analyze_a_rendered_scan(scan, tmp_path, capsys):
         assert t["edge_distance_mm"] == pytest.approx(v["edge_distance_mm"], abs=0.01)
         # a partial turn's rough helix rate costs the rake ~0.35 deg here; the wedge adds both faces' errors
         for k, tol in (("rake_deg", 0.5), ("clearance_deg", 0.5), ("wedge_deg", 0.7)):
-            assert t[k] == pytest.approx(v[k], abs=tol), k
+            if s["z_mm"] == 35.0:  # 0.6 mm inside the heights where the tooth is seen: gathered from one side
+                assert t[k] is None, k
+            else:
+                assert t[k] == pytest.approx(v[k], abs=tol), k
         assert t["n_rake_points"] > 20 and t["n_clearance_points"] > 20
     assert doc["teeth"][0]["helix_deg"] == pytest.approx(tool.helix_deg, abs=0.5)
     assert sorted(p.name for p in plots.iterdir()) == ["cloud.png", "edges_unrolled.png", "section_0035.000.png",
