@@ -11,17 +11,21 @@ Sections (issue 3):
 2. **3-D error, um** -- a twin scan of ``endmill_4f_12`` on the 1280x960 rig
    (``render_scan``, every ``--step-deg``), ``build_cloud``, then the tool
    model's signed distance of every fused point: median and p99 of |d|.
-3. **Speed** -- one core (``cv2.setNumThreads(1)``), 2560x1920 frames:
-   extraction + triangulation per frame (median CPU and wall ms), Gaussian
-   versus full-frame Otsu + Zhang-Suen thinning on the same frames, their
-   ratio; PNG decoding; the 720-frame budget on 2 workers.
+3. **Speed** -- one core (``cv2.setNumThreads(1)``, frame memory kept as in
+   a pool worker), 2560x1920 frames: extraction + triangulation per frame
+   (median CPU and wall ms), Gaussian versus full-frame Otsu + Zhang-Suen
+   thinning on the same frames, their ratio; PNG decoding of the frames as
+   ScanWriter stores them (against libpng); two-camera fusion per step; the
+   360-step budget on 2 workers. ``--scan FOLDER`` adds **3b**: build_cloud on
+   a recorded scan (issue 4's 360-step 2-camera scan), CPU seconds per stage,
+   wall, process user/sys time and page faults.
 4. **Thinning implementations** -- OpenCV ximgproc.thinning vs scikit-image
    skeletonize on the same full-frame masks: time and centre error.
 
 Targets: Gaussian <= 0.05 px RMS unsaturated, <= 0.1 px saturated; 3-D median
 <= 3 um on the 1280x960 rig; <= 10 ms per 2560x1920 frame.
 
-    .venv/bin/python bench/bench_vision.py [--quick] [--no-twin] [--step-deg 30]
+    .venv/bin/python bench/bench_vision.py [--quick] [--no-twin] [--step-deg 30] [--scan FOLDER]
 """
 from __future__ import annotations
 
@@ -37,8 +41,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from scanner.calibration import HeadCalibration, LaserPlane
-from scanner.scan_format import open_scan
-from scanner.vision import VisionParams, build_cloud, extract_line, process_step, triangulate_line
+from scanner.scan_format import ScanWriter, open_scan
+from scanner.vision import (VisionParams, build_cloud, extract_line, fuse_lines, keep_frame_memory, process_step,
+                            step_lines, triangulate_line)
 from scanner.vision.line_thinning import threshold_mask
 from scanner.vision.preprocess import line_threshold, otsu_threshold, prepare_frame
 from scanner.vision.synthetic import curve_px, distance_to_polyline_px, look_at_camera, stripe_image
@@ -231,9 +236,17 @@ def timed(fn, repeat):
     return statistics.median(cpu) * 1e3, statistics.median(wall) * 1e3
 
 
-def speed(frames, calib, repeat):
+def speed(steps, calib, repeat):
+    """Per-frame and per-step costs on one core, as a pool worker pays them.
+
+    ``steps``: [(theta_deg, {camera: frame})]. Decoding is timed on the frames
+    as :class:`ScanWriter` stores them (unfiltered rows) read back through
+    :meth:`Scan.frame`, against libpng (cv2.imread) on the same file.
+    """
+    kept = keep_frame_memory()  # what _init_worker does
     cv2.setNumThreads(1)
-    cam = next(iter(calib.cameras.values()))
+    name0, cam = next(iter(calib.cameras.items()))
+    frames = [f[name0] for _, f in steps]
 
     def gaussian(img):
         lc = extract_line(img, "gaussian", size_px=cam.size_px)
@@ -243,6 +256,7 @@ def speed(frames, calib, repeat):
         lc = extract_line(img, "thinning", size_px=cam.size_px)
         triangulate_line(lc.uv_px, cam, calib.laser, 0.0)
 
+    print(f"  frame memory kept in the heap (glibc mallopt): {kept}")
     res = {}
     for name, fn in (("gaussian", gaussian), ("thinning", thinning)):
         cpu, wall = zip(*(timed(lambda: fn(img), repeat if name == "gaussian" else max(2, repeat // 5))
@@ -252,12 +266,43 @@ def speed(frames, calib, repeat):
               f"(median over {len(frames)} frames)", flush=True)
     print(f"  ratio thinning / gaussian: {res['thinning'][0] / res['gaussian'][0]:.1f}x (CPU)")
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "f.png"
-        cv2.imwrite(str(path), frames[0], [cv2.IMWRITE_PNG_COMPRESSION, 1])
-        dec, _ = timed(lambda: cv2.imread(str(path), cv2.IMREAD_UNCHANGED), repeat)
-    per = dec + res["gaussian"][0]
-    print(f"  PNG decode {dec:.1f} ms; decode + gaussian {per:.1f} ms/frame -> 720 frames on 2 workers "
-          f"~ {720 * per / 2 / 1e3:.1f} s (budget 10 s)")
+        with ScanWriter(tmp, calib) as w:
+            for theta, f in steps:
+                w.add_step(theta, f)
+        scan = open_scan(tmp)
+        dec = statistics.median(timed(lambda: scan.frame(i, name0), repeat)[0] for i in range(len(steps)))
+        png = str(Path(tmp) / scan.steps[0].frames[name0])
+        libpng = timed(lambda: cv2.imread(png, cv2.IMREAD_UNCHANGED), max(2, repeat // 3))[0]
+        print(f"  PNG decode (Scan.frame, unfiltered rows, zlib-ng): {dec:.1f} ms CPU; libpng on the same file "
+              f"{libpng:.1f} ms")
+    fuse = float("nan")
+    if len(calib.cameras) > 1:
+        params = VisionParams()
+        lines = [step_lines(i, th, f, calib, params) for i, (th, f) in enumerate(steps)]
+        fuse = statistics.median(timed(lambda: fuse_lines(ln), repeat)[0] for ln in lines)
+        print(f"  fusion of {len(calib.cameras)} cameras' lines ({np.mean([len(x) for ln in lines for x in ln]):.0f} "
+              f"points each): {fuse:.2f} ms CPU per step")
+    per_step = len(calib.cameras) * (dec + res["gaussian"][0]) + (fuse if fuse == fuse else 0.0)
+    print(f"  decode + gaussian {dec + res['gaussian'][0]:.1f} ms/frame, {per_step:.1f} ms/step -> 360 steps on "
+          f"2 workers ~ {360 * per_step / 2 / 1e3:.1f} s (issue 4: whole analysis <= 10 s)")
+
+
+def recorded_scan(folder):
+    """build_cloud on a recorded scan as ``scanhead analyze`` runs it: stages summed over workers, wall, CPU."""
+    import resource
+    scan = open_scan(folder)
+    ru0 = [resource.getrusage(who) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+    cloud = build_cloud(scan, VisionParams(workers=2))
+    ru1 = [resource.getrusage(who) for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+    user = sum(b.ru_utime - a.ru_utime for a, b in zip(ru0, ru1))
+    sys_ = sum(b.ru_stime - a.ru_stime for a, b in zip(ru0, ru1))
+    faults = sum(b.ru_minflt - a.ru_minflt for a, b in zip(ru0, ru1))
+    t = cloud.stats["timing_s"]
+    stages = ", ".join(f"{k} {t[k]:.2f}" for k in ("read", "extract", "triangulate", "fuse"))
+    print(f"  {len(scan.steps)} steps, {cloud.stats['frames']} frames: CPU s summed over workers: {stages}; "
+          f"wall {t['wall']:.2f} s")
+    print(f"  processes: user {user:.2f} s, sys {sys_:.2f} s, {faults / 1e3:.0f} k minor page faults; "
+          f"fusion {cloud.stats['fusion']}")
 
 
 def thinning_implementations(frames_and_truth):
@@ -288,6 +333,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="fewer frames (a smoke run)")
     ap.add_argument("--no-twin", action="store_true", help="analytic stripes only")
     ap.add_argument("--step-deg", type=float, default=30.0, help="axis step of the 3-D twin scan")
+    ap.add_argument("--scan", help="also time build_cloud on this recorded scan folder (issue 4: a 360-step, "
+                                   "2-camera 2560x1920 scan), stage by stage")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     twin = not args.no_twin
@@ -319,14 +366,18 @@ def main(argv=None) -> int:
     print("\n== 3. speed, one core, 2560x1920 ==")
     if twin:
         big_rig = load_rig("paper_2560")
-        frames = [render_frame(tool, big_rig, "cam0", th, seed=3) for th in ([10.0] if args.quick else [10.0, 100.0])]
         calib = big_rig.calibration
+        steps = [(th, {c: render_frame(tool, big_rig, c, th, seed=3) for c in calib.cameras})
+                 for th in ([10.0] if args.quick else [10.0, 100.0])]
     else:
-        frames = [f for f, _ in synthetic_big_frames(2 if args.quick else 3)]
         s2 = np.sqrt(0.5)
         cam = look_at_camera("cam0", [5 + 100 * s2, 100 * s2, 47.5], [5, 0, 47.5], [0, 0, 1], 3370.0, (2560, 1920))
         calib = HeadCalibration({"cam0": cam}, LaserPlane(np.array([0.0, 1.0, 0.0]), 0.0))
-    speed(frames, calib, 5 if args.quick else 15)
+        steps = [(0.0, {"cam0": f}) for f, _ in synthetic_big_frames(2 if args.quick else 3)]
+    speed(steps, calib, 5 if args.quick else 15)
+    if args.scan:
+        print(f"\n== 3b. build_cloud on the recorded scan {args.scan}, 2 workers ==")
+        recorded_scan(args.scan)
 
     print("\n== 4. Zhang-Suen thinning: OpenCV contrib vs scikit-image, 2560x1920 analytic frames ==")
     thinning_implementations(synthetic_big_frames(1 if args.quick else 2))
