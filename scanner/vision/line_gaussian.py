@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 from scanner.vision.line import LineCentres, order_along_line
 from scanner.vision.params import VisionParams
@@ -174,17 +173,13 @@ def _label_pieces(shape, vi, ui, steep):
     sorted_key = key[order]
     mode_step = (shape[0] + 2 * pad) * width
 
-    def links(sel, offsets, modes):
-        src, dst = [], []
+    def links(sel, offsets, modes):  # every (hit, offset) key looked up in one binary search
         base = ((vi[sel] + pad) * width + ui[sel] + pad).astype(np.int64)
-        for dv, du in offsets:
-            for m in modes:
-                want = m * mode_step + base + dv * width + du
-                at = np.minimum(np.searchsorted(sorted_key, want), n - 1)
-                ok = sorted_key[at] == want
-                src.append(ids[sel][ok])
-                dst.append(order[at[ok]])
-        return np.concatenate(src), np.concatenate(dst)
+        step = np.array([m * mode_step + dv * width + du for dv, du in offsets for m in modes], np.int64)
+        want = (base[:, None] + step).ravel()
+        at = np.minimum(np.searchsorted(sorted_key, want), n - 1)
+        ok = sorted_key[at] == want
+        return np.repeat(ids[sel], len(step))[ok], order[at[ok]]
 
     reach = range(-pad, pad + 1)
     s_src, s_dst = links(steep, [(dv, du) for dv in reach for du in (-1, 0, 1)], (0,))
@@ -374,13 +369,16 @@ def _follow_chains(scan, cross, chain, keep, tol_px: float, half_window: int = 4
     idx0 = np.flatnonzero(keep)
     order = idx0[np.lexsort((scan[idx0], chain[idx0]))]
     ch = chain[order]
-    starts = np.flatnonzero(np.r_[True, ch[1:] != ch[:-1]])
-    ends = np.r_[starts[1:], len(ch)]
-    for a, b in zip(starts, ends):  # one iteration per chain (a handful per frame), not per pixel
-        idx = order[a:b]
-        med = np.median(sliding_window_view(np.pad(cross[idx], half_window, mode="edge"), 2 * half_window + 1),
-                        axis=1)
-        out[idx] = np.abs(cross[idx] - med) <= tol_px
+    new_chain = np.r_[True, ch[1:] != ch[:-1]]
+    starts = np.flatnonzero(new_chain)
+    run = np.cumsum(new_chain) - 1
+    lo, hi = starts[run], np.r_[starts[1:], len(ch)][run] - 1
+    # every point's window along its chain at once, clamped at the chain's ends (edge values repeat);
+    # the middle of 2 * half_window + 1 sorted values is the median
+    win = np.clip(np.arange(len(ch))[:, None] + np.arange(-half_window, half_window + 1), lo[:, None], hi[:, None])
+    x = cross[order]
+    med = np.partition(x[win], half_window, axis=1)[:, half_window]
+    out[order] = np.abs(x - med) <= tol_px
     return out
 
 
