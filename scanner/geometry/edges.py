@@ -457,18 +457,24 @@ def _chain(q: np.ndarray, key: np.ndarray, per: int = 8) -> np.ndarray:
 
 
 def _secondary_end(q: np.ndarray, on_side: np.ndarray, edge: np.ndarray, c_f: np.ndarray, land_mm: float,
-                   reach_mm: float, params: EdgeParams, sigma0: float) -> float:
-    """How far from the edge (along c_f) the clearance faces reach: the land, then the secondary's straight run."""
+                   reach_mm: float, params: EdgeParams, sigma0: float, corner_mm: float) -> float:
+    """How far from the edge (along c_f) the clearance faces reach: the land, then the secondary's straight run.
+
+    The land's run ends ``corner_mm`` before its bend, whose blur reaches as far
+    beyond it: the secondary's run is looked for from there (else the blurred
+    bend itself ends it, and the window stopped 0.1 mm past a 0.5 mm land).
+    """
     v = q - edge
     t = v @ c_f
-    beyond = on_side & (t > land_mm) & (t <= reach_mm)
-    first = beyond & (t <= land_mm + 0.25 * (reach_mm - land_mm))
+    t0 = land_mm + 2.0 * corner_mm
+    beyond = on_side & (t > t0) & (t <= reach_mm)
+    first = beyond & (t <= t0 + 0.25 * (reach_mm - t0))
     if first.sum() < 6 or np.ptp(t[first]) < params.min_face_span_mm:
         return land_mm
     c, d, _ = _tls(q[first], sigma0)
     b = (q - c) @ np.array([-d[1], d[0]])
     band = beyond & (np.abs(b) <= max(12.0 * sigma0, 0.05))
-    return max(land_mm, _straight_window(t[band], b[band], land_mm, reach_mm, params)[1])
+    return max(land_mm, _straight_window(t[band], b[band], t0, reach_mm, params)[1])
 
 
 def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=None, corner=None,
@@ -531,7 +537,8 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
                     clearance_dir=faces["c"].direction if "c" in faces else None,
                     rake_window_mm=faces["r"].window_mm[1] if "r" in faces else 0.0,
                     clearance_window_mm=_secondary_end(q, side["c"], edge, faces["c"].direction,
-                                                       faces["c"].window_mm[1], reach_clearance_mm, params, sigma0)
+                                                       faces["c"].window_mm[1], reach_clearance_mm, params, sigma0,
+                                                       gap)
                     if "c" in faces else 0.0,
                     n_rake_points=faces["r"].n_points if "r" in faces else 0,
                     n_clearance_points=faces["c"].n_points if "c" in faces else 0,
