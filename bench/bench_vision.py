@@ -273,7 +273,7 @@ def speed(steps, calib, repeat):
         dec = statistics.median(timed(lambda: scan.frame(i, name0), repeat)[0] for i in range(len(steps)))
         png = str(Path(tmp) / scan.steps[0].frames[name0])
         libpng = timed(lambda: cv2.imread(png, cv2.IMREAD_UNCHANGED), max(2, repeat // 3))[0]
-        print(f"  PNG decode (Scan.frame, unfiltered rows, zlib-ng): {dec:.1f} ms CPU; libpng on the same file "
+        print(f"  PNG decode (Scan.frame, unfiltered rows, libdeflate): {dec:.1f} ms CPU; libpng on the same file "
               f"{libpng:.1f} ms")
     fuse = float("nan")
     if len(calib.cameras) > 1:

@@ -23,8 +23,8 @@ from pathlib import Path
 from typing import Any, Iterator, Mapping
 
 import cv2
+import deflate
 import numpy as np
-from zlib_ng import zlib_ng
 
 from scanner.calibration import CalibrationError, Camera, HeadCalibration, LaserPlane
 
@@ -107,11 +107,12 @@ def _decode_unfiltered_png(data: bytes) -> np.ndarray | None:
     """Decode a greyscale PNG whose rows all use filter type 0, else None.
 
     Written by hand because decoding is most of the offline analysis' time:
-    libpng with zlib takes ~30 ms per noisy 2560x1920 frame, zlib-ng inflate
-    of unfiltered rows ~11 ms (the scans scanhead writes are unfiltered, see
-    :class:`ScanWriter`). Any other PNG (filtered, interlaced, colour: other
-    tools' scans) returns None and goes to OpenCV. Integrity: the deflate
-    stream's Adler-32 is checked by the inflate.
+    libpng with zlib takes ~21-30 ms per noisy 2560x1920 frame; inflating the
+    unfiltered rows (the scans scanhead writes are unfiltered, see
+    :class:`ScanWriter`) with libdeflate 6.6 ms, zlib-ng 8.5, ISA-L 7.6
+    (measured with the heap kept, ``keep_frame_memory``). Any other PNG
+    (filtered, interlaced, colour: other tools' scans) returns None and goes
+    to OpenCV. Integrity: the deflate stream's Adler-32 is checked by the inflate.
     """
     ihdr = _ihdr(data)
     if ihdr is None:
@@ -129,9 +130,9 @@ def _decode_unfiltered_png(data: bytes) -> np.ndarray | None:
             break
         i += 12 + n
     row = 1 + w * depth // 8
-    try:  # the output buffer sized once: grown step by step it is reallocated and copied
-        raw = zlib_ng.decompress(b"".join(parts), bufsize=h * row)
-    except zlib_ng.error:
+    try:  # libdeflate inflates into one buffer of the size given (a longer stream is an error)
+        raw = deflate.zlib_decompress(b"".join(parts), h * row)
+    except deflate.DeflateError:
         return None
     if len(raw) != h * row:
         return None
@@ -141,7 +142,7 @@ def _decode_unfiltered_png(data: bytes) -> np.ndarray | None:
     pixels = rows[:, 1:]
     if depth == 16:
         return pixels.view(">u2").astype(np.uint16)
-    return pixels.copy()  # writable, like every other frame
+    return pixels.copy()  # contiguous, like every other frame
 
 
 def _check_image(img: np.ndarray, size_px: tuple[int, int], path: Path, key: str) -> None:

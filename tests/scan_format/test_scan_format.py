@@ -208,3 +208,17 @@ def test_fast_and_libpng_decoding_agree(tmp_path: Path, dtype, filtered: bool) -
     got = open_scan(tmp_path / "s").frame(0, "cam0")
     assert got.dtype == dtype and np.array_equal(got, img)
     got[0, 0] = 1  # frames are writable arrays, like any decoded image
+
+
+def test_a_flipped_bit_in_the_pixel_data_is_refused_not_decoded_wrong(tmp_path: Path) -> None:
+    img = np.random.default_rng(4).integers(0, 255, size=(H, W), dtype=np.uint8)
+    with ScanWriter(tmp_path / "s", CAL) as w:
+        w.add_step(0.0, {"cam0": img})
+    path = tmp_path / "s" / "cam0" / "00000.png"
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x10  # inside the compressed rows (IDAT), PNG structure intact
+    path.write_bytes(bytes(data))
+    from scanner.scan_format import _decode_unfiltered_png
+    assert _decode_unfiltered_png(bytes(data)) is None
+    with pytest.raises(ScanFormatError, match="cannot be decoded"):
+        open_scan(tmp_path / "s").frame(0, "cam0")
