@@ -5,7 +5,7 @@ the spec's new faces are parallel to "the current, unworn part" of the faces.
 Geometry measures the faces in every section, but where wear eats most of a
 short land its fit can land on the worn zone's blurred tail (bench: the land
 of a 4f12 chamfered by 0.2 mm of its 0.5 mm read 13.8 deg off, its edge 64 um
-off). So per tooth the angles come from its sharpest sections (least wear
+off). So per tooth the angles (and face windows) come from its sharpest sections (least wear
 next to the edge), and in every section each face line is placed on the
 tooth's own profile at that angle: a face is the outermost band of the
 profile along it, since wear and the bends beyond a face (secondary
@@ -23,19 +23,23 @@ import numpy as np
 
 from scanner.wear.frame import clearance_deg, clearance_dir_from_deg, rake_deg, rake_dir_from_deg
 
-__all__ = ["tooth_angles", "place_faces"]
+__all__ = ["tooth_faces", "place_faces"]
 
 SHARP_SPREAD_MM = 0.03   # sections whose wear next to the edge is this close to the tooth's least are "sharpest"
 BAND_MM = 0.003          # half width of the outermost band a face line is placed in (beyond the profile noise)
 SKIP_MM = 0.02           # profile points this close to the edge (along the face) are the worn corner
 
 
-def tooth_angles(teeth: Iterable) -> dict[int, tuple[float, float]]:
-    """Per tooth index: (rake_deg, clearance_deg), medians over its sharpest sections.
+def tooth_faces(teeth: Iterable) -> dict[int, tuple[float, float, float, float]]:
+    """Per tooth index: (rake_deg, clearance_deg, rake_window_mm, clearance_window_mm),
+    medians over its sharpest sections.
 
     ``teeth``: geometry's ToothFits (or WornTooth-like objects with
-    ``edge_xy_mm``, ``rake_dir``, ``clearance_dir`` and optionally
-    ``worn_mm``) of all sections; teeth lacking a face are left out.
+    ``edge_xy_mm``, ``rake_dir``, ``clearance_dir``, the windows and
+    optionally ``worn_mm``) of all sections; teeth lacking a face are left
+    out. The windows too: a land fitted on the worn zone's tail also found
+    the secondary clearance along the wrong direction (a 0.5 mm window
+    instead of 2.7 mm, the removed areas a third short).
     """
     by: dict[int, list] = {}
     for t in teeth:
@@ -47,7 +51,9 @@ def tooth_angles(teeth: Iterable) -> dict[int, tuple[float, float]]:
         sharp = [t for t, w in zip(ts, worn) if w <= worn.min() + SHARP_SPREAD_MM]
         out[i] = (float(np.median([rake_deg(np.asarray(t.edge_xy_mm), np.asarray(t.rake_dir)) for t in sharp])),
                   float(np.median([clearance_deg(np.asarray(t.edge_xy_mm), np.asarray(t.clearance_dir))
-                                   for t in sharp])))
+                                   for t in sharp])),
+                  float(np.median([t.rake_window_mm or 0.0 for t in sharp])),
+                  float(np.median([t.clearance_window_mm or 0.0 for t in sharp])))
     return out
 
 

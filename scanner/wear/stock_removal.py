@@ -21,7 +21,7 @@ import numpy as np
 from scanner.wear.frame import (ToothSection, clearance_deg, clearance_dir_from_deg, rake_deg,
                                 rake_dir_from_deg)
 from scanner.wear.blur import CornerFit, fit_corner, fit_sigma, restore_corner, smallest_chamfer_mm
-from scanner.wear.faces import place_faces, tooth_angles
+from scanner.wear.faces import place_faces, tooth_faces
 from scanner.wear.inputs import WornSection
 from scanner.wear.polygon import smooth
 from scanner.wear.reference import Reference, WearError
@@ -50,11 +50,11 @@ class WearParams:
 
 
 def _resolve(section: WornSection, tooth, reference: Reference | None, params: WearParams,
-             warnings: list[str], blur_mm: float = 0.0, angles: tuple[float, float] | None = None
+             warnings: list[str], blur_mm: float = 0.0, faces: tuple[float, float, float, float] | None = None
              ) -> ToothSection | str:
     """The tooth's frame in this section, faces the scan lacks taken from the reference;
-    or why there is none. ``angles``: the tooth's (rake, clearance) along the flute
-    (:func:`scanner.wear.faces.tooth_angles`), placed on its own profile here."""
+    or why there is none. ``faces``: the tooth's angles and windows along the flute
+    (:func:`scanner.wear.faces.tooth_faces`), placed on its own profile here."""
     z, i = section.z_mm, tooth.index
     if tooth.edge_xy_mm is None:
         return f"tooth {i}: no sharp edge recovered at z = {z:g} mm"
@@ -88,11 +88,12 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
     sigmas = [f.sigma_mm for f in (getattr(tooth, "rake", None), getattr(tooth, "clearance", None))
               if f is not None and getattr(f, "sigma_mm", None) is not None and math.isfinite(f.sigma_mm)]
     sigma = params.noise_mm if params.noise_mm is not None else max(sigmas, default=0.0)
-    placed = (place_faces(chain, edge, *angles, windows["rake"], windows["clearance"], min(sigmas, default=0.0))
-              if chain is not None and angles is not None and tooth.rake_dir is not None
+    placed = (place_faces(chain, edge, *faces, min(sigmas, default=0.0))
+              if chain is not None and faces is not None and tooth.rake_dir is not None
               and tooth.clearance_dir is not None else None)
     if placed is not None:
         edge, dirs["rake"], dirs["clearance"] = placed
+        windows = {"rake": faces[2], "clearance": faces[3]}
     corner = None
     if chain is not None and blur_mm > 0:
         # the optics round the edge: fit the worn corner they blurred, use it blur-free
@@ -145,11 +146,11 @@ def tooth_sections(sections: Sequence[WornSection], reference: Reference | None 
                 for s in sections if not s.teeth]
     sections = [s for s in sections if s.teeth]
     blur = edge_blur_mm(sections, params) if blur_mm is None else blur_mm
-    angles = tooth_angles(t for s in sections for t in s.teeth)
+    faces = tooth_faces(t for s in sections for t in s.teeth)
     out: dict[int, list[ToothSection] | str] = {}
     for s in sections:
         for t in s.teeth:
-            got = _resolve(s, t, reference, params, warnings, blur, angles.get(t.index))
+            got = _resolve(s, t, reference, params, warnings, blur, faces.get(t.index))
             prev = out.get(t.index, [])
             if isinstance(prev, str):
                 continue

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from scanner.tool_model import load_tool
-from scanner.wear.faces import place_faces, tooth_angles
+from scanner.wear.faces import place_faces, tooth_faces
 from scanner.wear.frame import clearance_deg, rake_deg
 from scanner.wear.model_inputs import model_sections
 
@@ -33,14 +33,17 @@ def test_a_land_fitted_on_the_chamfer_is_put_back_from_the_sharp_section():
     for sharp, worn in zip(sharp_sec.teeth, worn_sec.teeth):
         # what geometry gives when the land's fit lands on the chamfer's blurred tail
         bad = SimpleNamespace(index=worn.index, edge_xy_mm=worn.edge_xy_mm + np.array([0.05, -0.02]),
-                              rake_dir=worn.rake_dir, clearance_dir=_turn(worn.clearance_dir, 10.0), worn_mm=0.15)
+                              rake_dir=worn.rake_dir, clearance_dir=_turn(worn.clearance_dir, 10.0), worn_mm=0.15,
+                              rake_window_mm=worn.rake_window_mm, clearance_window_mm=0.5)
         good = SimpleNamespace(index=sharp.index, edge_xy_mm=sharp.edge_xy_mm, rake_dir=sharp.rake_dir,
-                               clearance_dir=sharp.clearance_dir, worn_mm=0.0)
-        angles = tooth_angles([bad, good])[worn.index]
-        assert angles == pytest.approx((rake_deg(sharp.edge_xy_mm, sharp.rake_dir),
-                                        clearance_deg(sharp.edge_xy_mm, sharp.clearance_dir)), abs=1e-9)
+                               clearance_dir=sharp.clearance_dir, worn_mm=0.0, rake_window_mm=sharp.rake_window_mm,
+                               clearance_window_mm=sharp.clearance_window_mm)
+        faces = tooth_faces([bad, good])[worn.index]
+        assert faces == pytest.approx((rake_deg(sharp.edge_xy_mm, sharp.rake_dir),
+                                       clearance_deg(sharp.edge_xy_mm, sharp.clearance_dir),
+                                       sharp.rake_window_mm, sharp.clearance_window_mm), abs=1e-9)
         chain = _dense(worn_sec.profile_xy_mm, worn.edge_xy_mm)
-        edge, r_f, c_f = place_faces(chain, bad.edge_xy_mm, *angles, worn.rake_window_mm, worn.clearance_window_mm)
+        edge, r_f, c_f = place_faces(chain, bad.edge_xy_mm, *faces)
         assert np.linalg.norm(edge - worn.edge_xy_mm) < 0.002   # the chamfer removed the true edge: 64 um wrong before
         assert math.degrees(math.acos(min(1.0, c_f @ worn.clearance_dir))) < 0.05
         assert math.degrees(math.acos(min(1.0, r_f @ worn.rake_dir))) < 0.05
