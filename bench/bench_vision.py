@@ -17,7 +17,7 @@ Sections (issue 3):
    thinning on the same frames, their ratio; PNG decoding of the frames as
    ScanWriter stores them (against libpng); two-camera fusion per step; the
    360-step budget on 2 workers. ``--scan FOLDER`` adds **3b**: build_cloud on
-   a recorded scan (issue 4's 360-step 2-camera scan), CPU seconds per stage,
+   a recorded scan (issue 4's 360-step 2-camera scan), seconds per stage,
    wall, process user/sys time and page faults.
 4. **Thinning implementations** -- OpenCV ximgproc.thinning vs scikit-image
    skeletonize on the same full-frame masks: time and centre error.
@@ -299,7 +299,7 @@ def recorded_scan(folder):
     faults = sum(b.ru_minflt - a.ru_minflt for a, b in zip(ru0, ru1))
     t = cloud.stats["timing_s"]
     stages = ", ".join(f"{k} {t[k]:.2f}" for k in ("read", "extract", "triangulate", "fuse"))
-    print(f"  {len(scan.steps)} steps, {cloud.stats['frames']} frames: CPU s summed over workers: {stages}; "
+    print(f"  {len(scan.steps)} steps, {cloud.stats['frames']} frames: stage seconds summed over workers: {stages}; "
           f"wall {t['wall']:.2f} s")
     print(f"  processes: user {user:.2f} s, sys {sys_:.2f} s, {faults / 1e3:.0f} k minor page faults; "
           f"fusion {cloud.stats['fusion']}")
