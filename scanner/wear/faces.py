@@ -58,23 +58,27 @@ def tooth_faces(teeth: Iterable) -> dict[int, tuple[float, float, float, float]]
 
 
 def _outer_offset(chain: np.ndarray, edge: np.ndarray, d: np.ndarray, n: np.ndarray, reach_mm: float,
-                  band_mm: float) -> float | None:
-    """Offset along ``n`` (out of the body) of the outermost band of ``chain`` along ``d`` within reach."""
+                  band_mm: float) -> tuple[float, float] | None:
+    """Offset along ``n`` (out of the body) of the outermost band of ``chain`` along ``d`` within
+    reach, and the robust scatter of the band's points about it."""
     v = chain - edge
     t, b = v @ d, v @ n
     b = b[(t > SKIP_MM) & (t < reach_mm)]
     if len(b) < 5:
         return None
     top = np.percentile(b, 97)  # not the maximum: a stray point (a reflection) may stand out
-    return float(np.median(b[np.abs(b - top) <= band_mm]))
+    off = float(np.median(b[np.abs(b - top) <= band_mm]))
+    on = b[np.abs(b - off) <= 2.0 * band_mm] - off
+    return off, float(1.4826 * np.median(np.abs(on)))
 
 
 def place_faces(chain_xy_mm: np.ndarray, edge_xy_mm: Sequence[float], rake: float, clearance: float,
                 rake_window_mm: float, clearance_window_mm: float, noise_mm: float = 0.0
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """(edge, r_f, c_f) of a tooth whose faces have the angles ``rake``/``clearance`` (deg),
-    placed on its dense profile ``chain_xy_mm`` (flute -> edge -> clearance) near the
-    edge ``edge_xy_mm`` geometry recovered; None when a face has too few points."""
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
+    """(edge, r_f, c_f, scatter) of a tooth whose faces have the angles ``rake``/``clearance``
+    (deg), placed on its dense profile ``chain_xy_mm`` (flute -> edge -> clearance) near the
+    edge ``edge_xy_mm`` geometry recovered; ``scatter``: the larger robust deviation (mm) of
+    the profile about the two face lines. None when a face has too few points."""
     edge = np.asarray(edge_xy_mm, float)
     band = max(BAND_MM, 3.0 * noise_mm)
     for _ in range(3):  # the angles are taken from the radial direction at the edge: placed, it moves
@@ -84,11 +88,11 @@ def place_faces(chain_xy_mm: np.ndarray, edge_xy_mm: Sequence[float], rake: floa
         n_c = n_c if n_c @ r_f < 0 else -n_c
         n_r = np.array([-r_f[1], r_f[0]])
         n_r = n_r if n_r @ c_f < 0 else -n_r
-        b_c = _outer_offset(chain_xy_mm, edge, c_f, n_c, clearance_window_mm, band)
-        b_r = _outer_offset(chain_xy_mm, edge, r_f, n_r, rake_window_mm, band)
-        if b_c is None or b_r is None:
+        got_c = _outer_offset(chain_xy_mm, edge, c_f, n_c, clearance_window_mm, band)
+        got_r = _outer_offset(chain_xy_mm, edge, r_f, n_r, rake_window_mm, band)
+        if got_c is None or got_r is None:
             return None
-        p_c, p_r = edge + b_c * n_c, edge + b_r * n_r
+        p_c, p_r = edge + got_c[0] * n_c, edge + got_r[0] * n_r
         s = np.linalg.solve(np.column_stack([c_f, -r_f]), p_r - p_c)
         edge = p_c + s[0] * c_f
-    return edge, rake_dir_from_deg(edge, rake), clearance_dir_from_deg(edge, clearance)
+    return edge, rake_dir_from_deg(edge, rake), clearance_dir_from_deg(edge, clearance), max(got_c[1], got_r[1])

@@ -87,13 +87,17 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
     # a face within 3 sigma of the profile, smoothed against the noise, is on it
     sigmas = [f.sigma_mm for f in (getattr(tooth, "rake", None), getattr(tooth, "clearance", None))
               if f is not None and getattr(f, "sigma_mm", None) is not None and math.isfinite(f.sigma_mm)]
-    sigma = params.noise_mm if params.noise_mm is not None else max(sigmas, default=0.0)
     placed = (place_faces(chain, edge, *faces, min(sigmas, default=0.0))
               if chain is not None and faces is not None and tooth.rake_dir is not None
               and tooth.clearance_dir is not None else None)
     if placed is not None:
-        edge, dirs["rake"], dirs["clearance"] = placed
+        edge, dirs["rake"], dirs["clearance"], scatter = placed
         windows = {"rake": faces[2], "clearance": faces[3]}
+        # the profile's own scatter about its faces: its points average several measured
+        # ones, and the face fits' sigmas (of single points, or spoilt by the wear next to
+        # them) made the tolerance 2-3x too wide, depths short by up to 20 um
+        sigmas = [scatter]
+    sigma = params.noise_mm if params.noise_mm is not None else max(sigmas, default=0.0)
     corner = None
     if chain is not None and blur_mm > 0:
         # the optics round the edge: fit the worn corner they blurred, use it blur-free

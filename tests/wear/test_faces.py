@@ -43,7 +43,8 @@ def test_a_land_fitted_on_the_chamfer_is_put_back_from_the_sharp_section():
                                        clearance_deg(sharp.edge_xy_mm, sharp.clearance_dir),
                                        sharp.rake_window_mm, sharp.clearance_window_mm), abs=1e-9)
         chain = _dense(worn_sec.profile_xy_mm, worn.edge_xy_mm)
-        edge, r_f, c_f = place_faces(chain, bad.edge_xy_mm, *faces)
+        edge, r_f, c_f, scatter = place_faces(chain, bad.edge_xy_mm, *faces)
+        assert scatter < 0.001  # an exact profile lies on its faces
         assert np.linalg.norm(edge - worn.edge_xy_mm) < 0.002   # the chamfer removed the true edge: 64 um wrong before
         assert math.degrees(math.acos(min(1.0, c_f @ worn.clearance_dir))) < 0.05
         assert math.degrees(math.acos(min(1.0, r_f @ worn.rake_dir))) < 0.05
