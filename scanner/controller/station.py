@@ -32,7 +32,7 @@ from scanner.controller.machine import ScanFailure, ScanRequest
 from scanner.controller.station_config import StationConfig
 from scanner.cloud import OrganisedCloud
 from scanner.scan_format import ScanWriter
-from scanner.vision import CloudAccumulator, VisionParams, step_lines, vision_params
+from scanner.vision import CloudAccumulator, VisionParams, keep_frame_memory, step_lines, vision_params
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +85,7 @@ class Station:
         self.calibration = calibration
         self._analyse_folder = analyse_folder
         self.tool_id = tool_id
+        keep_frame_memory()  # live extraction of frame after frame: no page faults per frame
         s = config.raw["scan"]
         self.frame_timeout_s = s["frame_timeout_s"]
         self.data_dir = Path(s["data_dir"])
