@@ -34,6 +34,8 @@ class EdgeParams:
     bias_spacings: float = 3.0         # a face bending slightly this close to the gap: the stripe's bias there
     max_bias_bend_deg: float = 6.0     # (a land meets its secondary clearance at a sharper bend)
     max_angle_se_deg: float = 0.35     # a face whose direction is more uncertain than this is not reported
+    min_angle_span_gaps: float = 2.5   # ... nor one spread over fewer corner zones (~ pixel footprints): its
+                                       # bin scatter promises too much (2f6 land: +-0.18 deg, 0.85-1.05 off)
     max_gap_mm: float = 0.2            # a wider corner zone than this: the faces are not resolved at the edge
     min_face_points: int = 4           # fewer points on a face: the face is not observable
     min_face_span_mm: float = 0.06     # face points must spread at least this far along the face
@@ -503,6 +505,10 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
             reasons.append(f"{names[f]} face too short or scattered to measure its angle "
                            f"(+-{se:.2f} deg over {span:.3f} mm, at most +-{params.max_angle_se_deg:g})")
             vague.add(f)  # still good enough to place the edge
+        elif span < params.min_angle_span_gaps * gap:
+            reasons.append(f"{names[f]} face too short to measure its angle ({span:.3f} mm of points, "
+                           f"at least {params.min_angle_span_gaps * gap:.3f})")
+            vague.add(f)
         c0, c1, _ = _line_fit(t[m], b[m])
         # The smoothing target comes from the scatter about the face line: a
         # straight face then stays one line, a bent one gets knots.
