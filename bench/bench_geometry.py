@@ -23,7 +23,9 @@ import dataclasses
 import json
 import math
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -158,6 +160,15 @@ def errors(result: dict, truth: dict) -> dict:
     return {"err": err, "nulls": nulls, "madeup": madeup}
 
 
+def _analyze_command(folder: Path, heights: list[float]) -> dict:
+    """``scanhead analyze FOLDER --sections ...`` in a fresh interpreter; the result document."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "result.json"
+        subprocess.run([sys.executable, "-m", "scanner.cli", "analyze", str(folder), "--sections",
+                        ",".join(f"{z:g}" for z in heights), "--out", str(out)], check=True)
+        return json.loads(out.read_text())
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cache", type=Path, default=Path(os.environ.get("SCANHEAD_BENCH_DIR", "/tmp/scanhead_bench")))
@@ -175,14 +186,20 @@ def main(argv: list[str] | None = None) -> int:
             ("wedge_deg", 1, "wedge"), ("helix_deg", 1, "helix")]
     print(f"{'tool':20s} " + " ".join(f"{c[2]:>9s}" for c in cols) + f" {'nulls':>5s} {'madeup':>6s} {'time s':>6s}")
     worst: dict[str, float] = {}
-    timing = None
+    timing, timing_wall = None, 0.0
     for label, folder in scans:
         truth = json.loads((folder / "truth.json").read_text())
+        heights = [s["z_mm"] for s in truth["sections"]]
         t0 = time.perf_counter()
-        result = analyse_scan(folder, [s["z_mm"] for s in truth["sections"]])
+        if label == TIMING_LABEL:
+            # timed as the operator runs it: `scanhead analyze` in a process of its own
+            result = _analyze_command(folder, heights)
+            timing = result["analysis"]["timing_s"]
+        else:
+            result = analyse_scan(folder, heights)
         dt = time.perf_counter() - t0
         if label == TIMING_LABEL:
-            timing = result["analysis"]["timing_s"]
+            timing_wall = dt
         e = errors(result, truth)
         cells = []
         for key, scale, _ in cols:
@@ -198,6 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     if timing:
         print(f"timing, {TIMING_LABEL} (360 steps, 2 cameras, 2560x1920): "
               + ", ".join(f"{k} {v:.2f} s" for k, v in timing.items() if v is not None)
+              + f"; wall of the whole command {timing_wall:.2f} s"
               + "  (read/extract/triangulate/fuse: CPU seconds summed over the vision workers)")
     return 0
 
