@@ -162,6 +162,10 @@ class _Analyser:
 def _tooth_entry(tf: ToothFit) -> dict:
     d = {"index": tf.index, **{k: tf.values.get(k) for k in TOOTH_KEYS}}
     d["n_rake_points"], d["n_clearance_points"] = tf.n_rake_points, tf.n_clearance_points
+    # the faces' direction uncertainty (1 sigma, from their bin scatter) where an angle is reported
+    d["rake_se_deg"] = tf.rake.angle_se_deg if tf.rake is not None and d["rake_deg"] is not None else None
+    d["clearance_se_deg"] = (tf.clearance.angle_se_deg if tf.clearance is not None and d["clearance_deg"] is not None
+                             else None)
     return d
 
 
