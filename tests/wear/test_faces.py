@@ -27,22 +27,23 @@ def _turn(v: np.ndarray, deg: float) -> np.ndarray:
     return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
-def test_a_land_fitted_on_the_chamfer_is_put_back_from_the_sharp_section():
+def test_a_land_fitted_on_the_chamfer_is_put_back_as_the_profiles_show_it():
     tool = load_tool("endmill_4f_12_chamfered")  # every tooth chamfered from z = 44 (tooth 3: 48) on
     sharp_sec, worn_sec = model_sections(tool, [40.0, 50.0])
     for sharp, worn in zip(sharp_sec.teeth, worn_sec.teeth):
         # what geometry gives when the land's fit lands on the chamfer's blurred tail
+        chain = _dense(worn_sec.profile_xy_mm, worn.edge_xy_mm)
         bad = SimpleNamespace(index=worn.index, edge_xy_mm=worn.edge_xy_mm + np.array([0.05, -0.02]),
-                              rake_dir=worn.rake_dir, clearance_dir=_turn(worn.clearance_dir, 10.0), worn_mm=0.15,
-                              rake_window_mm=worn.rake_window_mm, clearance_window_mm=0.5)
+                              rake_dir=worn.rake_dir, clearance_dir=_turn(worn.clearance_dir, 10.0),
+                              rake_window_mm=worn.rake_window_mm, clearance_window_mm=0.5, profile_xy_mm=chain)
         good = SimpleNamespace(index=sharp.index, edge_xy_mm=sharp.edge_xy_mm, rake_dir=sharp.rake_dir,
-                               clearance_dir=sharp.clearance_dir, worn_mm=0.0, rake_window_mm=sharp.rake_window_mm,
-                               clearance_window_mm=sharp.clearance_window_mm)
-        faces = tooth_faces([bad, good])[worn.index]
+                               clearance_dir=sharp.clearance_dir, rake_window_mm=sharp.rake_window_mm,
+                               clearance_window_mm=sharp.clearance_window_mm,
+                               profile_xy_mm=_dense(sharp_sec.profile_xy_mm, sharp.edge_xy_mm))
+        faces = tooth_faces([bad, good])[worn.index]  # the profiles support the true land, not the tilted fit
         assert faces == pytest.approx((rake_deg(sharp.edge_xy_mm, sharp.rake_dir),
                                        clearance_deg(sharp.edge_xy_mm, sharp.clearance_dir),
                                        sharp.rake_window_mm, sharp.clearance_window_mm), abs=1e-9)
-        chain = _dense(worn_sec.profile_xy_mm, worn.edge_xy_mm)
         edge, r_f, c_f, scatter = place_faces(chain, bad.edge_xy_mm, *faces)
         assert scatter < 0.001  # an exact profile lies on its faces
         assert np.linalg.norm(edge - worn.edge_xy_mm) < 0.002   # the chamfer removed the true edge: 64 um wrong before
