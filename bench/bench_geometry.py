@@ -194,12 +194,10 @@ def main(argv: list[str] | None = None) -> int:
         if label == TIMING_LABEL:
             # timed as the operator runs it: `scanhead analyze` in a process of its own
             result = _analyze_command(folder, heights)
-            timing = result["analysis"]["timing_s"]
+            timing, timing_wall = result["analysis"]["timing_s"], time.perf_counter() - t0
         else:
             result = analyse_scan(folder, heights)
         dt = time.perf_counter() - t0
-        if label == TIMING_LABEL:
-            timing_wall = dt
         e = errors(result, truth)
         cells = []
         for key, scale, _ in cols:

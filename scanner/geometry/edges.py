@@ -430,8 +430,7 @@ def _worn_end(t: np.ndarray, off: np.ndarray, gap_mm: float, bin_mm: float, stre
     if apart[0]:
         return gap_mm
     last = worn[:np.argmax(apart)][-1] if apart.any() else worn[-1]
-    in_run = off & (idx <= last)
-    return float(t[in_run].max() + gap_mm) if in_run.any() else gap_mm
+    return float(t[off & (idx <= last)].max() + gap_mm)  # a worn bin holds points off the line
 
 
 def _face_points(q, edge, on_side, line, start_mm, window_mm, sigma0, bin_mm):

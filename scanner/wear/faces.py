@@ -5,13 +5,14 @@ the spec's new faces are parallel to "the current, unworn part" of the faces.
 Geometry measures the faces in every section, but where wear eats most of a
 short land its fit can land on the worn zone's blurred tail (bench: the land
 of a 4f12 chamfered by 0.2 mm of its 0.5 mm read 13.8 deg off, its edge 64 um
-off). So per tooth the angles (and face windows) come from the section whose fit the
-tooth's profiles support best along the flute, and in every section each face line is placed on the
-tooth's own profile at that angle: a face is the outermost band of the
-profile along it, since wear and the bends beyond a face (secondary
-clearance, flute) all lie inside the body. The edge is where the two lines
-meet. On twin scans of worn tools this put every edge within 3 um of truth
-and every face within 0.5 deg (``bench/bench_wear.py --rendered``).
+off). So per tooth the angles (and face windows) come from the section whose
+fit the tooth's profiles support best along the flute, and in every section
+each face line is placed on the tooth's own profile at that angle: a face is
+the outermost band of the profile along it, since wear and the bends beyond a
+face (secondary clearance, flute) all lie inside the body. The edge is where
+the two lines meet. On twin scans of worn tools this put every edge within
+3 um of truth and every face within 0.31 deg (``bench/bench_wear.py
+--rendered``, both heads).
 
 Pure functions; lengths mm, angles degrees.
 """
