@@ -122,7 +122,7 @@ class _Analyser:
             carry = self.p.carry_steps * self.step_rad / abs(rate) if abs(rate) > 1e-9 else self.p.max_carry_mm
             carry = float(np.clip(carry, self.p.min_carry_mm, self.p.max_carry_mm)) if carry_mm is None else carry_mm
             lo, hi = self.fluted_mm
-            q, key = self.ix.gather(z, max(z - carry, min(lo, z)), min(z + carry, max(hi, z)), rate)
+            q, key, dz = self.ix.gather(z, max(z - carry, min(lo, z)), min(z + carry, max(hi, z)), rate)
             e = tracks.edges.get((z, i))
             if e is None:
                 phi = tracks.predict_rad(i, z)
@@ -134,7 +134,7 @@ class _Analyser:
             reach_r = min(0.6 * depth, 0.35 * pitch_arc, 3.0)
             near = np.linalg.norm(q - e0, axis=1) <= 1.2 * max(reach_c, reach_r)
             tf = fit_tooth(q[near], key[near], e0, reach_c, reach_r, self.noise, self.ix.spacing_mm, index=i,
-                           params=self.p.edge)
+                           params=self.p.edge, dz_mm=dz[near])
             short = min(z - lo, hi - z)
             if short < self.p.min_carry_fraction * carry and any(tf.values[k] is not None for k in ANGLE_KEYS):
                 # Gathered mostly from one side: 1 mm from the zone's end (half the

@@ -47,6 +47,9 @@ class EdgeParams:
     min_sag_mm: float = 0.002          # floor of the bin scatter when judging a bend
     bin_mm: float = 0.02               # straightness is judged on bin medians of this length along the face
     max_extrapolation_mm: float = 0.02  # a face extended to the edge must place it this well (else: not seen)
+    profile_slice_mm: float = 0.5      # the dense profile for wear is gathered only from the slices (this long
+    profile_change_mm: float = 0.04    # in z) whose edge is not this much sharper than the section's
+    profile_near_mm: float = 0.3       # (closest approach of their points to the edge, looked for this near)
 
 
 _NAMES = {"c": "clearance", "r": "rake"}
@@ -279,7 +282,7 @@ def _spread_window(dist: np.ndarray, start_mm: float, reach_mm: float, span_mm: 
 
 def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.ndarray,
               reach_clearance_mm: float, reach_rake_mm: float, noise_mm: float, spacing_mm: float = 0.0,
-              index: int = 0, params: EdgeParams = EdgeParams()) -> ToothFit:
+              index: int = 0, params: EdgeParams = EdgeParams(), dz_mm: np.ndarray | None = None) -> ToothFit:
     """Recover one tooth's sharp edge from the points near it.
 
     ``q_xy_mm`` (M, 2) are the points of the section (and carried neighbours)
@@ -292,12 +295,16 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
     the point noise, ``spacing_mm`` the spacing of points along a laser line
     (about one pixel's footprint): next to an edge the stripe is cut off and
     its centre biased over a few pixels, so those points are left out too.
+    ``dz_mm`` (M,): each point's height above the section, if carried; the
+    tooth's dense profile then leaves out the heights where the tooth is
+    less worn (:func:`wear_slices`).
     """
     sigma0 = max(float(noise_mm) if np.isfinite(noise_mm) else 0.005, 0.0005)
     e0 = np.asarray(coarse_edge_xy_mm, float)
     reach = {"c": float(reach_clearance_mm), "r": float(reach_rake_mm)}
     near = np.linalg.norm(q_xy_mm - e0, axis=1) <= 1.2 * max(reach.values())
     q, key = q_xy_mm[near], np.asarray(key_rad)[near]
+    dz = np.asarray(dz_mm)[near] if dz_mm is not None else None
     close = np.linalg.norm(q - e0, axis=1) <= 0.5 * reach["c"]
     if not close.any():
         return _finish(index, q, e0, {}, {}, {}, sigma0, params, ["no points near the edge (shadow?)"],
@@ -342,7 +349,7 @@ def fit_tooth(q_xy_mm: np.ndarray, key_rad: np.ndarray, coarse_edge_xy_mm: np.nd
                 edge, window, start, lines = _iterate(q, side, corner, gap, bias, reach, sigma0, params, (other,))
                 break
     return _finish(index, q, edge, side, window, start, sigma0, params, [], lines, corner, rel, gap,
-                   reach["c"], unseen)
+                   reach["c"], unseen, dz)
 
 
 def _iterate(q, side, corner, gap, bias, reach, sigma0, params, faces):
@@ -457,6 +464,45 @@ def _chain(q: np.ndarray, key: np.ndarray, per: int = 8) -> np.ndarray:
     return q[o[:n]].reshape(-1, per, 2).mean(axis=1)
 
 
+def wear_slices(q_xy_mm: np.ndarray, dz_mm: np.ndarray, edge_xy_mm: np.ndarray, params: EdgeParams = EdgeParams()
+                ) -> np.ndarray:
+    """Which carried points (bool (M,)) show the tooth as worn as at its section.
+
+    Points are carried along the helix because one height's points sample the
+    profile too sparsely near the edge (at 2 deg steps on head_1280 a sharp
+    corner alone then reads as 50-120 um of wear). That assumes the tooth is
+    the same over the carry; a chip 2 mm long read 33-47 um short, its
+    unchipped neighbours mixed in. So the carry is cut into
+    ``profile_slice_mm`` slices in z, and each slice's closest approach to the
+    edge (a chip or chamfer keeps points away from it) is compared with the
+    section's (its two middle slices): outwards from the section, slices are
+    kept up to the first whose edge is sharper by more than
+    ``profile_change_mm``. Only sharper neighbours cut: a slice that misses the
+    corner reads blunter by up to 20 um (its sampling; bench twins), and a more
+    worn neighbour can only make the stock removal larger, never leave wear
+    standing.
+    """
+    dz = np.asarray(dz_mm, float)
+    d = np.minimum(np.linalg.norm(q_xy_mm - edge_xy_mm, axis=1), params.profile_near_mm)
+    k = np.floor(dz / params.profile_slice_mm).astype(int)
+    close = {int(j): float(d[k == j].min()) for j in np.unique(k)}
+    here = min(close.get(-1, params.profile_near_mm), close.get(0, params.profile_near_mm))
+    lo, hi = -1, 0
+    while lo - 1 in close and here - close[lo - 1] <= params.profile_change_mm:
+        lo -= 1
+    while hi + 1 in close and here - close[hi + 1] <= params.profile_change_mm:
+        hi += 1
+    return (k >= lo) & (k <= hi)
+
+
+def _profile(q, key, dz, edge, params: EdgeParams) -> np.ndarray:
+    """The tooth's dense profile: its points at the heights as worn as the section's, in profile order."""
+    if dz is None or edge is None:
+        return _chain(q, key)
+    keep = wear_slices(q, dz, edge, params)
+    return _chain(q[keep], key[keep])
+
+
 def _secondary_end(q: np.ndarray, on_side: np.ndarray, edge: np.ndarray, c_f: np.ndarray, land_mm: float,
                    reach_mm: float, params: EdgeParams, sigma0: float, corner_mm: float) -> float:
     """How far from the edge (along c_f) the clearance faces reach: the land, then the secondary's straight run.
@@ -479,7 +525,7 @@ def _secondary_end(q: np.ndarray, on_side: np.ndarray, edge: np.ndarray, c_f: np
 
 
 def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=None, corner=None,
-            key=None, gap=0.0, reach_clearance_mm=0.0, unseen=None) -> ToothFit:
+            key=None, gap=0.0, reach_clearance_mm=0.0, unseen=None, dz=None) -> ToothFit:
     """Final B-spline fits of the faces, their intersection, the values and the observability verdicts."""
     faces: dict[str, FaceFit] = {}
     vague: set[str] = set()
@@ -550,7 +596,7 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
                     values=values, reasons=reasons,
                     worn_mm=max([start[f] - gap for f in faces] + [0.0]), corner_mm=gap,
                     outermost_xy_mm=None if corner is None else corner.copy(),
-                    profile_xy_mm=_chain(q, key) if len(q) else None,
+                    profile_xy_mm=_profile(q, key, dz, edge if faces else None, params) if len(q) else None,
                     rake=faces.get("r"), clearance=faces.get("c"))
 
 

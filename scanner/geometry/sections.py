@@ -129,18 +129,21 @@ class CloudIndex:
         idx = self._z_order[lo:hi]
         return self.xyz[idx], self.w[idx], np.radians(self.theta_deg[self.line[idx]])
 
-    def gather(self, z_mm: float, z0_mm: float, z1_mm: float, helix_rate_rad_per_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    def gather(self, z_mm: float, z0_mm: float, z1_mm: float, helix_rate_rad_per_mm: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Points of the heights ``z0..z1`` around ``z_mm`` carried along the helix onto the section ``z_mm``.
 
         A point at ``z'`` is turned back by ``rate * (z' - z)``: on a helical
         flute the surface at ``z'`` is the surface at ``z`` turned by that angle,
         so the carried points fall onto the section's own faces. The sheet
         direction that lit it turns alike, which orders the carried points along
-        the profile. Returns (xy (M, 2), key (M,) rad: that carried sheet angle).
+        the profile. Returns (xy (M, 2), key (M,) rad: that carried sheet angle,
+        dz (M,) mm: each point's height above ``z_mm``).
         """
         xyz, _, theta = self.window(z0_mm, z1_mm)
-        turn = -helix_rate_rad_per_mm * (xyz[:, 2] - z_mm)
-        return rotate_xy(xyz[:, :2], turn), theta + turn
+        dz = xyz[:, 2] - z_mm
+        turn = -helix_rate_rad_per_mm * dz
+        return rotate_xy(xyz[:, :2], turn), theta + turn, dz
 
     def noise_mm(self) -> float:
         """Point noise estimated along the lines (robust, from second differences of the radius).

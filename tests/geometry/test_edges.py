@@ -54,3 +54,39 @@ def test_a_far_curved_piece_on_the_rake_side_does_not_place_the_edge(rake_seen):
         assert any("not seen next to the edge" in r for r in tf.reasons), tf.reasons
         # the edge stays where the measured points end, not where the flute's piece would put it
         assert np.linalg.norm(tf.edge_xy_mm - EDGE) < 0.01
+
+
+def _carried_tooth(rng, dz, chip_mm=0.0):
+    """Points of the tooth at EDGE at heights ``dz``, sampled sparsely near the corner as a
+    2 deg scan samples it (each height's points start 10-50 um from the edge); within
+    ``chip_mm`` of the edge there are none (a notch about the edge)."""
+    pts, hs = [], []
+    for h in dz:
+        for psi, sign in ((6.0, -1), (75.0, +1)):
+            t = np.arange(rng.uniform(0.01, 0.05), 0.6, 0.02)
+            t = t[t > chip_mm]
+            pts.append(EDGE + t[:, None] * _direction(psi) + rng.normal(0, 0.001, (len(t), 2)))
+            hs.append(np.full(len(t), h))
+    return np.concatenate(pts), np.concatenate(hs)
+
+
+def test_the_wear_profile_leaves_out_the_heights_where_the_tooth_is_sharper():
+    from scanner.geometry.edges import wear_slices
+
+    rng = np.random.default_rng(7)
+    dz = np.arange(-2.0, 2.0, 0.05)
+    # a chip over dz -1..1 (0.12 mm about the edge): its unchipped neighbours are left out
+    q1, h1 = _carried_tooth(rng, dz[np.abs(dz + 0.025) < 1.0], chip_mm=0.12)
+    q2, h2 = _carried_tooth(rng, dz[np.abs(dz + 0.025) >= 1.0])
+    q, h = np.concatenate([q1, q2]), np.concatenate([h1, h2])
+    keep = wear_slices(q, h, EDGE)
+    assert keep[:len(q1)].all() and not keep[len(q1):].any()
+    # a sharp tooth, or one as worn all along, keeps the whole carry
+    q, h = _carried_tooth(rng, dz)
+    assert wear_slices(q, h, EDGE).all()
+    q, h = _carried_tooth(rng, dz, chip_mm=0.08)
+    assert wear_slices(q, h, EDGE).all()
+    # a more worn neighbour is kept: it can only make the stock removal larger
+    q1, h1 = _carried_tooth(rng, dz[dz < 1.0])
+    q2, h2 = _carried_tooth(rng, dz[dz >= 1.0], chip_mm=0.12)
+    assert wear_slices(np.concatenate([q1, q2]), np.concatenate([h1, h2]), EDGE).all()
