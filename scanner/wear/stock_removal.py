@@ -47,6 +47,7 @@ class WearParams:
     edge_blur_mm: float | None = None  # the optics' blur at an edge (scanner.wear.blur); None: from the
     #                              scan's sharpest section, 0: none (exact profiles)
     corner_radius_mm: float = 0.45  # the worn corner is fitted on the tooth's points this close to E
+    min_leg_blurs: float = 0.8   # a worn corner's legs are at least this many blur sigmas (else: sharp)
 
 
 def _resolve(section: WornSection, tooth, reference: Reference | None, params: WearParams,
@@ -103,7 +104,12 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
         # the optics round the edge: fit the worn corner they blurred, use it blur-free
         # the better face's noise: a face fit spoilt by the wear next to it is noisier
         noise = max(min(sigmas, default=sigma) if params.noise_mm is None else sigma, params.tol_mm)
-        leg = smallest_chamfer_mm(dirs["rake"], dirs["clearance"], blur_mm, noise)
+        # Shorter legs than the noise resolves, or than min_leg_blurs of the blur: the
+        # blur model's own misfit at a sharp corner, which a chamfer with one short leg
+        # takes up (rendered sharp teeth: up to 0.7 sigma, with a 40-110 um rake leg;
+        # at 1 deg the misfit passes the rms test and read as 21-50 um of wear)
+        leg = max(smallest_chamfer_mm(dirs["rake"], dirs["clearance"], blur_mm, noise),
+                  params.min_leg_blurs * blur_mm)
         corner = fit_corner(chain, edge, dirs["rake"], dirs["clearance"], blur_mm, params.corner_radius_mm,
                             noise, leg)
         chain = restore_corner(chain, edge, dirs["rake"], dirs["clearance"], corner, blur_mm)

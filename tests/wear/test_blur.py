@@ -77,7 +77,9 @@ def test_blurred_sharp_teeth_read_zero_and_a_chamfer_its_depth(tooth):
     sin_b = math.sin(sharp.beta_rad)
     res = block["resolution"]
     assert res["edge_blur_mm"] == pytest.approx(SIGMA_MM, abs=0.004)
-    assert 0.0 < res["smallest_chamfer_mm"] < 0.03
+    # a chamfer leg shorter than 0.8 blur sigmas is not told from the blur model's own
+    # misfit at a sharp corner (WearParams.min_leg_blurs; here above what the noise resolves)
+    assert res["smallest_chamfer_mm"] == pytest.approx(0.8 * res["edge_blur_mm"], rel=1e-6)
     for name, d_r, d_c in (("keep_length", 0.0, 0.10 * sin_b), ("keep_diameter", 0.15 * sin_b, 0.0)):
         t0, t1 = block["strategies"][name]["teeth"]
         assert t0["rake_depth_mm"] == pytest.approx(d_r, abs=0.01), name
@@ -92,9 +94,9 @@ def test_blurred_sharp_teeth_read_zero_and_a_chamfer_its_depth(tooth):
     assert raw["strategies"]["keep_length"]["teeth"][1]["clearance_depth_mm"] > 0.03  # the false wear
 
 
-@pytest.mark.skipif(not os.environ.get("SCANHEAD_SLOW"), reason="renders two twin scans (minutes); SCANHEAD_SLOW=1")
+@pytest.mark.skipif(not os.environ.get("SCANHEAD_SLOW"), reason="renders four twin scans (minutes); SCANHEAD_SLOW=1")
 def test_rendered_twin_scans(tmp_path):
-    """The whole chain on head_1280 at 2 deg: the sharp tool reads 0 on every tooth; on the
+    """The whole chain on head_1280 at 2 deg: the sharp tool reads 0 on every tooth (at 1 deg too); on the
     chamfered one, every tooth whose faces geometry recovered (angles within 1 deg of the
     truth) has its depths within the 20 um floor; so has the worn one's 2 mm chip (its
     unchipped neighbours along the helix left out of its profile)."""
@@ -105,15 +107,18 @@ def test_rendered_twin_scans(tmp_path):
     from scanner.twin.scan import render_scan
     from scanner.vision import build_cloud
 
-    def analysed(name, z_list):
+    def analysed(name, z_list, step_deg=2.0):
         tool = load_tool(name)
-        folder = render_scan(tool, load_rig("head_1280"), tmp_path / name, step_deg=2.0, seed=0)
+        folder = render_scan(tool, load_rig("head_1280"), tmp_path / f"{name}_{step_deg:g}", step_deg=step_deg, seed=0)
         _, fits = analyse_geometry(build_cloud(open_scan(folder), None), z_list)
         return tool, fits
 
-    _, fits = analysed("endmill_4f_12", [40.0, 46.0, 52.0])
-    for entry in stock_removal(fits, None)["strategies"].values():
-        assert all(t["rake_depth_mm"] == 0.0 and t["clearance_depth_mm"] == 0.0 for t in entry["teeth"])
+    # sharp at 2 and at 1 deg: twice the points fit the blur model's misfit at a sharp corner
+    # better, and without WearParams.min_leg_blurs two teeth read 21-50 um of wear
+    for step in (2.0, 1.0):
+        _, fits = analysed("endmill_4f_12", [40.0, 46.0, 52.0], step)
+        for entry in stock_removal(fits, None)["strategies"].values():
+            assert all(t["rake_depth_mm"] == 0.0 and t["clearance_depth_mm"] == 0.0 for t in entry["teeth"]), step
 
     z_list = [40.0, 50.0, 54.0]
     tool, fits = analysed("endmill_4f_12_chamfered", z_list)
