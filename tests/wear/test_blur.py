@@ -94,15 +94,14 @@ def test_blurred_sharp_teeth_read_zero_and_a_chamfer_its_depth(tooth):
     assert raw["strategies"]["keep_length"]["teeth"][1]["clearance_depth_mm"] > 0.03  # the false wear
 
 
-@pytest.mark.skipif(not os.environ.get("SCANHEAD_SLOW"), reason="renders four twin scans (minutes); SCANHEAD_SLOW=1")
+@pytest.mark.skipif(not os.environ.get("SCANHEAD_SLOW"), reason="renders three twin scans (minutes); SCANHEAD_SLOW=1")
 def test_rendered_twin_scans(tmp_path):
     """The whole chain on head_1280 at 2 deg: the sharp tool reads 0 on every tooth (at 1 deg too); on the
     chamfered one, every tooth whose faces geometry recovered (angles within 1 deg of the
-    truth) has its depths within the 20 um floor; so has the worn one's 2 mm chip (its
-    unchipped neighbours along the helix left out of its profile)."""
+    truth) has its depths within the 20 um floor (the worn preset: test_rendered_worn.py)."""
     from scanner.geometry import analyse_geometry
     from scanner.scan_format import open_scan
-    from scanner.tool_model import load_tool, result_index, truth, truth_stock_removal
+    from scanner.tool_model import load_tool, truth, truth_stock_removal
     from scanner.twin import load_rig
     from scanner.twin.scan import render_scan
     from scanner.vision import build_cloud
@@ -139,13 +138,3 @@ def test_rendered_twin_scans(tmp_path):
                 assert got["rake_depth_mm"] == pytest.approx(exp["rake_depth_mm"], abs=0.02)
                 assert got["clearance_depth_mm"] == pytest.approx(exp["clearance_depth_mm"], abs=0.02)
     assert checked >= 2
-
-    z_list = [38.0, 53.0, 56.0]
-    tool, fits = analysed("endmill_4f_12_worn", z_list)
-    block, true = stock_removal(fits, None), truth_stock_removal(tool, z_list)
-    chip = result_index(tool, z_list[0])[next(w.tooth for w in tool.wear if w.kind == "chip")]
-    for name in ("keep_length", "keep_diameter"):
-        got, exp = block["strategies"][name]["teeth"][chip], true["strategies"][name]["teeth"][chip]
-        assert exp["rake_depth_mm"] + exp["clearance_depth_mm"] > 0.1
-        assert got["rake_depth_mm"] == pytest.approx(exp["rake_depth_mm"], abs=0.02)
-        assert got["clearance_depth_mm"] == pytest.approx(exp["clearance_depth_mm"], abs=0.02)

@@ -1,0 +1,74 @@
+"""Stock removal through the whole chain on a rendered worn twin: frames -> vision ->
+geometry -> wear, on ``head_1280`` at 2 deg over a full turn (about 1.5 min, most of it
+rendering).
+
+``endmill_4f_12_worn`` has two chamfers, a 40 um round and a 2 mm chip, each on its own
+tooth; it is analysed at one height below the wear (where the scan's blur at an edge is
+measured) and two across it. The round is smaller than this head's 45 um blur and is
+not seen (``docs/wear.md``, known limits). The sharp tool at 2 and 1 deg and the
+chamfered preset are in ``test_blur.py``'s slow test.
+"""
+from __future__ import annotations
+
+import pytest
+
+from scanner.geometry import analyse_geometry
+from scanner.scan_format import open_scan
+from scanner.tool_model import load_tool, result_index, truth_stock_removal
+from scanner.twin import load_rig
+from scanner.twin.scan import render_scan
+from scanner.vision import build_cloud
+from scanner.wear import stock_removal
+
+Z_MM = [38.0, 53.0, 56.0]
+FLOOR_MM = 0.02
+
+
+@pytest.fixture(scope="module")
+def worn(tmp_path_factory):
+    tool = load_tool("endmill_4f_12_worn")
+    folder = render_scan(tool, load_rig("head_1280"), tmp_path_factory.mktemp("worn") / "scan", step_deg=2.0,
+                         seed=0, workers=2)
+    _, fits = analyse_geometry(build_cloud(open_scan(folder), None), Z_MM)
+    order = result_index(tool, Z_MM[0])
+    kind = {order[w.tooth]: w.kind for w in tool.wear}
+    return stock_removal(fits, None), truth_stock_removal(tool, Z_MM), kind
+
+
+def _pairs(block, true, name):
+    return zip(block["strategies"][name]["teeth"], true["strategies"][name]["teeth"])
+
+
+@pytest.mark.parametrize("name", ["keep_length", "keep_diameter"])
+def test_chamfers_and_the_chip_within_the_floor(worn, name):
+    block, true, kind = worn
+    checked = 0
+    for got, exp in _pairs(block, true, name):
+        if kind[got["index"]] in ("chamfer", "chip"):
+            checked += 1
+            assert exp["rake_depth_mm"] + exp["clearance_depth_mm"] > 0.04
+            assert got["rake_depth_mm"] == pytest.approx(exp["rake_depth_mm"], abs=FLOOR_MM), got["index"]
+            assert got["clearance_depth_mm"] == pytest.approx(exp["clearance_depth_mm"], abs=FLOOR_MM), got["index"]
+    assert checked == 3
+
+
+def test_min_removal_takes_the_least_area_and_nothing_is_overread(worn):
+    block, true, kind = worn
+    kl, kd, mr = (block["strategies"][s]["teeth"] for s in ("keep_length", "keep_diameter", "min_removal"))
+    for a, b, m in zip(kl, kd, mr):
+        assert m["area_mm2"] <= min(a["area_mm2"], b["area_mm2"]) + 1e-9
+    # the round under the blur reads sharp, never more than it is
+    for name in ("keep_length", "keep_diameter", "min_removal"):
+        for got, exp in _pairs(block, true, name):
+            if kind[got["index"]] == "round":
+                assert got["rake_depth_mm"] <= exp["rake_depth_mm"] + 0.005
+                assert got["clearance_depth_mm"] <= exp["clearance_depth_mm"] + 0.005
+    # what the scan cannot tell from a sharp edge is in the result
+    assert block["resolution"]["smallest_chamfer_mm"] > 0.03
+
+
+def test_keep_diameter_keeps_the_diameter(worn):
+    block, true, _ = worn
+    got, exp = block["strategies"]["keep_diameter"], true["strategies"]["keep_diameter"]
+    assert got["new_diameter_mm"] == pytest.approx(exp["new_diameter_mm"], abs=FLOOR_MM)
+    assert got["equalised_diameter_mm"] == pytest.approx(exp["equalised_diameter_mm"], abs=FLOOR_MM)
