@@ -91,7 +91,7 @@ def compare(name: str, block: dict, true: dict, kinds: dict[int, str], seconds: 
     """Print one case's table: every depth's and area's error against the truth."""
     print(f"\n== {name}: {seconds:.2f} s for {len(kinds)} teeth x {n_sections} sections ==")
     print(f"{'strategy':14s} {'tooth':>5s} {'wear':8s} {'rake um':>9s} {'err':>7s} {'clear um':>9s} {'err':>7s} "
-          f"{'area mm2':>9s} {'err %':>7s}")
+          f"{'area mm2':>9s} {'err %':>7s}  (+- the depth's 1-sigma, where the result gives one)")
     errs = []
     for strat, entry in block["strategies"].items():
         for got, exp in zip(entry["teeth"], true["strategies"][strat]["teeth"]):
@@ -104,8 +104,10 @@ def compare(name: str, block: dict, true: dict, kinds: dict[int, str], seconds: 
             ec = 1e3 * (got["clearance_depth_mm"] - exp["clearance_depth_mm"])
             ea = 100 * (got["area_mm2"] - exp["area_mm2"]) / exp["area_mm2"] if exp["area_mm2"] > 1e-9 else 0.0
             errs += [abs(er), abs(ec)]
+            se = [got.get(f"{f}_depth_se_mm") for f in ("rake", "clearance")]
+            se = "  " + "  ".join(f"{f} +-{1e3 * v:.1f}" for f, v in zip(("rake", "clear"), se) if v) if any(se) else ""
             print(f"{strat:14s} {i:5d} {kinds[i]:8s} {1e3 * got['rake_depth_mm']:9.1f} {er:+7.1f} "
-                  f"{1e3 * got['clearance_depth_mm']:9.1f} {ec:+7.1f} {got['area_mm2']:9.4f} {ea:+7.1f}")
+                  f"{1e3 * got['clearance_depth_mm']:9.1f} {ec:+7.1f} {got['area_mm2']:9.4f} {ea:+7.1f}{se}")
         d_new = entry["new_diameter_mm"]
         d_true = true["strategies"][strat]["new_diameter_mm"]
         if d_new is not None and d_true is not None:

@@ -65,6 +65,8 @@ class CornerFit:
     rms_mm: float
     n_points: int
     min_leg_mm: float            # shorter legs than this are not told from a sharp edge
+    a_se_mm: float | None = None  # the legs' 1-sigma uncertainty from the fit (None when sharp)
+    b_se_mm: float | None = None
 
 
 def _near(points, edge, radius_mm):
@@ -134,8 +136,14 @@ def fit_corner(profile_xy_mm: np.ndarray, edge, r_f, c_f, sigma_mm: float, radiu
     # teeth the sharp rms is up to 1.8x the chamfer's; on its chamfers at least 2.4x)
     sharp_rms = float(np.sqrt(np.mean(_residuals(pts, edge, r_f, c_f, 0.0, 0.0, sigma_mm, reach) ** 2)))
     if min(a, b) < min_leg_mm or sharp_rms <= sharp_ratio * rms:
-        a = b = 0.0
-    return CornerFit(a, b, rms, len(pts), min_leg_mm)
+        return CornerFit(0.0, 0.0, rms, len(pts), min_leg_mm)
+    # Gauss-Newton covariance at the fit (least_squares' jac already carries the robust
+    # loss's weights), scaled by the residuals, never below the profile noise. It
+    # describes the noise only, not the blur model's misfit: on the rendered twins the
+    # keep_* depths' errors are 1-5 times it on chamfers.
+    cov = np.linalg.pinv(best.jac.T @ best.jac) * max(rms ** 2, noise_mm ** 2)
+    a_se, b_se = (float(np.sqrt(max(v, 0.0))) for v in np.diag(cov))
+    return CornerFit(a, b, rms, len(pts), min_leg_mm, a_se, b_se)
 
 
 def restore_corner(chain_xy_mm: np.ndarray, edge, r_f, c_f, fit: CornerFit, sigma_mm: float) -> np.ndarray:

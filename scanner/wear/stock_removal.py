@@ -309,7 +309,7 @@ def stock_removal(fits: Sequence[WornSection], reference: Reference | None,
                      "new_edge_distance_mm": float(np.linalg.norm(t.new_edge(d_r, d_c)))} for t in ts]
             teeth.append({"index": i, "rake_depth_mm": d_r, "clearance_depth_mm": d_c,
                           "area_mm2": float(np.mean([s["area_mm2"] for s in secs])), "sections": secs,
-                          "corners": [_corner_entry(t) for t in ts]})
+                          "corners": [_corner_entry(t) for t in ts]} | _depth_se(ts, name, params))
             first_edges.append(secs[0]["new_edge_distance_mm"])
         entry = {"new_diameter_mm": None, "equalised_diameter_mm": None, "teeth": teeth}
         if missing:
@@ -328,8 +328,24 @@ def stock_removal(fits: Sequence[WornSection], reference: Reference | None,
                                                                    if t.corner] or [0.0]))}}
 
 
+def _depth_se(ts: Sequence[ToothSection], strategy: str, params: WearParams) -> dict:
+    """keep_length's clearance depth and keep_diameter's rake depth, 1-sigma from the corner fit
+    of the section that sets them: a chamfer's rake-side leg ``a`` sets the first (``a sin beta``),
+    its land-side leg ``b`` the second. Null where that corner is sharp or was not fitted, and
+    for min_removal, whose pair moves along its frontier with both legs."""
+    vary = {"keep_length": "clearance", "keep_diameter": "rake"}.get(strategy)
+    if vary is None:
+        return {}
+    depths = [min_depth([t], vary, 0.0, params) for t in ts]
+    k = int(np.argmax([-math.inf if d is None else d for d in depths]))
+    c: CornerFit | None = ts[k].corner
+    leg_se = None if c is None else (c.a_se_mm if vary == "clearance" else c.b_se_mm)
+    return {f"{vary}_depth_se_mm": None if leg_se is None else leg_se * ts[k].sin_beta}
+
+
 def _corner_entry(t: ToothSection) -> dict:
     """The fitted worn corner of one section (legs along r_f / c_f, 0 when sharp), for the result."""
     c: CornerFit | None = t.corner
-    return {"z_mm": t.z_mm} | ({} if c is None else {"a_mm": c.a_mm, "b_mm": c.b_mm, "rms_mm": c.rms_mm,
+    return {"z_mm": t.z_mm} | ({} if c is None else {"a_mm": c.a_mm, "b_mm": c.b_mm, "a_se_mm": c.a_se_mm,
+                                                      "b_se_mm": c.b_se_mm, "rms_mm": c.rms_mm,
                                                       "sharp": c.a_mm == 0.0})

@@ -55,9 +55,14 @@ def test_corner_fit(tooth):
     c = fit_corner(_chain(sharp), sharp.edge, sharp.r_f, sharp.c_f, SIGMA_MM, noise_mm=NOISE_MM,
                    min_leg_mm=smallest_chamfer_mm(sharp.r_f, sharp.c_f, SIGMA_MM, NOISE_MM))
     assert (c.a_mm, c.b_mm) == (0.0, 0.0) and c.rms_mm < 2.5 * NOISE_MM
+    assert c.a_se_mm is None and c.b_se_mm is None
     worn = tooth(chamfer=(0.10, 0.15))
-    c = fit_corner(_chain(worn), worn.edge, worn.r_f, worn.c_f, SIGMA_MM, noise_mm=NOISE_MM)
-    assert c.a_mm == pytest.approx(0.10, abs=0.01) and c.b_mm == pytest.approx(0.15, abs=0.01)
+    for seed in range(3):
+        c = fit_corner(_chain(worn, seed=seed), worn.edge, worn.r_f, worn.c_f, SIGMA_MM, noise_mm=NOISE_MM)
+        assert c.a_mm == pytest.approx(0.10, abs=0.01) and c.b_mm == pytest.approx(0.15, abs=0.01)
+        # the legs' uncertainty: the noise's share of the fit (here the model is exact)
+        assert 0.0003 < c.a_se_mm < 0.005 and 0.0003 < c.b_se_mm < 0.005
+        assert abs(c.a_mm - 0.10) < 4 * c.a_se_mm and abs(c.b_mm - 0.15) < 4 * c.b_se_mm
 
 
 def test_smallest_chamfer_grows_with_noise(tooth):
@@ -86,6 +91,9 @@ def test_blurred_sharp_teeth_read_zero_and_a_chamfer_its_depth(tooth):
         assert t0["clearance_depth_mm"] == pytest.approx(d_c, abs=0.01), name
         assert max(t1["rake_depth_mm"], t1["clearance_depth_mm"]) < 0.002, name  # the solver's tolerance
         assert [c["sharp"] for c in t1["corners"]] == [True, True]
+        # the depth's 1-sigma from the deciding corner's fit; none where that corner is sharp
+        face = "clearance" if name == "keep_length" else "rake"
+        assert 0.0 < t0[f"{face}_depth_se_mm"] < 0.005 and t1[f"{face}_depth_se_mm"] is None
     t0, t1 = block["strategies"]["min_removal"]["teeth"]
     assert max(t1["rake_depth_mm"], t1["clearance_depth_mm"]) < 0.002
     assert 0 < t0["area_mm2"] <= min(block["strategies"][s]["teeth"][0]["area_mm2"]
