@@ -36,7 +36,9 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
     ``sections``: heights (mm, tool frame) in the order wanted, None to let
     geometry choose them over the measured fluted zone. ``reference``: a
     ``regrind-result/1`` file, a tool-family TOML or family name, for the
-    ``stock_removal`` block. ``plots_dir``/``ply_path``: optional outputs.
+    ``stock_removal`` block and the ``wear`` one (an extra key: per tooth and section,
+    ``scanner.wear.wear_per_tooth``). ``plots_dir``/``ply_path``: optional outputs (with
+    a reference, ``stock_removal.png``: the paper's Fig. 10 per tooth).
     Timings per stage (seconds) are in ``analysis.timing_s``. ``cloud``: the
     organised cloud of this scan when it was already built from the live
     frames during the scan (the controller does); vision is then not run again.
@@ -59,19 +61,27 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
     missing = cloud.stats.get("missing_frames", 0)
     if missing:
         warnings.append(f"{missing} frame(s) missing in the scan (missed triggers): analysed with the others")
+    measured = None
     if ref is not None:
-        from scanner.wear import stock_removal
+        from scanner.wear import measured_teeth, stock_removal_of, wear_of
         if not any(f.teeth for f in fits):
             raise AnalysisError("stock removal asked for, but no section has measured teeth")
-        block = stock_removal(fits, ref)
+        measured = measured_teeth(fits, ref)  # the corner fits, once for both blocks
+        block = stock_removal_of(measured, ref)
         warnings += block.pop("warnings", [])
         doc["stock_removal"] = block
+        doc["wear"] = wear_of(measured, ref)
+        doc["wear"].pop("warnings", None)  # the same as the stock removal's, already in the result's
     t_wear = time.perf_counter()
     if ply_path is not None:
         write_ply(cloud, ply_path)
     if plots_dir is not None:
         from scanner.geometry.plots import write_plots  # matplotlib only when plots are asked for
         write_plots(cloud, fits, doc, plots_dir)
+        if measured is not None:
+            from scanner.wear.plots import plot_stock_removal
+            plot_stock_removal(fits, doc["stock_removal"], doc["wear"], Path(plots_dir) / "stock_removal.png", ref,
+                               measured=measured)
     vt = cloud.stats.get("timing_s", {})
     gt = doc.get("analysis", {}).get("timing_s", {})
     doc.setdefault("analysis", {})["timing_s"] = {

@@ -33,7 +33,9 @@ def add_commands(subparsers) -> None:
                    help="a regrind-result/1 JSON, a tool-family TOML or a family name in profiles/families")
     p.add_argument("--out", type=Path, metavar="RESULT.json", help="write the result here (default: stdout)")
     p.add_argument("--ply", type=Path, metavar="OUT.ply", help="also write the fused point cloud as PLY")
-    p.add_argument("--plots", type=Path, metavar="DIR", help="also write PNG plots (sections, edges, cloud)")
+    p.add_argument("--plots", type=Path, metavar="DIR",
+                   help="also write PNG plots (sections, edges, cloud; with a reference the stock removal as "
+                        "the paper's Fig. 10)")
     p.set_defaults(func=_run)
 
 

@@ -6,8 +6,9 @@ measured sections (geometry's SectionFits or :class:`WornSection`).
 """
 from scanner.wear.inputs import WornSection, WornTooth
 from scanner.wear.reference import Reference, ReferenceMismatchError, WearError, load_reference
-from scanner.wear.stock_removal import STRATEGIES, WearParams, stock_removal
-from scanner.wear.wear import wear_per_tooth
+from scanner.wear.stock_removal import STRATEGIES, WearParams, measured_teeth, stock_removal, stock_removal_of
+from scanner.wear.wear import wear_of, wear_per_tooth
 
 __all__ = ["Reference", "ReferenceMismatchError", "WearError", "load_reference", "STRATEGIES",
-           "WearParams", "stock_removal", "wear_per_tooth", "WornSection", "WornTooth"]
+           "WearParams", "measured_teeth", "stock_removal", "stock_removal_of", "wear_of", "wear_per_tooth",
+           "WornSection", "WornTooth"]

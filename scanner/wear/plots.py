@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 from scanner.wear.frame import ToothSection
 from scanner.wear.inputs import WornSection
 from scanner.wear.reference import Reference
-from scanner.wear.stock_removal import STRATEGIES, WearParams, tooth_sections
+from scanner.wear.stock_removal import STRATEGIES, MeasuredTeeth, WearParams, tooth_sections
 
 __all__ = ["plot_stock_removal"]
 
@@ -42,11 +42,13 @@ def _pair(stock: dict, name: str, index: int) -> tuple[float, float] | None:
 
 
 def plot_stock_removal(fits: Sequence[WornSection], stock: dict, wear: dict | None, path: str | Path,
-                       reference: Reference | None = None, params: WearParams = WearParams()) -> Path:
+                       reference: Reference | None = None, params: WearParams = WearParams(),
+                       measured: MeasuredTeeth | None = None) -> Path:
     """Write the figure for :func:`stock_removal`'s block ``stock`` (and the ``wear``
-    block, for chipped zones) to ``path``; returns the path."""
+    block, for chipped zones) to ``path``; returns the path. ``measured``: the teeth
+    the blocks were computed from (else framed again)."""
     path = Path(path)
-    per_tooth, _ = tooth_sections(fits, reference, params)
+    per_tooth = measured.per_tooth if measured is not None else tooth_sections(fits, reference, params)[0]
     indices = sorted(per_tooth)
     fig = Figure(figsize=(12, 3.6 * max(len(indices), 1)), dpi=100)
     FigureCanvasAgg(fig)
@@ -88,6 +90,11 @@ def plot_stock_removal(fits: Sequence[WornSection], stock: dict, wear: dict | No
             ax_c.plot(*_to_local(t0, faces).T, color=_COLOURS[name], lw=1.4,
                       label=f"{_LABELS[name]}: rake {pair[0] * 1e3:.0f} um, clearance {pair[1] * 1e3:.0f} um")
         ax_z.set(xlabel="z (mm)", ylabel="distance from axis (mm)", title=f"tooth {i}: edge unrolled over z")
+        lo, hi = ax_z.get_ylim()
+        if hi - lo < 0.05:  # an unworn tooth: show it on a wear scale, not its microns of runout
+            mid = 0.5 * (lo + hi)
+            ax_z.set_ylim(mid - 0.025, mid + 0.025)
+        ax_z.ticklabel_format(axis="y", useOffset=False)
         ax_z.legend(fontsize=7, loc="best")
         ax_c.set(xlabel="along e_t (mm)", ylabel="along e_r (mm)", title=f"tooth {i}: worn corner, new faces",
                  xlim=(-span, 0.3 * span), ylim=(-span, 0.3 * span))

@@ -26,7 +26,8 @@ from scanner.wear.inputs import WornSection
 from scanner.wear.polygon import smooth
 from scanner.wear.reference import Reference, WearError
 
-__all__ = ["WearParams", "STRATEGIES", "stock_removal", "tooth_sections", "min_depth", "solve_tooth"]
+__all__ = ["WearParams", "STRATEGIES", "MeasuredTeeth", "measured_teeth", "stock_removal", "stock_removal_of",
+           "tooth_sections", "min_depth", "solve_tooth"]
 
 STRATEGIES = ("keep_length", "keep_diameter", "min_removal")
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
@@ -281,13 +282,37 @@ def stock_removal(fits: Sequence[WornSection], reference: Reference | None,
     (z, area and new edge distance per section) and ``reason`` where a value is null;
     ``warnings`` for the result's warnings.
     """
+    return stock_removal_of(measured_teeth(fits, reference, params), reference, params)
+
+
+@dataclass(frozen=True)
+class MeasuredTeeth:
+    """Every tooth's frames in every analysed section (:func:`tooth_sections`), the optics'
+    blur and the warnings so far: what :func:`stock_removal_of` and
+    :func:`scanner.wear.wear_per_tooth` share -- its corner fits are the costly part."""
+
+    per_tooth: dict
+    blur_mm: float
+    warnings: list
+    z_mm: list
+
+
+def measured_teeth(fits: Sequence[WornSection], reference: Reference | None,
+                   params: WearParams = WearParams()) -> MeasuredTeeth:
+    """The sections' teeth framed for wear; a reference that is not this tool's raises
+    ``ReferenceMismatchError``, no section with teeth ``WearError``."""
     analysed = [f for f in fits if f.teeth]
     if not analysed:
         raise WearError("stock removal needs at least one analysed section with teeth")
     warnings = reference.check(analysed) if reference is not None else []
     blur = edge_blur_mm(analysed, params)
     per_tooth, w = tooth_sections(fits, reference, params, blur)
-    warnings += w
+    return MeasuredTeeth(per_tooth, blur, warnings + w, [float(f.z_mm) for f in fits])
+
+
+def stock_removal_of(measured: MeasuredTeeth, reference: Reference | None, params: WearParams = WearParams()) -> dict:
+    """:func:`stock_removal` from teeth already framed."""
+    per_tooth, blur, warnings = measured.per_tooth, measured.blur_mm, list(measured.warnings)
     if reference is not None:
         warnings += _angle_warnings(per_tooth, reference)
     solved = {i: (ts if isinstance(ts, str) else solve_tooth(ts, params)) for i, ts in per_tooth.items()}

@@ -27,9 +27,9 @@ import numpy as np
 from scanner.wear.frame import ToothSection
 from scanner.wear.inputs import WornSection
 from scanner.wear.reference import Reference
-from scanner.wear.stock_removal import WearParams, tooth_sections
+from scanner.wear.stock_removal import MeasuredTeeth, WearParams, measured_teeth
 
-__all__ = ["section_wear", "wear_per_tooth", "WEAR_KEYS"]
+__all__ = ["section_wear", "wear_per_tooth", "wear_of", "WEAR_KEYS"]
 
 WEAR_KEYS = ("rake_wear_mm", "flank_wear_mm", "edge_recession_mm", "equivalent_radius_mm",
              "edge_distance_loss_mm")
@@ -64,8 +64,13 @@ def wear_per_tooth(fits: Sequence[WornSection], reference: Reference | None = No
                    params: WearParams = WearParams()) -> dict:
     """The ``wear`` block (an extra key of ``regrind-result/1``):
     ``{"teeth": [...], "sections": [{"z_mm", "teeth": [...]}], "warnings": [...]}``."""
-    per_tooth, warnings = tooth_sections(fits, reference, params)
-    by_z: dict[float, list[dict]] = {float(s.z_mm): [] for s in fits}
+    return wear_of(measured_teeth(fits, reference, params), reference, params)
+
+
+def wear_of(measured: MeasuredTeeth, reference: Reference | None = None, params: WearParams = WearParams()) -> dict:
+    """:func:`wear_per_tooth` from teeth already framed."""
+    per_tooth, warnings = measured.per_tooth, list(measured.warnings)
+    by_z: dict[float, list[dict]] = {z: [] for z in measured.z_mm}
     teeth = []
     for i in sorted(per_tooth):
         ts = per_tooth[i]
