@@ -125,7 +125,8 @@ def fit_corner(profile_xy_mm: np.ndarray, edge, r_f, c_f, sigma_mm: float, radiu
     best = None
     for start in ((0.03, 0.03), (0.1, 0.1), (0.2, 0.2), (0.08, 0.2), (0.2, 0.08)):
         r = least_squares(lambda p: _residuals(pts, edge, r_f, c_f, abs(p[0]), abs(p[1]), sigma_mm, reach),
-                          start, loss="soft_l1", f_scale=3.0 * noise_mm, diff_step=1e-3, x_scale=0.05)
+                          start, loss="soft_l1", f_scale=3.0 * noise_mm, diff_step=1e-3, x_scale=0.05,
+                          xtol=1e-4, ftol=1e-5)  # legs to ~0.01 um: every bench depth the same, half the evaluations
         if best is None or r.cost < best.cost:
             best = r
     a, b = (float(abs(v)) for v in best.x)
