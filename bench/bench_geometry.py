@@ -5,7 +5,8 @@
 A suite of twin tools (2-6 flutes, 6-25 mm, helix 0-45 deg, rake -10..+15 deg,
 lens distortion, a tilted laser plane, saturation with false reflections,
 runout, both heads) and the reference paper's Table 1 tool on the 2560x1920
-head at 1 degree steps, whose analysis is also the timing run (target < 10 s).
+head at 1 degree steps, whose analysis is also the timing run (target < 10 s; with
+the stock removal against an earlier result, as the station runs it).
 Scans are rendered by the twin once into the cache folder (default
 ``$SCANHEAD_BENCH_DIR`` or ``/tmp/scanhead_bench``) and reused: rendering
 is the slow part (about 0.6 s per 1280x960 frame, 1.2 s per 2560x1920 frame);
@@ -161,11 +162,14 @@ def errors(result: dict, truth: dict) -> dict:
 
 
 def _analyze_command(folder: Path, heights: list[float]) -> dict:
-    """``scanhead analyze FOLDER --sections ...`` in a fresh interpreter; the result document."""
+    """``scanhead analyze FOLDER --sections ... --reference`` in a fresh interpreter; the result
+    document. The reference (an earlier result of the tool: its twin's truth) makes it the
+    station's analysis, wear and stock removal included."""
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "result.json"
         subprocess.run([sys.executable, "-m", "scanner.cli", "analyze", str(folder), "--sections",
-                        ",".join(f"{z:g}" for z in heights), "--out", str(out)], check=True)
+                        ",".join(f"{z:g}" for z in heights), "--reference", str(folder / "truth.json"),
+                        "--out", str(out)], check=True)
         return json.loads(out.read_text())
 
 
@@ -211,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{TARGET['edge_distance_um']:g} um edge distance and diameter, {TARGET['angle_deg']:g} deg rake/clearance/"
           f"wedge, {TARGET['helix_deg']:g} deg helix")
     if timing:
-        print(f"timing, {TIMING_LABEL} (360 steps, 2 cameras, 2560x1920): "
+        print(f"timing, {TIMING_LABEL} (360 steps, 2 cameras, 2560x1920, with the stock removal): "
               + ", ".join(f"{k} {v:.2f} s" for k, v in timing.items() if v is not None)
               + f"; wall of the whole command {timing_wall:.2f} s"
               + "  (read/extract/triangulate/fuse: CPU seconds summed over the vision workers)")

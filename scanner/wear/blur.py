@@ -73,9 +73,18 @@ def _near(points, edge, radius_mm):
     return points[np.linalg.norm(points - edge, axis=1) < radius_mm]
 
 
+def _distances(points: np.ndarray, curve: np.ndarray) -> np.ndarray:
+    """Each point's distance to the polyline ``curve`` (exact, over all its segments: a few
+    hundred segments and tens of points, cheaper than a fine resampling and a k-d tree)."""
+    p0, d = curve[:-1], np.diff(curve, axis=0)
+    rel = points[:, None, :] - p0[None, :, :]
+    u = np.clip(np.einsum("ijk,jk->ij", rel, d) / np.maximum(np.einsum("jk,jk->j", d, d), 1e-30), 0.0, 1.0)
+    gap = rel - u[:, :, None] * d[None, :, :]
+    return np.sqrt(np.einsum("ijk,ijk->ij", gap, gap).min(axis=1))
+
+
 def _residuals(points, edge, r_f, c_f, a, b, sigma, reach):
-    curve = _resample(blur_chain(_corner(edge, r_f, c_f, a, b, reach), sigma), _QUERY_MM)
-    return cKDTree(curve).query(points)[0]
+    return _distances(points, blur_chain(_corner(edge, r_f, c_f, a, b, reach), sigma))
 
 
 def fit_sigma(profile_xy_mm: np.ndarray, edge, r_f, c_f, radius_mm: float = 0.3,
