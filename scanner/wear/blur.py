@@ -132,13 +132,19 @@ def fit_corner(profile_xy_mm: np.ndarray, edge, r_f, c_f, sigma_mm: float, radiu
     pts = _near(np.asarray(profile_xy_mm, float), edge, radius_mm)
     reach = radius_mm + 5.0 * sigma_mm
     best = None
+
+    def leg(v: float) -> float:
+        # a leg is within the fitted zone: unbounded, a fit wandering off along a face
+        # built model chains of 400 mm (32 GB for the blur's distance matrix, or minutes)
+        return min(abs(float(v)), radius_mm)
+
     for start in ((0.03, 0.03), (0.1, 0.1), (0.2, 0.2), (0.08, 0.2), (0.2, 0.08)):
-        r = least_squares(lambda p: _residuals(pts, edge, r_f, c_f, abs(p[0]), abs(p[1]), sigma_mm, reach),
+        r = least_squares(lambda p: _residuals(pts, edge, r_f, c_f, leg(p[0]), leg(p[1]), sigma_mm, reach),
                           start, loss="soft_l1", f_scale=3.0 * noise_mm, diff_step=1e-3, x_scale=0.05,
                           xtol=1e-4, ftol=1e-5)  # legs to ~0.01 um: every bench depth the same, half the evaluations
         if best is None or r.cost < best.cost:
             best = r
-    a, b = (float(abs(v)) for v in best.x)
+    a, b = leg(best.x[0]), leg(best.x[1])
     rms = float(np.sqrt(np.mean(best.fun ** 2))) if len(best.fun) else 0.0
     # sharp if the legs are below what the noise lets us tell, or if a sharp corner explains
     # the points nearly as well: the model is not exact and the chain's points share their

@@ -146,3 +146,17 @@ def test_rendered_twin_scans(tmp_path):
                 assert got["rake_depth_mm"] == pytest.approx(exp["rake_depth_mm"], abs=0.02)
                 assert got["clearance_depth_mm"] == pytest.approx(exp["clearance_depth_mm"], abs=0.02)
     assert checked >= 2
+
+
+
+def test_a_corner_fit_keeps_its_legs_in_the_fitted_zone():
+    """A corner the chamfer model cannot explain (6f25's unlit rake face: 7 points near E)
+    must not send a leg off along its face: unbounded, such fits built 400 mm model chains
+    (a 32 GB distance matrix, or minutes of fitting)."""
+    import json
+    from pathlib import Path
+
+    d = json.loads((Path(__file__).parent / "data" / "corner_without_its_rake_face.json").read_text())
+    c = fit_corner(np.array(d["profile"]), np.array(d["edge"]), np.array(d["r_f"]), np.array(d["c_f"]),
+                   d["sigma"], radius_mm=d["radius"], noise_mm=d["noise"])
+    assert c.a_mm <= d["radius"] and c.b_mm <= d["radius"]
