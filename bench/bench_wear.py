@@ -17,11 +17,14 @@ short z range), compared with its unworn twin as the reference (an earlier
   cached in DIR (rendered there when missing: 3-5 minutes each on ``head_1280`` at
   2 degrees on this machine); each analysis takes about 15 s.
 
+- ``--sharp-suite DIR``: the false wear of the whole chain on ``bench_geometry.py``'s sharp
+  twin scans (2-6 flutes, 6-25 mm, both heads), against their own earlier result.
+
 Prints, per case, strategy and tooth, the error of every depth (um) and area
 (%) against ``truth_stock_removal``; target depths 5 um, areas 5 %; floor 20 um.
 
     .venv/bin/python bench/bench_wear.py [--step-deg 0.02] [--raw-step-deg 0.25] [--noise-um 2]
-        [--rendered DIR [--rig head_1280] [--scan-step-deg 2]]
+        [--rendered DIR [--rig head_1280] [--scan-step-deg 2]] [--sharp-suite DIR]
 """
 from __future__ import annotations
 
@@ -198,6 +201,28 @@ def run_rendered(folder: Path, rig: str, step_deg: float) -> None:
                 block, true, kinds, t2 - t1, len(z_list))
 
 
+def run_sharp_suite(folder: Path) -> None:
+    """False wear on sharp tools: ``scanhead analyze`` with the stock removal against an
+    earlier result of the tool (its twin's truth) on every scan ``bench_geometry.py`` cached
+    in ``folder``; every depth should be 0."""
+    from scanner.analysis import analyse_scan
+
+    print(f"\n== sharp tools of {folder} against their own earlier result: largest depth per strategy (um) ==")
+    for scan in sorted(p for p in folder.iterdir() if (p / "truth.json").exists() and "worn" not in p.name):
+        truth_doc = json.loads((scan / "truth.json").read_text())
+        t0 = time.perf_counter()
+        block = analyse_scan(scan, [s["z_mm"] for s in truth_doc["sections"]], reference=scan / "truth.json")[
+            "stock_removal"]
+        cells = []
+        for name, entry in block["strategies"].items():
+            depths = [max(t["rake_depth_mm"], t["clearance_depth_mm"]) for t in entry["teeth"]
+                      if t["rake_depth_mm"] is not None]
+            nulls = len(entry["teeth"]) - len(depths)
+            cells.append(f"{name} {1e3 * max(depths, default=0.0):7.1f}" + (f" ({nulls} null)" if nulls else ""))
+        print(f"{scan.name:48s} " + "  ".join(cells) + f"  blur {1e3 * block['resolution']['edge_blur_mm']:.1f} um"
+              f"  {time.perf_counter() - t0:.0f} s", flush=True)
+
+
 def _zero_removal(flutes: int) -> dict:
     """The truth of a sharp tool: nothing to take off."""
     teeth = [{"index": i, "rake_depth_mm": 0.0, "clearance_depth_mm": 0.0, "area_mm2": 0.0} for i in range(flutes)]
@@ -215,6 +240,8 @@ def main(argv=None) -> int:
     ap.add_argument("--noise-um", type=float, default=2.0, help="profile noise of the sampled case")
     ap.add_argument("--rendered", type=Path, help="also run the full chain on twin scans cached in this folder")
     ap.add_argument("--rig", default="head_1280", help="rig of the rendered scans")
+    ap.add_argument("--sharp-suite", type=Path, metavar="DIR",
+                    help="also the false wear on bench_geometry.py's sharp twin scans cached in DIR")
     ap.add_argument("--scan-step-deg", type=float, default=2.0, help="axis step of the rendered scans")
     args = ap.parse_args(argv)
 
@@ -249,6 +276,8 @@ def main(argv=None) -> int:
         run_preset(name, args.noise_um * 1e-3)
     if args.rendered is not None:
         run_rendered(args.rendered, args.rig, args.scan_step_deg)
+    if args.sharp_suite is not None:
+        run_sharp_suite(args.sharp_suite)
     return 0
 
 
