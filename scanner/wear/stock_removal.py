@@ -49,6 +49,7 @@ class WearParams:
     #                              scan's sharpest section, 0: none (exact profiles)
     corner_radius_mm: float = 0.45  # the worn corner is fitted on the tooth's points this close to E
     min_leg_blurs: float = 0.8   # a worn corner's legs are at least this many blur sigmas (else: sharp)
+    min_blur_mm: float = 0.01    # a scan's blur measured below this: its corners are not the blur model's
 
 
 def _resolve(section: WornSection, tooth, reference: Reference | None, params: WearParams,
@@ -306,6 +307,13 @@ def measured_teeth(fits: Sequence[WornSection], reference: Reference | None,
         raise WearError("stock removal needs at least one analysed section with teeth")
     warnings = reference.check(analysed) if reference is not None else []
     blur = edge_blur_mm(analysed, params)
+    chains = any(getattr(t, "profile_xy_mm", None) is not None for f in analysed for t in f.teeth)
+    if params.edge_blur_mm is None and chains and blur < params.min_blur_mm:
+        # bench: 2f6's 0.13 mm lands and 4f20's unlit rake faces measure 0-5 um (head_1280's
+        # blur is 45 um) and read 40 um to 2 mm of wear on sharp tools
+        warnings.append(f"the optics' blur at the edges measures {1e3 * blur:.1f} um on this scan's sharpest section, "
+                        f"less than {1e3 * params.min_blur_mm:g} um: its corners do not look like the blur model's "
+                        "(short lands, faces not seen), and wear and stock removal may read sharp corners as worn")
     per_tooth, w = tooth_sections(fits, reference, params, blur)
     return MeasuredTeeth(per_tooth, blur, warnings + w, [float(f.z_mm) for f in fits])
 

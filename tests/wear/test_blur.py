@@ -160,3 +160,19 @@ def test_a_corner_fit_keeps_its_legs_in_the_fitted_zone():
     c = fit_corner(np.array(d["profile"]), np.array(d["edge"]), np.array(d["r_f"]), np.array(d["c_f"]),
                    d["sigma"], radius_mm=d["radius"], noise_mm=d["noise"])
     assert c.a_mm <= d["radius"] and c.b_mm <= d["radius"]
+
+
+def test_a_blur_too_small_for_the_model_is_warned(tooth):
+    """A scan whose sharpest corners look blur-free to the model (bench: 2f6's short lands,
+    4f20's unlit rake faces) is warned: its wear may be sharp corners read as worn."""
+    def fits(sigma_mm):
+        teeth = [tooth(), tooth(phi_deg=120.0)]
+        sec = WornSection(10.0, np.zeros((0, 2)), [])
+        for k, t in enumerate(teeth):
+            sec.teeth.append(t.worn_tooth(k, profile_xy_mm=_chain(t, sigma_mm=sigma_mm, seed=10 * k)))
+        return [sec]
+
+    warned = stock_removal(fits(0.003), None, WearParams(noise_mm=NOISE_MM))["warnings"]
+    assert any("blur at the edges measures" in w for w in warned), warned
+    assert not any("blur at the edges" in w for w in stock_removal(fits(SIGMA_MM), None,
+                                                                   WearParams(noise_mm=NOISE_MM))["warnings"])
