@@ -37,8 +37,10 @@ _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 class WearParams:
     """Tuning of the wear analysis (lengths mm)."""
 
-    tol_mm: float = 0.001        # a new face this close to the worn surface counts as inside,
-    #                              raised to 3 sigma of the smoothed profile's noise
+    tol_mm: float = 0.002        # a new face this close to the worn surface counts as inside,
+    #                              raised to 3 sigma of the smoothed profile's noise (at least 2 um:
+    #                              the blur leaves 1-2 um dips by a face's bends; under 1 um a sharp
+    #                              demo tooth read 1.12 mm of keep_length)
     noise_mm: float | None = None  # profile noise sigma; None: from geometry's face fits, else 0
     smooth_mm: float = 0.01      # profiles are averaged over +- this along the boundary
     grid: int = 24               # frontier samples for min_removal

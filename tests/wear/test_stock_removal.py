@@ -57,8 +57,10 @@ def test_chamfer_closed_form(tooth, params, tol, tol_mixed, rel):
     assert d_r == pytest.approx(y * sb, abs=tol_mixed)
     mr = _mean_area(ts, sol["min_removal"])
     assert mr == pytest.approx(sb * area_xy, rel=rel)
-    # the corner is ground once: a mixed pair beats either single face here
-    assert mr < 0.985 * min(_mean_area(ts, sol["keep_length"]), _mean_area(ts, sol["keep_diameter"]))
+    # the corner is ground once: a mixed pair beats either single face here (by 1.9 %; the
+    # default 2 um tolerance takes 1.7 % off keep_length's area)
+    beat = 0.985 if params is FINE else 1.0
+    assert mr < beat * min(_mean_area(ts, sol["keep_length"]), _mean_area(ts, sol["keep_diameter"]))
 
 
 def test_sharp_tooth_needs_nothing(tooth):
@@ -247,3 +249,15 @@ def test_sections_without_teeth_are_left_out(tooth):
     assert sum("has no teeth" in w for w in block["warnings"]) == 2
     with pytest.raises(WearError, match="with teeth"):
         stock_removal([empty], None)
+
+
+def test_a_micron_dip_far_along_a_face_is_not_a_chip(tooth):
+    """The demo's scan: a sharp tooth whose rake face dips 1.2 um below its line 1.1 mm from
+    E (the flute bend's blur) read 1.12 mm of keep_length under a 1 um tolerance. Under the
+    default 2 um it is the face; a 5 um notch there is a chip and is cleared."""
+    dip = tooth(notches=[("rake", 1.10, 1.16, 0.0012)], rake_face_mm=1.3)
+    _, sol = _solve(dip.section())
+    assert sol["keep_length"] == (0.0, 0.0) and sol["keep_diameter"] == (0.0, 0.0)
+    chip = tooth(notches=[("rake", 1.10, 1.16, 0.005)], rake_face_mm=1.3)
+    _, sol = _solve(chip.section())
+    assert sol["keep_length"][1] > 1.0  # E' past the notch along the rake face
