@@ -46,6 +46,7 @@ log = logging.getLogger(__name__)
 _CW_ENABLE = State402.CW_OPERATION_ENABLED
 _CW_NEW_SETPOINT = 0x0010  # also "start homing" in homing mode
 _SW_TARGET_REACHED, _SW_BIT12, _SW_BIT13 = 0x0400, 0x1000, 0x2000
+_POWERED = ("OPERATION ENABLED", "QUICK STOP ACTIVE", "FAULT REACTION ACTIVE")  # the power stage is on
 _EMCY_FOLLOWING_ERROR = 0x8611
 # SocketCAN error classes (linux/can/error.h) after which frames may be lost.
 _CAN_ERR_BUSOFF, _CAN_ERR_RESTARTED = 0x0040, 0x0100
@@ -234,13 +235,20 @@ class CanopenAxis:
             return measured
 
     def stop(self) -> None:
-        """Quick stop (the drive ramps down, then disables); a running move raises MoveAborted."""
+        """Quick stop (the drive ramps down, then disables); a running move raises MoveAborted.
+
+        Returns once the drive reports its power stage off (or after the profile's
+        state timeout, logged): the controller reports a fault as safe only then."""
         if self._closed:
             return
         with self._cond:
             self._abort = self._activity in ("homing", "moving")
             self._cond.notify_all()
         self._quick_stop()
+        if self._wait(lambda s: self._state_name(s) not in _POWERED, self.profile.state_timeout_s,
+                      supervised=False) is None and self._status is not None:
+            log.error("quick stop: the drive still reports %s after %g s", self._state_name(self._status),
+                      self.profile.state_timeout_s)
 
     def reset(self) -> None:
         """Acknowledge a latched fault: re-initialise communication, reset the drive's fault.
@@ -270,10 +278,7 @@ class CanopenAxis:
             self._hb_armed = False  # leaving OPERATIONAL is intended now
         try:
             if self._state_name(self._status) in ("OPERATION ENABLED", "QUICK STOP ACTIVE"):
-                # Ramp down rather than drop the power stage in motion.
-                self.stop()
-                self._wait(lambda s: self._state_name(s) not in ("OPERATION ENABLED", "QUICK STOP ACTIVE"),
-                           self.profile.state_timeout_s, supervised=False)
+                self.stop()  # ramp down rather than drop the power stage in motion
             self._controlword(State402.CW_DISABLE_VOLTAGE)
             self._sdo_write(0x1016, 1, 0)  # an orderly end is no lost controller
             self._send(setattr, self.node.nmt, "state", "PRE-OPERATIONAL")
