@@ -22,13 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
-from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 __all__ = ["CornerFit", "blur_chain", "fit_sigma", "fit_corner", "restore_corner", "smallest_chamfer_mm"]
 
-_STEP_MM = 0.006   # sampling of model curves for the blur (smooth after it) ...
-_QUERY_MM = 0.001  # ... and for distances to them (nearest sample: < 0.5 um off the curve)
+_STEP_MM = 0.006   # sampling of model curves for the blur (smooth after it; distances to them are to its segments)
 
 
 def _resample(chain: np.ndarray, step_mm: float = _STEP_MM) -> np.ndarray:
@@ -108,10 +106,10 @@ def smallest_chamfer_mm(r_f, c_f, sigma_mm: float, noise_mm: float, sigmas: floa
     r_f, c_f = np.asarray(r_f, float), np.asarray(c_f, float)
     origin = np.zeros(2)
     reach = 0.5 + 5.0 * sigma_mm
-    sharp = cKDTree(_resample(blur_chain(_corner(origin, r_f, c_f, 0.0, 0.0, reach), sigma_mm), _QUERY_MM))
+    sharp = blur_chain(_corner(origin, r_f, c_f, 0.0, 0.0, reach), sigma_mm)
 
     def departs(leg):
-        return sharp.query(blur_chain(_corner(origin, r_f, c_f, leg, leg, reach), sigma_mm))[0].max() >= \
+        return _distances(blur_chain(_corner(origin, r_f, c_f, leg, leg, reach), sigma_mm), sharp).max() >= \
             sigmas * noise_mm
 
     lo, hi = 0.0, 0.4
