@@ -245,8 +245,10 @@ class CanopenAxis:
             self._abort = self._activity in ("homing", "moving")
             self._cond.notify_all()
         self._quick_stop()
+        if self._status is None:
+            return  # the drive never reported a state: nothing to wait for
         if self._wait(lambda s: self._state_name(s) not in _POWERED, self.profile.state_timeout_s,
-                      supervised=False) is None and self._status is not None:
+                      supervised=False) is None:
             log.error("quick stop: the drive still reports %s after %g s", self._state_name(self._status),
                       self.profile.state_timeout_s)
 
