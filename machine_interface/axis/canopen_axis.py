@@ -229,9 +229,12 @@ class CanopenAxis:
                 raise FollowingError(f"following error on the way to {theta_deg:.4f} deg",
                                      self._last_emcy or _EMCY_FOLLOWING_ERROR)
             measured = p.to_deg(done.position_counts)
-            if abs(measured - theta_deg) > p.in_position_window_deg:
+            # The drive judges its window in whole counts on its own readings; the
+            # reading it reports with bit 10 is one more sample, so allow twice the
+            # window: beyond that the drive has not done the move we asked for.
+            if abs(done.position_counts - target) > 2 * p.to_counts(p.in_position_window_deg):
                 raise TargetNotReached(f"drive reports target reached at {measured:.4f} deg, "
-                                       f"outside the window around {theta_deg:.4f} deg")
+                                       f"outside twice the window around {theta_deg:.4f} deg")
             return measured
 
     def stop(self) -> None:

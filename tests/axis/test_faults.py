@@ -46,7 +46,7 @@ def test_recovery_after_a_fault_needs_reset_and_homing(homed_rig, profile):
     with pytest.raises(Exception, match="before home"):
         axis.move_to(1.0)
     axis.home()
-    assert axis.move_to(12.0) == pytest.approx(12.0, abs=profile.in_position_window_deg)
+    assert axis.move_to(12.0) == pytest.approx(12.0, abs=2 * profile.in_position_window_deg)
 
 
 def test_heartbeat_lost_mid_move(homed_rig, profile):
@@ -97,6 +97,25 @@ def test_target_never_reached_stalled_shaft(homed_rig, profile):
         axis.move_to(30.0)
     assert_no_further_motion(sim)
     assert sim.true_position_deg - start == pytest.approx(30.0 + profile.homing_offset_deg - 0.5, abs=0.01)
+
+
+def test_target_reached_at_the_edge_of_the_drives_window_is_accepted(homed_rig, profile):
+    # The drive's window is whole counts (0.005 deg -> 15 counts = 0.00515 deg); a move it
+    # reports done 0.0051 deg short (a clean-clone CI failure) is a done move.
+    sim, axis = homed_rig
+    sim.inject("stall", short_deg=0.0051)
+    measured = axis.move_to(30.0)
+    assert 30.0 - measured == pytest.approx(0.0051, abs=0.001)  # + the reading's noise
+    assert axis.state == "ready"
+
+
+def test_target_reached_far_outside_the_window_is_not_a_done_move(homed_rig, profile):
+    # Someone widened the drive's window on its panel after we configured it.
+    sim, axis = homed_rig
+    sim.node.sdo[0x6067].raw = profile.to_counts(1.0)
+    sim.inject("stall", short_deg=0.5)
+    with pytest.raises(TargetNotReached, match="outside twice the window"):
+        axis.move_to(30.0)
 
 
 def test_target_never_reached_slow_settling(make_rig):

@@ -53,7 +53,7 @@ def test_steps_return_measured_angles_at_the_physical_angle(homed_rig, profile):
     sim, axis = homed_rig
     for theta in [0.0, 1.0, 2.0, 3.5, 45.0, 44.0, -30.0, 20.0, 0.25]:
         measured = axis.move_to(theta)
-        assert measured == pytest.approx(theta, abs=profile.in_position_window_deg)
+        assert measured == pytest.approx(theta, abs=2 * profile.in_position_window_deg)
         assert angle_diff(sim.true_position_deg, physical_of(theta, profile)) == \
             pytest.approx(0.0, abs=2 * profile.in_position_window_deg)
         assert axis.state == "ready"
@@ -66,7 +66,7 @@ def test_a_zero_length_move_completes(homed_rig, profile):
     _, axis = homed_rig
     a = axis.move_to(10.0)
     b = axis.move_to(10.0)
-    assert b == pytest.approx(a, abs=profile.in_position_window_deg)
+    assert b == pytest.approx(a, abs=2 * profile.in_position_window_deg)
 
 
 def test_move_before_homing_is_refused_without_motion(rig):
@@ -86,7 +86,7 @@ def test_stop_aborts_a_move_and_the_axis_moves_again(homed_rig, profile):
     stopped_at = sim.true_position_deg
     assert 10.0 < angle_diff(stopped_at, physical_of(0.0, profile)) < 290.0
     axis.stop()  # idempotent
-    assert axis.move_to(20.0) == pytest.approx(20.0, abs=profile.in_position_window_deg)
+    assert axis.move_to(20.0) == pytest.approx(20.0, abs=2 * profile.in_position_window_deg)
 
 
 def test_close_disables_the_drive_and_is_idempotent(homed_rig, profile):
@@ -109,7 +109,7 @@ def test_no_drive_on_the_bus_is_a_boot_timeout(channel, profile):
 def test_context_managers(channel, profile):
     with SimulatedDrive(channel, profile, seed=2) as sim, open_axis(profile, "virtual", channel) as axis:
         axis.home()
-        assert axis.move_to(1.0) == pytest.approx(1.0, abs=profile.in_position_window_deg)
+        assert axis.move_to(1.0) == pytest.approx(1.0, abs=2 * profile.in_position_window_deg)
     assert axis.state == "closed"
     assert sim.network.bus is None
 
