@@ -108,7 +108,7 @@ class ToothFit:
     worn_mm: float = 0.0               # how far from the edge the faces leave their lines (0: sharp)
     corner_mm: float = 0.0             # points this close to the edge were left out (blurred stripe)
     outermost_xy_mm: np.ndarray | None = None  # the outermost measured point near the edge (where the fit began)
-    profile_xy_mm: np.ndarray | None = None  # the tooth's dense profile, flute -> edge -> clearance
+    profile_xy_mm: np.ndarray | None = None  # the tooth's dense profile, in order along its boundary
     rake: FaceFit | None = None
     clearance: FaceFit | None = None
 
@@ -456,7 +456,7 @@ def _face_points(q, edge, on_side, line, start_mm, window_mm, sigma0, bin_mm):
 
 
 def _chain(q: np.ndarray, key: np.ndarray, per: int = 8) -> np.ndarray:
-    """The points in profile order (by sheet angle), averaged ``per`` at a time: a clean open chain."""
+    """The points in the order of ``key``, averaged ``per`` at a time: a clean open chain."""
     o = np.argsort(key, kind="stable")
     n = len(o) // per * per
     if n == 0:
@@ -495,12 +495,29 @@ def wear_slices(q_xy_mm: np.ndarray, dz_mm: np.ndarray, edge_xy_mm: np.ndarray, 
     return (k >= lo) & (k <= hi)
 
 
-def _profile(q, key, dz, edge, params: EdgeParams) -> np.ndarray:
-    """The tooth's dense profile: its points at the heights as worn as the section's, in profile order."""
-    if dz is None or edge is None:
-        return _chain(q, key)
-    keep = wear_slices(q, dz, edge, params)
-    return _chain(q[keep], key[keep])
+def boundary_order(q_xy_mm: np.ndarray, edge_xy_mm: np.ndarray, r_f: np.ndarray, c_f: np.ndarray) -> np.ndarray:
+    """A parameter along the tooth's boundary (mm, (M,)): ``-y`` on the clearance side of
+    the wedge bisector, ``x`` on the rake side, with (x, y) the point's oblique coordinates
+    along the rake and clearance directions from the edge. It rises from the clearance
+    faces over the edge (a chamfer or round included) out along the rake face.
+
+    Why not the sheet angle: where the sheet does not pass through the axis, a point's
+    sheet angle is not monotonic along a nearly radial face, and the chain folded back
+    on itself along it (2f6's rake face: out 0.5 mm and back to the edge, so the corner
+    was restored at the chain's far end and its chord read as 40-90 um of wear).
+    """
+    basis = np.stack([np.asarray(r_f, float), np.asarray(c_f, float)], axis=1)
+    x, y = ((np.asarray(q_xy_mm, float) - np.asarray(edge_xy_mm, float)) @ np.linalg.inv(basis).T).T
+    return np.where(x >= y, x, -y)
+
+
+def _profile(q, key, dz, edge, dirs, params: EdgeParams) -> np.ndarray:
+    """The tooth's dense profile: its points at the heights as worn as the section's, in profile
+    order (along the boundary when both face directions are known, else by sheet angle)."""
+    if dz is not None and edge is not None:
+        keep = wear_slices(q, dz, edge, params)
+        q, key = q[keep], key[keep]
+    return _chain(q, boundary_order(q, edge, *dirs) if edge is not None and dirs is not None else key)
 
 
 def _secondary_end(q: np.ndarray, on_side: np.ndarray, edge: np.ndarray, c_f: np.ndarray, land_mm: float,
@@ -596,7 +613,10 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
                     values=values, reasons=reasons,
                     worn_mm=max([start[f] - gap for f in faces] + [0.0]), corner_mm=gap,
                     outermost_xy_mm=None if corner is None else corner.copy(),
-                    profile_xy_mm=_profile(q, key, dz, edge if faces else None, params) if len(q) else None,
+                    profile_xy_mm=_profile(q, key, dz, edge if faces else None,
+                                           (faces["r"].direction, faces["c"].direction)
+                                           if "r" in faces and "c" in faces else None, params)
+                    if len(q) else None,
                     rake=faces.get("r"), clearance=faces.get("c"))
 
 

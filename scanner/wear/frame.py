@@ -73,14 +73,16 @@ class ToothSection:
     window_xy: np.ndarray    # worn polygon inside the window, oblique (x, y)
     sin_beta: float
     corner: object = None    # the fitted worn corner (scanner.wear.blur.CornerFit) when the blur was undone
+    min_dip_mm: float = 0.0  # a face dipping less than this between sound stretches is form error, not wear
 
     @classmethod
     def build(cls, z_mm: float, index: int, profile_xy_mm: np.ndarray, edge: np.ndarray, r_f: np.ndarray,
               c_f: np.ndarray, rake_window_mm: float, clearance_window_mm: float, tol_mm: float,
               min_gap_mm: float = 0.0, sigma_mm: float = 0.0,
-              counts: np.ndarray | None = None) -> "ToothSection":
+              counts: np.ndarray | None = None, min_dip_mm: float = 0.0) -> "ToothSection":
         """``sigma_mm``: noise of one profile point; ``counts``: how many points each vertex
-        averages (smoothing), so each face's tolerance is 3 sigma / sqrt(its points' count)."""
+        averages (smoothing), so each face's tolerance is 3 sigma / sqrt(its points' count);
+        ``min_dip_mm``: see :meth:`stretch`."""
         edge, r_f, c_f = (np.asarray(v, float) for v in (edge, r_f, c_f))
         r_f, c_f = r_f / np.linalg.norm(r_f), c_f / np.linalg.norm(c_f)
         basis = np.stack([r_f, c_f], axis=1)          # p - E = basis @ (x, y)
@@ -103,7 +105,7 @@ class ToothSection:
         window = clip_convex(crop, [(np.array([-1.0, 0.0]), 0.0), (np.array([0.0, -1.0]), 0.0),
                                     (np.array([1.0, cos_b]), lr), (np.array([cos_b, 1.0]), lc)])
         return cls(z_mm, index, edge, r_f, c_f, lr, lc, tol_mm, face_tol, min_gap_mm, edge + crop @ basis.T, window,
-                   abs(float(r_f[0] * c_f[1] - r_f[1] * c_f[0])))
+                   abs(float(r_f[0] * c_f[1] - r_f[1] * c_f[0])), min_dip_mm=min_dip_mm)
 
     @staticmethod
     def margin(tol_mm: float) -> float:
@@ -123,12 +125,37 @@ class ToothSection:
         face = self.face_tol_mm[line]
         tol = face * float(np.clip(3.0 - depth_mm / face, 0.0, 1.0)) if face > 0 else 0.0
         iv = line_intervals(self.local, origin, direction, tol, (-self.margin(self.tol_mm), length))
-        if len(iv) > 1:  # bridge gaps shorter than min_gap_mm (an outlier point, not a chip)
-            keep = np.r_[True, iv[1:, 0] - iv[:-1, 1] >= self.min_gap_mm]
+        if len(iv) > 1:  # bridge gaps between inside stretches that are no departure of the face
+            keep = np.r_[True, [self._departs(line, k, g0, g1, tol) for g0, g1 in zip(iv[:-1, 1], iv[1:, 0])]]
             ends = np.r_[np.flatnonzero(keep)[1:] - 1, len(iv) - 1]
             iv = np.stack([iv[keep, 0], iv[ends, 1]], axis=1)
         last = last_interval(iv)
         return None if last is None or last[1] < 0 else (max(last[0], 0.0), last[1])
+
+    def _departs(self, line: str, k: float, g0: float, g1: float, tol: float) -> bool:
+        """Does the gap ``(g0, g1)`` (along the new ``line`` face ``k`` in from the old one)
+        between two inside stretches show wear? Not if it is shorter than ``min_gap_mm``, if
+        fewer than two profile vertices ``min_gap_mm / 2`` apart along it lie inside the body
+        beyond the tolerance (one stray point: the paper head's sharp tooth read 77 um), or
+        if none lies deeper than ``min_dip_mm`` below the old face (a straight-fluted 4f20's rake face, lit by
+        a few frames at grazing incidence, bows 7 um in over 0.3 mm, 1.7 mm from the edge:
+        2 mm of keep_length on a sharp tool)."""
+        if g1 - g0 < self.min_gap_mm:
+            return False
+        q = self.to_oblique(self.local)
+        along, depth = (q[:, 0], q[:, 1] - k) if line == "rake" else (q[:, 1], q[:, 0] - k)
+        depth = depth * self.sin_beta
+        # the dip: the profile between where the probe leaves it and where it enters again
+        # (the vertices nearest those points; not the whole polygon, whose other faces also
+        # lie inside the body beyond the gap)
+        i0, i1 = sorted(int(np.argmin(np.hypot(along - g, depth))) for g in (g0, g1))
+        idx = np.arange(i0, i1 + 1) if i1 - i0 <= len(q) // 2 else np.r_[i1:len(q), 0:i0 + 1]
+        a, d = along[idx], depth[idx]
+        seen = a[d > tol]
+        # how deep the dip is below the old face (a probe further in sees less of a real
+        # dip, and must clear it whole)
+        return bool(len(seen) >= 2 and np.ptp(seen) >= 0.5 * self.min_gap_mm
+                    and d.max() + k * self.sin_beta >= self.min_dip_mm)
 
     def allowed(self, line: str, depth_mm: float) -> tuple[float, float] | None:
         """On the new ``line`` face at ``depth_mm``: the range of the *other* face's depth

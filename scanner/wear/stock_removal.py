@@ -45,6 +45,8 @@ class WearParams:
     smooth_mm: float = 0.01      # profiles are averaged over +- this along the boundary
     grid: int = 24               # frontier samples for min_removal
     min_gap_mm: float = 0.015    # a face leaving the body for less than this is an outlier, not a chip
+    min_dip_mm: float = 0.01     # a face dipping less than this between sound stretches is form error
+    #                              (ToothSection.stretch), not wear: within the floor of the depths
     resolution_mm: float = 1e-4  # bisection / golden-section stop
     chip_mm: float = 0.02        # a section whose wear exceeds the tooth's median by this is chipped
     edge_blur_mm: float | None = None  # the optics' blur at an edge (scanner.wear.blur); None: from the
@@ -52,13 +54,21 @@ class WearParams:
     corner_radius_mm: float = 0.45  # the worn corner is fitted on the tooth's points this close to E
     min_leg_blurs: float = 0.8   # a worn corner's legs are at least this many blur sigmas (else: sharp)
     min_blur_mm: float = 0.01    # a scan's blur measured below this: its corners are not the blur model's
+    min_corner_points: int = 5   # profile points each face needs within corner_radius_mm of E, else the
+    #                              section's corner is not observed (6f25's unlit rake faces: 2-4; sound scans 10+)
+    max_corner_rms_mm: float = 0.015  # a corner fit this far off its points: glare or a hidden face, not
+    #                              a worn corner (5f16's glare: 40-180 um; a rendered chip: 10 um, others 1-5)
+
+
+class _Unobserved(str):
+    """Why one section of a tooth is left out of the wear (the tooth's other sections still count)."""
 
 
 def _resolve(section: WornSection, tooth, reference: Reference | None, params: WearParams,
              warnings: list[str], blur_mm: float = 0.0, faces: tuple[float, float, float, float] | None = None
              ) -> ToothSection | str:
     """The tooth's frame in this section, faces the scan lacks taken from the reference;
-    or why there is none. ``faces``: the tooth's angles and windows along the flute
+    or why there is none (an ``_Unobserved`` reason leaves out this section only). ``faces``: the tooth's angles and windows along the flute
     (:func:`scanner.wear.faces.tooth_faces`), placed on its own profile here."""
     z, i = section.z_mm, tooth.index
     if tooth.edge_xy_mm is None:
@@ -114,8 +124,15 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
         # at 1 deg the misfit passes the rms test and read as 21-50 um of wear)
         leg = max(smallest_chamfer_mm(dirs["rake"], dirs["clearance"], blur_mm, noise),
                   params.min_leg_blurs * blur_mm)
+        unseen = _corner_unobserved(chain, edge, dirs["rake"], dirs["clearance"], params)
+        if unseen:
+            return _Unobserved(f"tooth {i}: z = {z:g} mm left out of wear and stock removal: {unseen}")
         corner = fit_corner(chain, edge, dirs["rake"], dirs["clearance"], blur_mm, params.corner_radius_mm,
                             noise, leg)
+        if corner.rms_mm > params.max_corner_rms_mm:
+            return _Unobserved(f"tooth {i}: z = {z:g} mm left out of wear and stock removal: its profile near "
+                               f"the edge is {1e3 * corner.rms_mm:.0f} um rms off any blurred worn corner "
+                               f"(at most {1e3 * params.max_corner_rms_mm:g}: glare or a face not lit)")
         chain = restore_corner(chain, edge, dirs["rake"], dirs["clearance"], corner, blur_mm)
     # one point out of the body is noise, not a chip: a gap must span two of the chain's spacings
     min_gap = params.min_gap_mm
@@ -124,9 +141,25 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
     poly = np.vstack([chain, np.zeros((1, 2))]) if chain is not None else np.asarray(section.profile_xy_mm, float)
     poly, counts = smooth(poly, params.smooth_mm if sigma > 0 else 0.0)
     ts = ToothSection.build(z, i, poly, edge, dirs["rake"], dirs["clearance"], windows["rake"],
-                            windows["clearance"], params.tol_mm, min_gap, sigma, counts)
+                            windows["clearance"], params.tol_mm, min_gap, sigma, counts, params.min_dip_mm)
     ts.corner = corner
     return ts
+
+
+def _corner_unobserved(chain: np.ndarray, edge: np.ndarray, r_f: np.ndarray, c_f: np.ndarray,
+                       params: WearParams) -> str | None:
+    """Why the profile does not show the corner (too few points near E on a face's side), or None.
+
+    A face taken from the reference fixes a direction, not where the wear along it ends:
+    fitted on 2-4 points, 6f25's unlit corners read as 0.1-1.5 mm of wear on a sharp tool."""
+    v = np.asarray(chain, float) - edge
+    near = np.linalg.norm(v, axis=1) < params.corner_radius_mm
+    x, y = (v[near] @ np.linalg.inv(np.stack([r_f, c_f], axis=1)).T).T
+    for face, n in (("rake", int(np.sum(x >= y))), ("clearance", int(np.sum(x < y)))):
+        if n < params.min_corner_points:
+            return (f"{n} profile point(s) on its {face} side within {params.corner_radius_mm:g} mm of the edge "
+                    f"(at least {params.min_corner_points}): the corner is not observed")
+    return None
 
 
 def edge_blur_mm(sections: Sequence[WornSection], params: WearParams) -> float:
@@ -162,16 +195,26 @@ def tooth_sections(sections: Sequence[WornSection], reference: Reference | None 
     blur = edge_blur_mm(sections, params) if blur_mm is None else blur_mm
     faces = tooth_faces(t for s in sections for t in s.teeth)
     out: dict[int, list[ToothSection] | str] = {}
+    left_out: dict[int, list[str]] = {}
     for s in sections:
         for t in s.teeth:
             got = _resolve(s, t, reference, params, warnings, blur, faces.get(t.index))
             prev = out.get(t.index, [])
             if isinstance(prev, str):
                 continue
+            if isinstance(got, _Unobserved):
+                warnings.append(got)
+                left_out.setdefault(t.index, []).append(got)
+                out[t.index] = prev
+                continue
             out[t.index] = got if isinstance(got, str) else prev + [got]
     first = {t.index for t in sections[0].teeth} if sections else set()
     for i in list(out):
-        if i in first and not isinstance(out[i], str) and len(out[i]) < len(sections):
+        if isinstance(out[i], str):
+            continue
+        if not out[i]:
+            out[i] = f"tooth {i}: its corner is observed in no analysed section (see the warnings)"
+        elif i in first and len(out[i]) + len(left_out.get(i, [])) < len(sections):
             out[i] = f"tooth {i}: not found in every analysed section"
     return out, warnings
 

@@ -221,7 +221,7 @@ def test_noisy_dense_profile(tooth, dense):
     assert sol["keep_length"][1] == pytest.approx(a * sb, abs=0.005)
     assert sol["keep_diameter"][0] == pytest.approx(b * sb, abs=0.005)
     # without knowing the noise, outliers read as chips: far more is ground
-    _, naive = _solve(sec, WearParams(min_gap_mm=0.0))
+    _, naive = _solve(sec, WearParams(min_gap_mm=0.0, min_dip_mm=0.0))
     assert naive["keep_diameter"][0] > b * sb + 0.02
 
 
@@ -254,10 +254,37 @@ def test_sections_without_teeth_are_left_out(tooth):
 def test_a_micron_dip_far_along_a_face_is_not_a_chip(tooth):
     """The demo's scan: a sharp tooth whose rake face dips 1.2 um below its line 1.1 mm from
     E (the flute bend's blur) read 1.12 mm of keep_length under a 1 um tolerance. Under the
-    default 2 um it is the face; a 5 um notch there is a chip and is cleared."""
-    dip = tooth(notches=[("rake", 1.10, 1.16, 0.0012)], rake_face_mm=1.3)
-    _, sol = _solve(dip.section())
-    assert sol["keep_length"] == (0.0, 0.0) and sol["keep_diameter"] == (0.0, 0.0)
-    chip = tooth(notches=[("rake", 1.10, 1.16, 0.005)], rake_face_mm=1.3)
+    default 2 um it is the face; so is a 7 um dip between sound stretches (under min_dip_mm:
+    form error, a 4f20's grazing-lit rake face), while a 15 um notch there is a chip and is cleared."""
+    for depth in (0.0012, 0.007):
+        dip = tooth(notches=[("rake", 1.10, 1.16, depth)], rake_face_mm=1.3)
+        _, sol = _solve(dip.section())
+        assert sol["keep_length"] == (0.0, 0.0) and sol["keep_diameter"] == (0.0, 0.0), depth
+    chip = tooth(notches=[("rake", 1.10, 1.16, 0.015)], rake_face_mm=1.3)
     _, sol = _solve(chip.section())
     assert sol["keep_length"][1] > 1.0  # E' past the notch along the rake face
+    assert sol["keep_diameter"][0] == pytest.approx(0.015, abs=3e-4)  # or the rake face ground below it, whole
+
+
+def test_one_stray_point_between_sound_stretches_is_not_a_chip(tooth):
+    """The paper head's sharp tooth: one profile point 11 um inside the body just past the
+    restored corner read 77 um of keep_length. One vertex is no chip; two 30 um apart are."""
+    t = tooth(rake_face_mm=1.3)
+    e, r_f = np.asarray(t.edge, float), np.asarray(t.r_f, float)
+    c_f = np.asarray(t.c_f, float)
+    n_in = c_f - (c_f @ r_f) * r_f
+    n_in /= np.linalg.norm(n_in)
+    for inside, chip in (([0.30], False), ([0.30, 0.33], True)):
+        sec = t.section()
+        poly = np.asarray(sec.profile_xy_mm, float)
+        xs = [0.25] + inside + [inside[-1] + 0.05]
+        pts = np.array([e + x * r_f + (0.011 * n_in if x in inside else 0.0) for x in xs])
+        # the rake face is the polygon's edge from E + rake_face_mm r_f to E
+        i = int(np.argmin(np.linalg.norm(poly - (e + t.rake_face_mm * r_f), axis=1)))
+        if np.allclose(poly[(i + 1) % len(poly)], e):
+            sec.profile_xy_mm = np.vstack([poly[:i + 1], pts[::-1], poly[i + 1:]])
+        else:
+            assert np.allclose(poly[i - 1], e)
+            sec.profile_xy_mm = np.vstack([poly[:i], pts, poly[i:]])
+        _, sol = _solve(sec)
+        assert (sol["keep_length"][1] > 0.3 * math.sin(t.beta_rad)) == chip, (inside, sol)
