@@ -102,6 +102,41 @@ def test_blurred_sharp_teeth_read_zero_and_a_chamfer_its_depth(tooth):
     assert raw["strategies"]["keep_length"]["teeth"][1]["clearance_depth_mm"] > 0.03  # the false wear
 
 
+def test_a_corner_the_scan_does_not_show_is_left_out_not_read_as_wear(tooth):
+    """A rake face not lit near the edge (6f25 on head_1280: 0-4 points) or glare there
+    (5f16: the corner fit 40-180 um rms) read 0.1-2.7 mm of wear on sharp tools. Such a
+    section is left out with a warning; a tooth left out everywhere has no depths and says why."""
+    sharp, other = tooth(), tooth(phi_deg=120.0)
+    params = WearParams(noise_mm=NOISE_MM)
+
+    def unlit(wt):  # no point on the rake side within 0.45 mm of the edge
+        v = wt.profile_xy_mm - sharp.edge
+        rake_side = v @ sharp.r_f > v @ sharp.c_f
+        wt.profile_xy_mm = wt.profile_xy_mm[~(rake_side & (np.linalg.norm(v, axis=1) < 0.45))]
+
+    def glare(wt):  # a blob of reflections 0.1 mm off the corner
+        rng = np.random.default_rng(5)
+        blob = sharp.edge + 0.1 * (sharp.r_f + sharp.c_f) + rng.normal(0.0, 0.01, (12, 2))
+        wt.profile_xy_mm = np.vstack([wt.profile_xy_mm, blob])
+        wt.profile_xy_mm = wt.profile_xy_mm[np.argsort(np.linalg.norm(wt.profile_xy_mm - blob[0], axis=1) > 0.2,
+                                                       kind="stable")]
+
+    for spoil, why in ((unlit, "not observed"), (glare, "rms off any blurred worn corner")):
+        fits = [_section([sharp, other], z, k) for k, z in enumerate((10.0, 12.0, 14.0))]
+        spoil(fits[1].teeth[0])
+        block = stock_removal(fits, None, params)
+        assert any("z = 12 mm left out" in w and why in w for w in block["warnings"]), why
+        for name in ("keep_length", "keep_diameter", "min_removal"):
+            t0 = block["strategies"][name]["teeth"][0]
+            assert max(t0["rake_depth_mm"], t0["clearance_depth_mm"]) < 0.002, (why, name)
+            assert [s["z_mm"] for s in t0["sections"]] == [10.0, 14.0]
+    fits = [_section([sharp, other], z, k) for k, z in enumerate((10.0, 12.0))]
+    for f in fits:
+        unlit(f.teeth[0])
+    t0 = stock_removal(fits, None, params)["strategies"]["keep_length"]["teeth"][0]
+    assert t0["rake_depth_mm"] is None and "observed in no analysed section" in t0["reason"]
+
+
 @pytest.mark.skipif(not os.environ.get("SCANHEAD_SLOW"), reason="renders three twin scans (minutes); SCANHEAD_SLOW=1")
 def test_rendered_twin_scans(tmp_path):
     """The whole chain on head_1280 at 2 deg: the sharp tool reads 0 on every tooth (at 1 deg too); on the
