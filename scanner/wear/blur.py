@@ -65,6 +65,7 @@ class CornerFit:
     min_leg_mm: float            # shorter legs than this are not told from a sharp edge
     a_se_mm: float | None = None  # the legs' 1-sigma uncertainty from the fit (None when sharp)
     b_se_mm: float | None = None
+    n_departing: int = 0         # points farther than 3 noise from the blurred sharp corner: the wear's evidence
 
 
 def _near(points, edge, radius_mm):
@@ -148,16 +149,18 @@ def fit_corner(profile_xy_mm: np.ndarray, edge, r_f, c_f, sigma_mm: float, radiu
     # the points nearly as well: the model is not exact and the chain's points share their
     # laser line's error, so a chamfer always fits a little better (on head_1280's sharp
     # teeth the sharp rms is up to 1.8x the chamfer's; on its chamfers at least 2.4x)
-    sharp_rms = float(np.sqrt(np.mean(_residuals(pts, edge, r_f, c_f, 0.0, 0.0, sigma_mm, reach) ** 2)))
+    sharp_res = _residuals(pts, edge, r_f, c_f, 0.0, 0.0, sigma_mm, reach)
+    sharp_rms = float(np.sqrt(np.mean(sharp_res ** 2))) if len(pts) else 0.0
+    departing = int(np.sum(sharp_res > 3.0 * noise_mm))
     if min(a, b) < min_leg_mm or sharp_rms <= sharp_ratio * rms:
-        return CornerFit(0.0, 0.0, rms, len(pts), min_leg_mm)
+        return CornerFit(0.0, 0.0, rms, len(pts), min_leg_mm, n_departing=departing)
     # Gauss-Newton covariance at the fit (least_squares' jac already carries the robust
     # loss's weights), scaled by the residuals, never below the profile noise. It
     # describes the noise only, not the blur model's misfit: on the rendered twins the
     # keep_* depths' errors are 1-5 times it on chamfers.
     cov = np.linalg.pinv(best.jac.T @ best.jac) * max(rms ** 2, noise_mm ** 2)
     a_se, b_se = (float(np.sqrt(max(v, 0.0))) for v in np.diag(cov))
-    return CornerFit(a, b, rms, len(pts), min_leg_mm, a_se, b_se)
+    return CornerFit(a, b, rms, len(pts), min_leg_mm, a_se, b_se, departing)
 
 
 def restore_corner(chain_xy_mm: np.ndarray, edge, r_f, c_f, fit: CornerFit, sigma_mm: float) -> np.ndarray:

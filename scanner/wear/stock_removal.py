@@ -54,8 +54,11 @@ class WearParams:
     corner_radius_mm: float = 0.45  # the worn corner is fitted on the tooth's points this close to E
     min_leg_blurs: float = 0.8   # a worn corner's legs are at least this many blur sigmas (else: sharp)
     min_blur_mm: float = 0.01    # a scan's blur measured below this: its corners are not the blur model's
-    min_corner_points: int = 5   # profile points each face needs within corner_radius_mm of E, else the
-    #                              section's corner is not observed (6f25's unlit rake faces: 2-4; sound scans 10+)
+    min_corner_points: int = 5   # places (smooth_mm apart) each face needs profile points at within
+    #                              corner_radius_mm of E, else the section's corner is not observed
+    #                              (6f25's unlit rake faces: 0-4; sound scans 10+)
+    min_wear_points: int = 3     # a worn corner shown by fewer departing points, with its tooth sharp in
+    #                              the neighbouring sections, is sharp (tooth_sections)
     max_corner_rms_mm: float = 0.015  # a corner fit this far off its points: glare or a hidden face, not
     #                              a worn corner (5f16's glare: 40-180 um; a rendered chip: 10 um, others 1-5)
 
@@ -65,8 +68,8 @@ class _Unobserved(str):
 
 
 def _resolve(section: WornSection, tooth, reference: Reference | None, params: WearParams,
-             warnings: list[str], blur_mm: float = 0.0, faces: tuple[float, float, float, float] | None = None
-             ) -> ToothSection | str:
+             warnings: list[str], blur_mm: float = 0.0, faces: tuple[float, float, float, float] | None = None,
+             sharp: bool = False) -> ToothSection | str:
     """The tooth's frame in this section, faces the scan lacks taken from the reference;
     or why there is none (an ``_Unobserved`` reason leaves out this section only). ``faces``: the tooth's angles and windows along the flute
     (:func:`scanner.wear.faces.tooth_faces`), placed on its own profile here."""
@@ -114,6 +117,11 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
         sigmas = [scatter]
     sigma = params.noise_mm if params.noise_mm is not None else max(sigmas, default=0.0)
     corner = None
+    if chain is not None and (blur_mm > 0 or params.edge_blur_mm is None):
+        # a measured profile (its blur from the scan, even where that reads 0) must show the corner
+        unseen = _corner_unobserved(chain, edge, dirs["rake"], dirs["clearance"], params)
+        if unseen:
+            return _Unobserved(f"tooth {i}: z = {z:g} mm left out of wear and stock removal: {unseen}")
     if chain is not None and blur_mm > 0:
         # the optics round the edge: fit the worn corner they blurred, use it blur-free
         # the better face's noise: a face fit spoilt by the wear next to it is noisier
@@ -124,11 +132,11 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
         # at 1 deg the misfit passes the rms test and read as 21-50 um of wear)
         leg = max(smallest_chamfer_mm(dirs["rake"], dirs["clearance"], blur_mm, noise),
                   params.min_leg_blurs * blur_mm)
-        unseen = _corner_unobserved(chain, edge, dirs["rake"], dirs["clearance"], params)
-        if unseen:
-            return _Unobserved(f"tooth {i}: z = {z:g} mm left out of wear and stock removal: {unseen}")
         corner = fit_corner(chain, edge, dirs["rake"], dirs["clearance"], blur_mm, params.corner_radius_mm,
                             noise, leg)
+        if sharp:  # tooth_sections' verdict: the fitted wear is not supported
+            corner = CornerFit(0.0, 0.0, corner.rms_mm, corner.n_points, corner.min_leg_mm,
+                               n_departing=corner.n_departing)
         if corner.rms_mm > params.max_corner_rms_mm:
             return _Unobserved(f"tooth {i}: z = {z:g} mm left out of wear and stock removal: its profile near "
                                f"the edge is {1e3 * corner.rms_mm:.0f} um rms off any blurred worn corner "
@@ -155,10 +163,14 @@ def _corner_unobserved(chain: np.ndarray, edge: np.ndarray, r_f: np.ndarray, c_f
     v = np.asarray(chain, float) - edge
     near = np.linalg.norm(v, axis=1) < params.corner_radius_mm
     x, y = (v[near] @ np.linalg.inv(np.stack([r_f, c_f], axis=1)).T).T
-    for face, n in (("rake", int(np.sum(x >= y))), ("clearance", int(np.sum(x < y)))):
+    # distinct places along the face, smooth_mm apart: carried slices of one frame land on one
+    # (a straight-fluted 4f20 at 2 deg: 8 points 6 um from E, the next 1 mm away)
+    bin_mm = max(params.smooth_mm, 1e-3)
+    for face, along in (("rake", x[x >= y]), ("clearance", y[x < y])):
+        n = len(np.unique(np.floor(along / bin_mm)))
         if n < params.min_corner_points:
-            return (f"{n} profile point(s) on its {face} side within {params.corner_radius_mm:g} mm of the edge "
-                    f"(at least {params.min_corner_points}): the corner is not observed")
+            return (f"its {face} side has profile points at {n} place(s) within {params.corner_radius_mm:g} mm "
+                    f"of the edge (at least {params.min_corner_points}): the corner is not observed")
     return None
 
 
@@ -208,6 +220,7 @@ def tooth_sections(sections: Sequence[WornSection], reference: Reference | None 
                 out[t.index] = prev
                 continue
             out[t.index] = got if isinstance(got, str) else prev + [got]
+    _isolated_weak_wear(out, sections, reference, params, warnings, blur, faces)
     first = {t.index for t in sections[0].teeth} if sections else set()
     for i in list(out):
         if isinstance(out[i], str):
@@ -217,6 +230,38 @@ def tooth_sections(sections: Sequence[WornSection], reference: Reference | None 
         elif i in first and len(out[i]) + len(left_out.get(i, [])) < len(sections):
             out[i] = f"tooth {i}: not found in every analysed section"
     return out, warnings
+
+
+def _isolated_weak_wear(out: dict, sections: Sequence[WornSection], reference: Reference | None,
+                        params: WearParams, warnings: list[str], blur_mm: float, faces: dict) -> None:
+    """Re-frame as sharp, in place, each section whose worn corner rests on fewer than
+    ``min_wear_points`` departing points while the tooth is sharp in its neighbouring
+    analysed sections (above and below).
+
+    Why: near the blur the corner is sampled by a few points, and one of them off the
+    blur model makes a chamfer (sharp twins: the paper head's 66/32 and 40/24 um legs
+    on one point, 3f10's 38/45 um). Wear runs along the edge or, where it is local (a
+    chip), shows on many points; a real small chamfer is worn in its neighbours too
+    (the rendered 80/40 um one: 1-2 points in each of its sections)."""
+    by_z = {s.z_mm: s for s in sections}
+    for i, ts in out.items():
+        if isinstance(ts, str) or len(ts) < 2:
+            continue
+        order = sorted(range(len(ts)), key=lambda k: ts[k].z_mm)
+        worn = [ts[k].corner is not None and ts[k].corner.a_mm > 0 for k in order]
+        for j, k in enumerate(order):
+            c = ts[k].corner
+            neighbours = [worn[n] for n in (j - 1, j + 1) if 0 <= n < len(order)]
+            if not worn[j] or c.n_departing >= params.min_wear_points or any(neighbours):
+                continue
+            section = by_z[ts[k].z_mm]
+            tooth = next(t for t in section.teeth if t.index == i)
+            again = _resolve(section, tooth, reference, params, [], blur_mm, faces.get(i), sharp=True)
+            if isinstance(again, ToothSection):
+                warnings.append(f"tooth {i}: the worn corner fitted at z = {ts[k].z_mm:g} mm "
+                                f"({1e3 * c.a_mm:.0f}/{1e3 * c.b_mm:.0f} um legs) rests on {c.n_departing} "
+                                f"point(s) and the tooth is sharp in the neighbouring analysed section(s): taken as sharp")
+                ts[k] = again
 
 
 def min_depth(ts: Sequence[ToothSection], vary: str, fixed_mm: float, params: WearParams) -> float | None:

@@ -137,6 +137,35 @@ def test_a_corner_the_scan_does_not_show_is_left_out_not_read_as_wear(tooth):
     assert t0["rake_depth_mm"] is None and "observed in no analysed section" in t0["reason"]
 
 
+def test_worn_corner_on_a_few_points_between_sharp_sections_is_sharp(tooth):
+    """WearParams.min_wear_points: a worn corner that fewer than 3 points show, in a section
+    whose neighbours along z are sharp, is taken as sharp (the paper head's sharp teeth:
+    66/32 and 40/24 um chamfers fitted on one point, 3f10's 38/45 um). The price, pinned
+    here: a 60 um chamfer in one section alone, its corner sampled every 60 um, is missed
+    (with a warning); sampled every 20 um, or worn in its neighbours too, it is measured."""
+    sharp, other, worn = tooth(), tooth(phi_deg=120.0), tooth(chamfer=(0.06, 0.06))
+    sin_b = math.sin(sharp.beta_rad)
+
+    def sec(t, z, seed, step_mm):
+        s = WornSection(z, np.zeros((0, 2)), [t.worn_tooth(0, profile_xy_mm=_chain(t, seed=seed, step_mm=step_mm)),
+                                              other.worn_tooth(1, profile_xy_mm=_chain(other, seed=seed + 10))])
+        s.profile_xy_mm = np.vstack([w.profile_xy_mm for w in s.teeth])
+        return s
+
+    def keep_length(fits, **kw):
+        block = stock_removal(fits, None, WearParams(noise_mm=NOISE_MM, **kw))
+        return block["strategies"]["keep_length"]["teeth"][0]["clearance_depth_mm"], block["warnings"]
+
+    sparse = [sec(sharp, 10.0, 0, 0.02), sec(worn, 12.0, 5, 0.06), sec(sharp, 14.0, 2, 0.02)]
+    assert keep_length(sparse, min_wear_points=0)[0] == pytest.approx(0.06 * sin_b, abs=0.015)  # the fit alone
+    depth, warnings = keep_length(sparse)
+    assert depth == 0.0 and any("z = 12 mm" in w and "taken as sharp" in w for w in warnings)
+    dense = [sec(sharp, 10.0, 0, 0.02), sec(worn, 12.0, 5, 0.02), sec(sharp, 14.0, 2, 0.02)]
+    assert keep_length(dense)[0] == pytest.approx(0.06 * sin_b, abs=0.015)
+    along = [sec(worn, z, k, 0.06) for k, z in enumerate((10.0, 12.0, 14.0))]
+    assert keep_length(along)[0] == pytest.approx(0.06 * sin_b, abs=0.015)
+
+
 @pytest.mark.skipif(not os.environ.get("SCANHEAD_SLOW"), reason="renders three twin scans (minutes); SCANHEAD_SLOW=1")
 def test_rendered_twin_scans(tmp_path):
     """The whole chain on head_1280 at 2 deg: the sharp tool reads 0 on every tooth (at 1 deg too); on the
