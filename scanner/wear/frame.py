@@ -137,9 +137,9 @@ class ToothSection:
         between two inside stretches show wear? Not if it is shorter than ``min_gap_mm``, if
         fewer than two profile vertices ``min_gap_mm / 2`` apart along it lie inside the body
         beyond the tolerance (one stray point: the paper head's sharp tooth read 77 um), or
-        if none lies deeper than ``min_dip_mm`` below the old face (a straight-fluted 4f20's rake face, lit by
-        a few frames at grazing incidence, bows 7 um in over 0.3 mm, 1.7 mm from the edge:
-        2 mm of keep_length on a sharp tool)."""
+        if none lies deeper than ``min_dip_mm`` below the old face (a straight-fluted 4f20's
+        rake face, lit by a few frames at grazing incidence, bows 7 um in over 0.3 mm, 1.7 mm
+        from the edge: 2 mm of keep_length on a sharp tool)."""
         if g1 - g0 < self.min_gap_mm:
             return False
         q = self.to_oblique(self.local)

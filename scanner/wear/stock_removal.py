@@ -69,10 +69,12 @@ class _Unobserved(str):
 
 def _resolve(section: WornSection, tooth, reference: Reference | None, params: WearParams,
              warnings: list[str], blur_mm: float = 0.0, faces: tuple[float, float, float, float] | None = None,
-             sharp: bool = False) -> ToothSection | str:
+             corner: CornerFit | None = None) -> ToothSection | str:
     """The tooth's frame in this section, faces the scan lacks taken from the reference;
-    or why there is none (an ``_Unobserved`` reason leaves out this section only). ``faces``: the tooth's angles and windows along the flute
-    (:func:`scanner.wear.faces.tooth_faces`), placed on its own profile here."""
+    or why there is none (an ``_Unobserved`` reason leaves out this section only).
+    ``faces``: the tooth's angles and windows along the flute
+    (:func:`scanner.wear.faces.tooth_faces`), placed on its own profile here;
+    ``corner``: the worn corner to undo the blur with, instead of fitting one."""
     z, i = section.z_mm, tooth.index
     if tooth.edge_xy_mm is None:
         return f"tooth {i}: no sharp edge recovered at z = {z:g} mm"
@@ -116,7 +118,6 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
         # them) made the tolerance 2-3x too wide, depths short by up to 20 um
         sigmas = [scatter]
     sigma = params.noise_mm if params.noise_mm is not None else max(sigmas, default=0.0)
-    corner = None
     if chain is not None and (blur_mm > 0 or params.edge_blur_mm is None):
         # a measured profile (its blur from the scan, even where that reads 0) must show the corner
         unseen = _corner_unobserved(chain, edge, dirs["rake"], dirs["clearance"], params)
@@ -124,24 +125,24 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
             return _Unobserved(f"tooth {i}: z = {z:g} mm left out of wear and stock removal: {unseen}")
     if chain is not None and blur_mm > 0:
         # the optics round the edge: fit the worn corner they blurred, use it blur-free
-        # the better face's noise: a face fit spoilt by the wear next to it is noisier
-        noise = max(min(sigmas, default=sigma) if params.noise_mm is None else sigma, params.tol_mm)
-        # Shorter legs than the noise resolves, or than min_leg_blurs of the blur: the
-        # blur model's own misfit at a sharp corner, which a chamfer with one short leg
-        # takes up (rendered sharp teeth: up to 0.7 sigma, with a 40-110 um rake leg;
-        # at 1 deg the misfit passes the rms test and read as 21-50 um of wear)
-        leg = max(smallest_chamfer_mm(dirs["rake"], dirs["clearance"], blur_mm, noise),
-                  params.min_leg_blurs * blur_mm)
-        corner = fit_corner(chain, edge, dirs["rake"], dirs["clearance"], blur_mm, params.corner_radius_mm,
-                            noise, leg)
-        if sharp:  # tooth_sections' verdict: the fitted wear is not supported
-            corner = CornerFit(0.0, 0.0, corner.rms_mm, corner.n_points, corner.min_leg_mm,
-                               n_departing=corner.n_departing)
+        if corner is None:
+            # the better face's noise: a face fit spoilt by the wear next to it is noisier
+            noise = max(min(sigmas, default=sigma) if params.noise_mm is None else sigma, params.tol_mm)
+            # Shorter legs than the noise resolves, or than min_leg_blurs of the blur: the
+            # blur model's own misfit at a sharp corner, which a chamfer with one short leg
+            # takes up (rendered sharp teeth: up to 0.7 sigma, with a 40-110 um rake leg;
+            # at 1 deg the misfit passes the rms test and read as 21-50 um of wear)
+            leg = max(smallest_chamfer_mm(dirs["rake"], dirs["clearance"], blur_mm, noise),
+                      params.min_leg_blurs * blur_mm)
+            corner = fit_corner(chain, edge, dirs["rake"], dirs["clearance"], blur_mm, params.corner_radius_mm,
+                                noise, leg)
         if corner.rms_mm > params.max_corner_rms_mm:
             return _Unobserved(f"tooth {i}: z = {z:g} mm left out of wear and stock removal: its profile near "
                                f"the edge is {1e3 * corner.rms_mm:.0f} um rms off any blurred worn corner "
                                f"(at most {1e3 * params.max_corner_rms_mm:g}: glare or a face not lit)")
         chain = restore_corner(chain, edge, dirs["rake"], dirs["clearance"], corner, blur_mm)
+    else:
+        corner = None
     # one point out of the body is noise, not a chip: a gap must span two of the chain's spacings
     min_gap = params.min_gap_mm
     if chain is not None:
@@ -256,11 +257,13 @@ def _isolated_weak_wear(out: dict, sections: Sequence[WornSection], reference: R
                 continue
             section = by_z[ts[k].z_mm]
             tooth = next(t for t in section.teeth if t.index == i)
-            again = _resolve(section, tooth, reference, params, [], blur_mm, faces.get(i), sharp=True)
+            sharp = CornerFit(0.0, 0.0, c.rms_mm, c.n_points, c.min_leg_mm, n_departing=c.n_departing)
+            again = _resolve(section, tooth, reference, params, [], blur_mm, faces.get(i), sharp)
             if isinstance(again, ToothSection):
                 warnings.append(f"tooth {i}: the worn corner fitted at z = {ts[k].z_mm:g} mm "
                                 f"({1e3 * c.a_mm:.0f}/{1e3 * c.b_mm:.0f} um legs) rests on {c.n_departing} "
-                                f"point(s) and the tooth is sharp in the neighbouring analysed section(s): taken as sharp")
+                                "point(s) and the tooth is sharp in the neighbouring analysed section(s): "
+                                "taken as sharp")
                 ts[k] = again
 
 
