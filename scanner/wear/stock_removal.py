@@ -227,7 +227,9 @@ def tooth_sections(sections: Sequence[WornSection], reference: Reference | None 
         if isinstance(out[i], str):
             continue
         if not out[i]:
-            out[i] = f"tooth {i}: its corner is observed in no analysed section (see the warnings)"
+            first_why = left_out[i][0].split(": ", 1)[1]
+            more = f" (and {len(left_out[i]) - 1} more section(s), in the warnings)" if len(left_out[i]) > 1 else ""
+            out[i] = f"tooth {i}: its corner is observed in no analysed section; {first_why}{more}"
         elif i in first and len(out[i]) + len(left_out.get(i, [])) < len(sections):
             out[i] = f"tooth {i}: not found in every analysed section"
     return out, warnings

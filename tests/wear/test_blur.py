@@ -135,6 +135,7 @@ def test_a_corner_the_scan_does_not_show_is_left_out_not_read_as_wear(tooth):
         unlit(f.teeth[0])
     t0 = stock_removal(fits, None, params)["strategies"]["keep_length"]["teeth"][0]
     assert t0["rake_depth_mm"] is None and "observed in no analysed section" in t0["reason"]
+    assert "z = 10 mm left out" in t0["reason"] and "not observed" in t0["reason"]  # the cause, not a pointer
 
 
 def test_worn_corner_on_a_few_points_between_sharp_sections_is_sharp(tooth):
