@@ -241,3 +241,24 @@ def test_a_blur_too_small_for_the_model_is_warned(tooth):
     assert any("blur at the edges measures" in w for w in warned), warned
     assert not any("blur at the edges" in w for w in stock_removal(fits(SIGMA_MM), None,
                                                                    WearParams(noise_mm=NOISE_MM))["warnings"])
+
+
+@pytest.mark.skipif(not os.environ.get("SCANHEAD_SLOW"), reason="renders two twin scans (minutes); SCANHEAD_SLOW=1")
+def test_rendered_sharp_tools_of_other_families_read_no_wear(tmp_path):
+    """``scanhead analyze --reference`` of sharp 2f6 and 3f10 twins (head_1280, 2 deg) against
+    their own earlier result: every depth 0. Before stop 12, 2f6's profile folded back along
+    its rake face (42-98 um) and one 3f10 section fitted a 38/45 um chamfer on one point."""
+    import json
+
+    from scanner.analysis import analyse_scan
+    from scanner.tool_model import load_tool
+    from scanner.twin import load_rig
+    from scanner.twin.scan import render_scan
+
+    for name in ("endmill_2f_6", "endmill_3f_10_runout"):
+        folder = render_scan(load_tool(name), load_rig("head_1280"), tmp_path / name, step_deg=2.0, seed=1)
+        heights = [s["z_mm"] for s in json.loads((folder / "truth.json").read_text())["sections"]]
+        block = analyse_scan(folder, heights, reference=folder / "truth.json")["stock_removal"]
+        for strategy, entry in block["strategies"].items():
+            for t in entry["teeth"]:
+                assert (t["rake_depth_mm"], t["clearance_depth_mm"]) == (0.0, 0.0), (name, strategy, t)
