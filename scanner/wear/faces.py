@@ -102,8 +102,8 @@ def place_faces(chain_xy_mm: np.ndarray, edge_xy_mm: Sequence[float], rake: floa
                 rake_window_mm: float, clearance_window_mm: float, noise_mm: float = 0.0
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float] | None:
     """(edge, r_f, c_f, scatter) of a tooth whose faces have the angles ``rake``/``clearance``
-    (deg), placed on its dense profile ``chain_xy_mm`` (flute -> edge -> clearance) near the
-    edge ``edge_xy_mm`` geometry recovered; ``scatter``: the larger robust deviation (mm) of
+    (deg), placed on its dense profile ``chain_xy_mm`` (an open chain along the boundary
+    through the edge) near the edge ``edge_xy_mm`` geometry recovered; ``scatter``: the larger robust deviation (mm) of
     the profile about the two face lines. None when a face has too few points."""
     edge = np.asarray(edge_xy_mm, float)
     band = max(BAND_MM, 3.0 * noise_mm)
