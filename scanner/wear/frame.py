@@ -23,7 +23,13 @@ import numpy as np
 
 from scanner.wear.polygon import area, clip_convex, last_interval, line_intervals
 
-__all__ = ["ToothSection", "rake_deg", "clearance_deg", "rake_dir_from_deg", "clearance_dir_from_deg"]
+__all__ = ["ToothSection", "oblique_xy", "rake_deg", "clearance_deg", "rake_dir_from_deg", "clearance_dir_from_deg"]
+
+
+def oblique_xy(p_xy_mm: np.ndarray, edge: np.ndarray, r_f: np.ndarray, c_f: np.ndarray) -> np.ndarray:
+    """Tool-frame points (N, 2) to (x along r_f, y along c_f) from the edge: p - E = x r_f + y c_f."""
+    basis = np.stack([np.asarray(r_f, float), np.asarray(c_f, float)], axis=1)
+    return (np.asarray(p_xy_mm, float) - np.asarray(edge, float)) @ np.linalg.inv(basis).T
 
 
 def _radial(edge_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -86,8 +92,7 @@ class ToothSection:
         edge, r_f, c_f = (np.asarray(v, float) for v in (edge, r_f, c_f))
         r_f, c_f = r_f / np.linalg.norm(r_f), c_f / np.linalg.norm(c_f)
         basis = np.stack([r_f, c_f], axis=1)          # p - E = basis @ (x, y)
-        inv = np.linalg.inv(basis)
-        q = (np.asarray(profile_xy_mm, float) - edge) @ inv.T
+        q = oblique_xy(profile_xy_mm, edge, r_f, c_f)
         lr, lc = float(rake_window_mm), float(clearance_window_mm)
         counts = np.ones(len(q)) if counts is None else np.asarray(counts, float)
         near = 0.02  # mm: profile points this close to a face line are that face's samples
@@ -202,9 +207,8 @@ class ToothSection:
         return self.edge_recession_mm() / (1.0 / np.sin(half) - 1.0)
 
     def to_oblique(self, p_xy_mm: np.ndarray) -> np.ndarray:
-        """Tool-frame points (N, 2) to (x along r_f, y along c_f)."""
-        basis = np.stack([self.r_f, self.c_f], axis=1)
-        return (np.asarray(p_xy_mm, float) - self.edge) @ np.linalg.inv(basis).T
+        """Tool-frame points (N, 2) to (x along r_f, y along c_f): :func:`oblique_xy`."""
+        return oblique_xy(p_xy_mm, self.edge, self.r_f, self.c_f)
 
 
 def _box(x0: float, x1: float, y0: float, y1: float) -> list[tuple[np.ndarray, float]]:

@@ -18,7 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from scanner.wear.frame import (ToothSection, clearance_deg, clearance_dir_from_deg, rake_deg,
+from scanner.wear.frame import (ToothSection, clearance_deg, clearance_dir_from_deg, oblique_xy, rake_deg,
                                 rake_dir_from_deg)
 from scanner.wear.blur import CornerFit, fit_corner, fit_sigma, restore_corner, smallest_chamfer_mm
 from scanner.wear.faces import place_faces, tooth_faces
@@ -161,9 +161,9 @@ def _corner_unobserved(chain: np.ndarray, edge: np.ndarray, r_f: np.ndarray, c_f
 
     A face taken from the reference fixes a direction, not where the wear along it ends:
     fitted on 2-4 points, 6f25's unlit corners read as 0.1-1.5 mm of wear on a sharp tool."""
-    v = np.asarray(chain, float) - edge
-    near = np.linalg.norm(v, axis=1) < params.corner_radius_mm
-    x, y = (v[near] @ np.linalg.inv(np.stack([r_f, c_f], axis=1)).T).T
+    chain = np.asarray(chain, float)
+    near = np.linalg.norm(chain - edge, axis=1) < params.corner_radius_mm
+    x, y = oblique_xy(chain[near], edge, r_f, c_f).T
     # distinct places along the face, smooth_mm apart: carried slices of one frame land on one
     # (a straight-fluted 4f20 at 2 deg: 8 points 6 um from E, the next 1 mm away)
     bin_mm = max(params.smooth_mm, 1e-3)
