@@ -18,7 +18,7 @@ from matplotlib.figure import Figure
 from scanner.wear.frame import ToothSection
 from scanner.wear.inputs import WornSection
 from scanner.wear.reference import Reference
-from scanner.wear.stock_removal import STRATEGIES, MeasuredTeeth, WearParams, tooth_sections
+from scanner.wear.stock_removal import STRATEGIES, MeasuredTeeth, WearParams, measured_teeth
 
 __all__ = ["plot_stock_removal"]
 
@@ -48,7 +48,7 @@ def plot_stock_removal(fits: Sequence[WornSection], stock: dict, wear: dict | No
     block, for chipped zones) to ``path``; returns the path. ``measured``: the teeth
     the blocks were computed from (else framed again)."""
     path = Path(path)
-    per_tooth = measured.per_tooth if measured is not None else tooth_sections(fits, reference, params)[0]
+    per_tooth = (measured if measured is not None else measured_teeth(fits, reference, params)).per_tooth
     indices = sorted(per_tooth)
     fig = Figure(figsize=(12, 3.6 * max(len(indices), 1)), dpi=100)
     FigureCanvasAgg(fig)
