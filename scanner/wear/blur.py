@@ -13,12 +13,15 @@ So the corner is not taken as measured: its shape is fitted as a chamfer
 ``(a, b)`` -- from ``E + a r_f`` to ``E + b c_f``, the unworn faces beyond --
 blurred by ``sigma_mm``, and the fitted (unblurred) corner replaces the measured
 points next to the edge. A chamfer with a leg below what the noise resolves, or that
-explains the points not much better than a sharp corner, is a sharp edge. Pure
+explains the points not much better than a sharp corner, is a sharp edge; a worn
+corner that a notch (an arc bowed away from E: a chip) explains much better is a notch. Pure
 functions; lengths mm, points (N, 2) in the tool frame.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import math
 
 import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
@@ -49,9 +52,36 @@ def blur_chain(chain_xy_mm: np.ndarray, sigma_mm: float) -> np.ndarray:
     return ((w @ dense) / w.sum(axis=1)[:, None])[cut:-cut]
 
 
-def _corner(edge, r_f, c_f, a_mm: float, b_mm: float, reach_mm: float) -> np.ndarray:
-    """Clearance face -> chamfer -> rake face, out to ``reach_mm`` from E."""
-    return np.array([edge + reach_mm * c_f, edge + b_mm * c_f, edge + a_mm * r_f, edge + reach_mm * r_f])
+def _arc(p0: np.ndarray, p1: np.ndarray, sag_mm: float, towards: np.ndarray, step_mm: float = _STEP_MM) -> np.ndarray:
+    """The circular arc from ``p0`` to ``p1`` whose middle stands ``sag_mm`` off the chord,
+    towards the point ``towards`` when positive (away from it when negative); the chord when 0."""
+    chord = p1 - p0
+    length = float(np.linalg.norm(chord))
+    if abs(sag_mm) < 1e-7 or length < 1e-9:
+        return np.array([p0, p1])
+    n = np.array([-chord[1], chord[0]]) / length
+    mid = 0.5 * (p0 + p1)
+    n = n if (towards - mid) @ n >= 0 else -n
+    radius = (0.25 * length ** 2 + sag_mm ** 2) / (2.0 * abs(sag_mm))
+    centre = mid + n * (sag_mm - np.sign(sag_mm) * radius)
+    u0, u1 = p0 - centre, p1 - centre
+    t0, t1 = math.atan2(u0[1], u0[0]), math.atan2(u1[1], u1[0])
+    apex = mid + n * sag_mm - centre
+    ta = math.atan2(apex[1], apex[0])
+    sweep = (t1 - t0) % (2 * math.pi)
+    if (ta - t0) % (2 * math.pi) > sweep:   # the apex lies on the other way round
+        sweep -= 2 * math.pi
+    k = max(int(abs(sweep) * radius / step_mm) + 1, 2)
+    t = t0 + np.linspace(0.0, sweep, k + 1)
+    return centre + radius * np.stack([np.cos(t), np.sin(t)], axis=1)
+
+
+def _corner(edge, r_f, c_f, a_mm: float, b_mm: float, reach_mm: float, sag_mm: float = 0.0) -> np.ndarray:
+    """Clearance face -> worn corner -> rake face, out to ``reach_mm`` from E. The worn corner
+    runs from ``E + b c_f`` to ``E + a r_f``: straight (a chamfer, ``sag_mm = 0``), or a circular
+    arc standing ``sag_mm`` off that chord, towards E (a round) or away from it (a chip)."""
+    arc = _arc(edge + b_mm * c_f, edge + a_mm * r_f, sag_mm, edge)
+    return np.vstack([edge + reach_mm * c_f, arc, edge + reach_mm * r_f])
 
 
 @dataclass(frozen=True)
@@ -66,6 +96,7 @@ class CornerFit:
     a_se_mm: float | None = None  # the legs' 1-sigma uncertainty from the fit (None when sharp)
     b_se_mm: float | None = None
     n_departing: int = 0         # points farther than 3 noise from the blurred sharp corner: the wear's evidence
+    sag_mm: float = 0.0          # the worn corner's bow off its chord: + towards E (a round), - away (a chip)
 
 
 def _near(points, edge, radius_mm):
@@ -82,8 +113,8 @@ def _distances(points: np.ndarray, curve: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ijk,ijk->ij", gap, gap).min(axis=1))
 
 
-def _residuals(points, edge, r_f, c_f, a, b, sigma, reach):
-    return _distances(points, blur_chain(_corner(edge, r_f, c_f, a, b, reach), sigma))
+def _residuals(points, edge, r_f, c_f, a, b, sigma, reach, sag=0.0):
+    return _distances(points, blur_chain(_corner(edge, r_f, c_f, a, b, reach, sag), sigma))
 
 
 def fit_sigma(profile_xy_mm: np.ndarray, edge, r_f, c_f, radius_mm: float = 0.3,
@@ -123,10 +154,13 @@ def smallest_chamfer_mm(r_f, c_f, sigma_mm: float, noise_mm: float, sigmas: floa
 
 
 def fit_corner(profile_xy_mm: np.ndarray, edge, r_f, c_f, sigma_mm: float, radius_mm: float = 0.45,
-               noise_mm: float = 0.002, min_leg_mm: float = 0.01, sharp_ratio: float = 2.0) -> CornerFit:
+               noise_mm: float = 0.002, min_leg_mm: float = 0.01, sharp_ratio: float = 2.0,
+               notch_ratio: float = 1.5) -> CornerFit:
     """The chamfer that, blurred by ``sigma_mm``, best explains the profile within
     ``radius_mm`` of E (robust to the secondary clearance's bend and outliers); legs
-    shorter than ``min_leg_mm`` on either face: sharp."""
+    shorter than ``min_leg_mm`` on either face: sharp. A worn corner is then tried as a
+    notch (an arc on the chamfer's ends, bowed away from E: ``sag_mm < 0``) and taken
+    where its rms is ``notch_ratio`` times smaller than the chamfer's."""
     edge, r_f, c_f = (np.asarray(v, float) for v in (edge, r_f, c_f))
     pts = _near(np.asarray(profile_xy_mm, float), edge, radius_mm)
     reach = radius_mm + 5.0 * sigma_mm
@@ -158,14 +192,44 @@ def fit_corner(profile_xy_mm: np.ndarray, edge, r_f, c_f, sigma_mm: float, radiu
     # loss's weights), scaled by the residuals, never below the profile noise. It
     # describes the noise only, not the blur model's misfit: on the rendered twins the
     # keep_* depths' errors are 1-5 times it on chamfers.
+    sag = 0.0
+    if notch_ratio > 0:
+        # A notch (a chip): the worn corner bowed away from E. A chamfer spans it by a chord
+        # cut deeper than its ends, its legs 12-15 um long on the rendered 120 um chip (+23 um
+        # of keep_diameter). Only a notch is tried: a bow towards E (a round) fits the blur
+        # model's own misfit at a chamfer's corners as well (straight chamfers then read up
+        # to 33 um more), and does not resolve the rendered 40 um round either.
+        def notch(p) -> tuple[float, float, float]:
+            a_, b_ = leg(p[0]), leg(p[1])   # at most a half circle on its chord
+            return a_, b_, -min(abs(float(p[2])), 0.5 * float(np.linalg.norm(a_ * r_f - b_ * c_f)))
+
+        def notch_residuals(p) -> np.ndarray:
+            a_, b_, sag_ = notch(p)
+            return _residuals(pts, edge, r_f, c_f, a_, b_, sigma_mm, reach, sag_)
+
+        half = 0.5 * float(np.linalg.norm(a * r_f - b * c_f))
+        bowed = None
+        for start in (0.25, 0.5):
+            r = least_squares(notch_residuals, (a, b, start * half), loss="soft_l1", f_scale=3.0 * noise_mm, diff_step=1e-3,
+                              x_scale=0.05, xtol=1e-4, ftol=1e-5)
+            if bowed is None or r.cost < bowed.cost:
+                bowed = r
+        a_n, b_n, sag_n = notch(bowed.x)
+        rms_n = float(np.sqrt(np.mean(bowed.fun ** 2)))
+        # taken where it explains the points clearly better than the chamfer (the rendered
+        # chip: 2.4x; straight chamfers: at most 1.06x with a notch)
+        if min(a_n, b_n) >= min_leg_mm and rms >= notch_ratio * rms_n:
+            a, b, sag, rms, best = a_n, b_n, sag_n, rms_n, bowed
     cov = np.linalg.pinv(best.jac.T @ best.jac) * max(rms ** 2, noise_mm ** 2)
-    a_se, b_se = (float(np.sqrt(max(v, 0.0))) for v in np.diag(cov))
-    return CornerFit(a, b, rms, len(pts), min_leg_mm, a_se, b_se, departing)
+    a_se, b_se = (float(np.sqrt(max(v, 0.0))) for v in np.diag(cov)[:2])
+    return CornerFit(a, b, rms, len(pts), min_leg_mm, a_se, b_se, departing, sag)
 
 
-def restore_corner(chain_xy_mm: np.ndarray, edge, r_f, c_f, fit: CornerFit, sigma_mm: float) -> np.ndarray:
-    """The tooth's chain with its points next to E (within the chamfer plus 3 sigma, where
-    the blur moves them) replaced by the fitted corner: the profile blur-free optics would see."""
+def restore_corner(chain_xy_mm: np.ndarray, edge, r_f, c_f, fit: CornerFit,
+                   sigma_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """The tooth's chain with its points next to E (within the corner plus 3 sigma, where
+    the blur moves them) replaced by the fitted corner: the profile blur-free optics would
+    see. Also which of its points are the model's (exact: not to be smoothed as noise)."""
     chain = np.asarray(chain_xy_mm, float)
     edge, r_f, c_f = (np.asarray(v, float) for v in (edge, r_f, c_f))
     zone = max(fit.a_mm, fit.b_mm) + 3.0 * sigma_mm
@@ -176,8 +240,11 @@ def restore_corner(chain_xy_mm: np.ndarray, edge, r_f, c_f, fit: CornerFit, sigm
         lo -= 1
     while hi < len(chain) - 1 and d[hi + 1] < zone:
         hi += 1
-    model = _corner(edge, r_f, c_f, fit.a_mm, fit.b_mm, zone)
+    model = _corner(edge, r_f, c_f, fit.a_mm, fit.b_mm, zone, fit.sag_mm)
     # the chain's order: does it come from the clearance side (nearer the c_f line) or the rake side?
     before = chain[max(lo - 1, 0)] - edge
     from_clearance = abs(before @ np.array([-c_f[1], c_f[0]])) < abs(before @ np.array([-r_f[1], r_f[0]]))
-    return np.vstack([chain[:lo], model if from_clearance else model[::-1], chain[hi + 1:]])
+    out = np.vstack([chain[:lo], model if from_clearance else model[::-1], chain[hi + 1:]])
+    is_model = np.zeros(len(out), bool)
+    is_model[lo:lo + len(model)] = True
+    return out, is_model

@@ -140,7 +140,7 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
             return _Unobserved(f"tooth {i}: z = {z:g} mm left out of wear and stock removal: its profile near "
                                f"the edge is {1e3 * corner.rms_mm:.0f} um rms off any blurred worn corner "
                                f"(at most {1e3 * params.max_corner_rms_mm:g}: glare or a face not lit)")
-        chain = restore_corner(chain, edge, dirs["rake"], dirs["clearance"], corner, blur_mm)
+        chain, exact = restore_corner(chain, edge, dirs["rake"], dirs["clearance"], corner, blur_mm)
     else:
         corner = None
     # one point out of the body is noise, not a chip: a gap must span two of the chain's spacings
@@ -148,7 +148,13 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
     if chain is not None:
         min_gap = max(min_gap, 2.0 * float(np.median(np.linalg.norm(np.diff(chain, axis=0), axis=1))))
     poly = np.vstack([chain, np.zeros((1, 2))]) if chain is not None else np.asarray(section.profile_xy_mm, float)
-    poly, counts = smooth(poly, params.smooth_mm if sigma > 0 else 0.0)
+    smoothed, counts = smooth(poly, params.smooth_mm if sigma > 0 else 0.0)
+    if corner is not None:
+        # the restored corner is the model's, without noise: averaged with itself, a curved
+        # corner's dense points pull the point where it meets a face off that face (a chamfer
+        # on 28 points instead of 2 read 33 um more keep_length)
+        smoothed[:len(exact)][exact] = poly[:len(exact)][exact]
+    poly = smoothed
     ts = ToothSection.build(z, i, poly, edge, dirs["rake"], dirs["clearance"], windows["rake"],
                             windows["clearance"], params.tol_mm, min_gap, sigma, counts, params.min_dip_mm)
     ts.corner = corner
@@ -472,8 +478,9 @@ def _depth_se(ts: Sequence[ToothSection], strategy: str, params: WearParams) -> 
 
 
 def _corner_entry(t: ToothSection) -> dict:
-    """The fitted worn corner of one section (legs along r_f / c_f, 0 when sharp), for the result."""
+    """The fitted worn corner of one section (legs along r_f / c_f, 0 when sharp; a notch's
+    bow, negative, or 0 for a chamfer), for the result."""
     c: CornerFit | None = t.corner
     return {"z_mm": t.z_mm} | ({} if c is None else {"a_mm": c.a_mm, "b_mm": c.b_mm, "a_se_mm": c.a_se_mm,
-                                                      "b_se_mm": c.b_se_mm, "rms_mm": c.rms_mm,
-                                                      "sharp": c.a_mm == 0.0})
+                                                      "b_se_mm": c.b_se_mm, "sag_mm": c.sag_mm,
+                                                      "rms_mm": c.rms_mm, "sharp": c.a_mm == 0.0})

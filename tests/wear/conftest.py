@@ -35,6 +35,7 @@ class Tooth:
     phi_deg: float = 30.0
     chamfer: tuple[float, float] | None = None       # (a along r_f, b along c_f)
     round_mm: float | None = None                      # rounding radius
+    chip_mm: float | None = None                       # a chip: a notch of this radius about E
     notches: list[tuple[str, float, float, float]] = field(default_factory=list)  # (face, from, to, depth)
     rake_window_mm: float | None = None                # default: rake_face_mm
     clearance_window_mm: float | None = None           # default: land + secondary
@@ -100,6 +101,12 @@ class Tooth:
             k = np.linspace(0, 1, 200)[1:-1]
             corner = [centre + self.round_mm * np.array([np.cos(ang0 + dang * s), np.sin(ang0 + dang * s)])
                       for s in k]
+        if self.chip_mm is not None:
+            a = b = self.chip_mm
+            ang0, ang1 = (np.arctan2(v[1], v[0]) for v in (r_f, c_f))
+            dang = (ang1 - ang0 + np.pi) % (2 * np.pi) - np.pi   # through the wedge
+            corner = [e + a * np.array([np.cos(ang0 + dang * s), np.sin(ang0 + dang * s)])
+                      for s in np.linspace(0, 1, 200)[1:-1]]
         land = self._face_points("clearance", b, self.land_mm)
         rake = self._face_points("rake", self.rake_face_mm, a)
         pts = land + [sec_end] + core[::-1] + flute[::-1] + rake + corner

@@ -54,15 +54,42 @@ def test_corner_fit(tooth):
     sharp = tooth()
     c = fit_corner(_chain(sharp), sharp.edge, sharp.r_f, sharp.c_f, SIGMA_MM, noise_mm=NOISE_MM,
                    min_leg_mm=smallest_chamfer_mm(sharp.r_f, sharp.c_f, SIGMA_MM, NOISE_MM))
-    assert (c.a_mm, c.b_mm) == (0.0, 0.0) and c.rms_mm < 2.5 * NOISE_MM
+    assert (c.a_mm, c.b_mm, c.sag_mm) == (0.0, 0.0, 0.0) and c.rms_mm < 2.5 * NOISE_MM
     assert c.a_se_mm is None and c.b_se_mm is None
     worn = tooth(chamfer=(0.10, 0.15))
     for seed in range(3):
         c = fit_corner(_chain(worn, seed=seed), worn.edge, worn.r_f, worn.c_f, SIGMA_MM, noise_mm=NOISE_MM)
         assert c.a_mm == pytest.approx(0.10, abs=0.01) and c.b_mm == pytest.approx(0.15, abs=0.01)
+        assert c.sag_mm == 0.0   # a straight chamfer is not taken for a notch
         # the legs' uncertainty: the noise's share of the fit (here the model is exact)
         assert 0.0003 < c.a_se_mm < 0.005 and 0.0003 < c.b_se_mm < 0.005
         assert abs(c.a_mm - 0.10) < 4 * c.a_se_mm and abs(c.b_mm - 0.15) < 4 * c.b_se_mm
+
+
+def test_a_chip_is_fitted_as_a_notch_not_a_chamfer(tooth):
+    """A chip (a notch about E) is spanned by a chamfer's chord cut deeper than the notch's
+    ends: its legs come out long. Fitted as a notch, the legs and the depths are the chip's."""
+    sigma, step = 0.025, 0.01          # the default head's blur; its dense profiles' spacing
+    chip, d = tooth(chip_mm=0.12), 0.12
+    assert np.linalg.norm(chip.polygon() - chip.edge, axis=1).min() > d - 1e-9   # the chip cuts E out
+    for seed in range(3):
+        pts = _chain(chip, sigma_mm=sigma, step_mm=step, seed=seed)
+        c = fit_corner(pts, chip.edge, chip.r_f, chip.c_f, sigma, noise_mm=NOISE_MM)
+        assert c.sag_mm < -0.01
+        assert c.a_mm == pytest.approx(d, abs=0.004) and c.b_mm == pytest.approx(d, abs=0.004)
+        chord = fit_corner(pts, chip.edge, chip.r_f, chip.c_f, sigma, noise_mm=NOISE_MM, notch_ratio=0.0)
+        assert chord.sag_mm == 0.0 and min(chord.a_mm, chord.b_mm) > d + 0.008   # what it replaces
+        assert chord.rms_mm > 1.5 * c.rms_mm
+    sharp = tooth()
+    sec = lambda z, t, seed: WornSection(z, np.zeros((0, 2)), [t.worn_tooth(0, profile_xy_mm=_chain(
+        t, sigma_mm=sigma, step_mm=step, seed=seed))])
+    block = stock_removal([sec(10.0, sharp, 0), sec(12.0, chip, 1)], None, WearParams(noise_mm=NOISE_MM))
+    assert block["resolution"]["edge_blur_mm"] == pytest.approx(sigma, abs=0.003)
+    sin_b = math.sin(chip.beta_rad)
+    (kl,), (kd,) = (block["strategies"][s]["teeth"] for s in ("keep_length", "keep_diameter"))
+    assert kl["clearance_depth_mm"] == pytest.approx(d * sin_b, abs=0.005) and kl["rake_depth_mm"] == 0.0
+    assert kd["rake_depth_mm"] == pytest.approx(d * sin_b, abs=0.005) and kd["clearance_depth_mm"] == 0.0
+    assert [c["sag_mm"] < -0.01 for c in kl["corners"]] == [False, True]   # the result says it is a notch
 
 
 def test_smallest_chamfer_grows_with_noise(tooth):
