@@ -19,9 +19,8 @@ functions; lengths mm, points (N, 2) in the tool frame.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
@@ -96,7 +95,7 @@ class CornerFit:
     a_se_mm: float | None = None  # the legs' 1-sigma uncertainty from the fit (None when sharp)
     b_se_mm: float | None = None
     n_departing: int = 0         # points farther than 3 noise from the blurred sharp corner: the wear's evidence
-    sag_mm: float = 0.0          # the worn corner's bow off its chord: + towards E (a round), - away (a chip)
+    sag_mm: float = 0.0          # a notch's bow off its chord, away from E (< 0: a chip); 0: a chamfer
 
 
 def _near(points, edge, radius_mm):
@@ -188,17 +187,14 @@ def fit_corner(profile_xy_mm: np.ndarray, edge, r_f, c_f, sigma_mm: float, radiu
     departing = int(np.sum(sharp_res > 3.0 * noise_mm))
     if min(a, b) < min_leg_mm or sharp_rms <= sharp_ratio * rms:
         return CornerFit(0.0, 0.0, rms, len(pts), min_leg_mm, n_departing=departing)
-    # Gauss-Newton covariance at the fit (least_squares' jac already carries the robust
-    # loss's weights), scaled by the residuals, never below the profile noise. It
-    # describes the noise only, not the blur model's misfit: on the rendered twins the
-    # keep_* depths' errors are 1-5 times it on chamfers.
     sag = 0.0
     if notch_ratio > 0:
         # A notch (a chip): the worn corner bowed away from E. A chamfer spans it by a chord
-        # cut deeper than its ends, its legs 12-15 um long on the rendered 120 um chip (+23 um
-        # of keep_diameter). Only a notch is tried: a bow towards E (a round) fits the blur
-        # model's own misfit at a chamfer's corners as well (straight chamfers then read up
-        # to 33 um more), and does not resolve the rendered 40 um round either.
+        # cut deeper than its ends, its legs 15-27 um too long on the rendered 120 um chip
+        # (+12/+24 um of depth). Only a notch is tried: a bow towards E (a round) also fits
+        # the blur model's own misfit at a chamfer's corners (head_1280's straight chamfers:
+        # rms 1.7-2x smaller, their median depth error 4 um instead of 1), and does not
+        # resolve the rendered 40 um round.
         def notch(p) -> tuple[float, float, float]:
             a_, b_ = leg(p[0]), leg(p[1])   # at most a half circle on its chord
             return a_, b_, -min(abs(float(p[2])), 0.5 * float(np.linalg.norm(a_ * r_f - b_ * c_f)))
@@ -210,8 +206,8 @@ def fit_corner(profile_xy_mm: np.ndarray, edge, r_f, c_f, sigma_mm: float, radiu
         half = 0.5 * float(np.linalg.norm(a * r_f - b * c_f))
         bowed = None
         for start in (0.25, 0.5):
-            r = least_squares(notch_residuals, (a, b, start * half), loss="soft_l1", f_scale=3.0 * noise_mm, diff_step=1e-3,
-                              x_scale=0.05, xtol=1e-4, ftol=1e-5)
+            r = least_squares(notch_residuals, (a, b, start * half), loss="soft_l1", f_scale=3.0 * noise_mm,
+                              diff_step=1e-3, x_scale=0.05, xtol=1e-4, ftol=1e-5)
             if bowed is None or r.cost < bowed.cost:
                 bowed = r
         a_n, b_n, sag_n = notch(bowed.x)
@@ -220,6 +216,10 @@ def fit_corner(profile_xy_mm: np.ndarray, edge, r_f, c_f, sigma_mm: float, radiu
         # chip: 2.4x; straight chamfers: at most 1.06x with a notch)
         if min(a_n, b_n) >= min_leg_mm and rms >= notch_ratio * rms_n:
             a, b, sag, rms, best = a_n, b_n, sag_n, rms_n, bowed
+    # Gauss-Newton covariance at the fit (least_squares' jac already carries the robust
+    # loss's weights), scaled by the residuals, never below the profile noise. It
+    # describes the noise only, not the blur model's misfit: on the rendered twins the
+    # keep_* depths' errors are 1-5 times it on chamfers.
     cov = np.linalg.pinv(best.jac.T @ best.jac) * max(rms ** 2, noise_mm ** 2)
     a_se, b_se = (float(np.sqrt(max(v, 0.0))) for v in np.diag(cov)[:2])
     return CornerFit(a, b, rms, len(pts), min_leg_mm, a_se, b_se, departing, sag)
