@@ -174,7 +174,8 @@ def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, para
     cut at the hinge and tried again. A slight bend (below
     ``max_bias_bend_deg``) within ``bias_mm`` of the run's start is the
     stripe's bias next to the edge (cut off by the edge, blurred by the
-    camera): the run then starts there. Any other hinge ends
+    camera): the run then starts there; so it does after any bend closer to
+    the start than ``min_window_mm``, too short a run to be a face. Any other hinge ends
     the run -- the land at the secondary clearance, the rake face where the
     flute curve begins -- ``corner_mm`` before it: the stripe's blur rounds
     that bend too, and a land's last blurred points tilt a short land's fit
@@ -193,7 +194,11 @@ def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, para
         if tau is None or rss1 - rss <= params.straightness_sigmas ** 2 * sigma2 \
                 or abs(np.degrees(np.arctan(bend))) < params.min_bend_deg:
             break
-        if tau - start < bias_mm and abs(np.degrees(np.arctan(bend))) < params.max_bias_bend_deg:
+        # Next to the edge a bend is the stripe's bias if slight, or if the run before it is
+        # too short to be a face at all: one biased bin there makes a steep first piece (a
+        # demo tooth's 6 um at 0.04 mm bent its rake face by 9.7 deg, ending it at 0.11 mm)
+        if tau - start < bias_mm and (abs(np.degrees(np.arctan(bend))) < params.max_bias_bend_deg
+                                      or tau - start < params.min_window_mm):
             start = tau
         else:
             end = max(tau - corner_mm, start + params.min_window_mm)

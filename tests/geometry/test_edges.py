@@ -90,3 +90,28 @@ def test_the_wear_profile_leaves_out_the_heights_where_the_tooth_is_sharper():
     q1, h1 = _carried_tooth(rng, dz[dz < 1.0])
     q2, h2 = _carried_tooth(rng, dz[dz >= 1.0], chip_mm=0.12)
     assert wear_slices(np.concatenate([q1, q2]), np.concatenate([h1, h2]), EDGE).all()
+
+
+def _binned_face(t, b, rng, noise_mm=0.0005):
+    return t, b + rng.normal(0.0, noise_mm, len(t))
+
+
+def test_a_biased_bin_next_to_the_edge_does_not_end_the_face():
+    """The stripe's bias next to the edge: one bin 6 um off at 0.04 mm bent a demo tooth's
+    rake face by 9.7 deg there, and its straight run (1.2 mm) ended at 0.11 mm."""
+    from scanner.geometry.edges import EdgeParams, _straight_window
+    rng = np.random.default_rng(0)
+    t = np.linspace(0.03, 1.43, 1400)
+    b = np.where(t > 1.25, -np.tan(np.radians(8.0)) * (t - 1.25), 0.0)   # the flute curve begins
+    b = b + np.where(t < 0.05, 0.006, 0.0)
+    start, end = _straight_window(*_binned_face(t, b, rng), 0.03, 1.43, EdgeParams(), bias_mm=0.091, corner_mm=0.03)
+    assert start < 0.1 and 1.15 < end < 1.26
+
+
+def test_a_short_land_still_ends_at_its_secondary_clearance():
+    from scanner.geometry.edges import EdgeParams, _straight_window
+    rng = np.random.default_rng(1)
+    t = np.linspace(0.03, 1.0, 1000)
+    b = np.where(t > 0.16, -np.tan(np.radians(12.0)) * (t - 0.16), 0.0)  # a 0.13 mm land
+    start, end = _straight_window(*_binned_face(t, b, rng), 0.03, 1.0, EdgeParams(), bias_mm=0.091, corner_mm=0.03)
+    assert start < 0.05 and 0.1 < end < 0.17
