@@ -1,0 +1,112 @@
+"""Benchmark: repeatability -- one tool scanned several times, the spread of every value.
+
+    .venv/bin/python bench/bench_repeat.py [--cache DIR] [--tool NAME] [--rig NAME] [--step-deg S] [--scans K]
+
+The same twin tool rendered ``K`` times with different seeds (sensor noise,
+speckle) is analysed as the station does; per value the largest spread
+(max - min over the scans) of its per-section readings and of the per-tooth
+values the NC reads, the largest error against truth, and the values left null. A measuring product is
+judged on its repeatability first: a value that jumps between two scans of
+one tool (one run of the demo read a rake face 0.55 deg off, another not at
+all: docs/geometry.md) is a defect even when each reading is within the floor.
+Scans are cached in DIR (default ``$SCANHEAD_BENCH_DIR`` or
+``/tmp/scanhead_bench``; 2-4 min each to render on ``head_1280``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_geometry import _wrap, errors  # noqa: E402  (the truth matching is bench_geometry's)
+
+from scanner.analysis import analyse_scan  # noqa: E402
+from scanner.result_format import TOOTH_KEYS  # noqa: E402
+from scanner.tool_model import load_tool  # noqa: E402
+from scanner.twin import load_rig  # noqa: E402
+from scanner.twin.scan import render_scan  # noqa: E402
+
+_FIRST_SEED = 11   # bench_geometry's scans use seed 1
+
+
+def _scan(cache: Path, tool: str, rig: str, step: float, seed: int) -> Path:
+    folder = cache / f"repeat_{tool}__{rig}__{step:g}deg__seed{seed}"
+    if not (folder / "scan.json").exists():
+        t0 = time.perf_counter()
+        tmp = folder.with_name(folder.name + ".part")
+        if tmp.exists():
+            import shutil
+            shutil.rmtree(tmp)
+        render_scan(load_tool(tool), load_rig(rig), tmp, step_deg=step, seed=seed, workers=2)
+        tmp.rename(folder)
+        print(f"  rendered {folder.name} in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    return folder
+
+
+def _values(result: dict) -> dict[tuple, float | None]:
+    """(section z or None, tooth index or None, key) -> value, for every value of the result."""
+    out: dict[tuple, float | None] = {}
+    for s in result["sections"]:
+        for k in ("diameter_mm", "envelope_diameter_mm", "runout_mm"):
+            out[(s["z_mm"], None, k)] = s.get(k)
+        for t in s["teeth"]:
+            for k in TOOTH_KEYS:
+                out[(s["z_mm"], t["index"], k)] = t[k]
+    for t in result["teeth"]:   # what the NC reads: per tooth, over the sections
+        for k in ("edge_distance_mm", "rake_deg", "clearance_deg", "wedge_deg", "helix_deg"):
+            out[(None, t["index"], k)] = t.get(k)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cache", type=Path, default=Path(os.environ.get("SCANHEAD_BENCH_DIR", "/tmp/scanhead_bench")))
+    ap.add_argument("--tool", default="endmill_4f_12")
+    ap.add_argument("--rig", default="head_1280")
+    ap.add_argument("--step-deg", type=float, default=2.0)
+    ap.add_argument("--scans", type=int, default=4)
+    args = ap.parse_args(argv)
+    args.cache.mkdir(parents=True, exist_ok=True)
+
+    readings, worst, nulls = [], {}, []
+    for seed in range(_FIRST_SEED, _FIRST_SEED + args.scans):
+        folder = _scan(args.cache, args.tool, args.rig, args.step_deg, seed)
+        truth = json.loads((folder / "truth.json").read_text())
+        result = analyse_scan(folder, [s["z_mm"] for s in truth["sections"]])
+        e = errors(result, truth)
+        for k, v in e["err"].items():
+            worst[k] = max(worst.get(k, 0.0), v)
+        nulls.append(e["nulls"])
+        readings.append(_values(result))
+    keys = sorted(set().union(*readings), key=str)
+    spread: dict[tuple[str, str], float] = {}   # (level, key) -> largest spread
+    for key in keys:
+        vals = [r.get(key) for r in readings]
+        got = [v for v in vals if v is not None]
+        if len(got) < 2:
+            continue
+        a = np.array([_wrap(x - got[0]) for x in got]) if key[2] == "edge_angle_deg" else np.array(got)
+        r = float(np.ptp(a))
+        level = "tooth" if key[0] is None else "section"
+        spread[level, key[2]] = max(spread.get((level, key[2]), 0.0), r)
+    print(f"repeatability, {args.tool} on {args.rig} at {args.step_deg:g} deg, {args.scans} scans "
+          f"(seeds {_FIRST_SEED}-{_FIRST_SEED + args.scans - 1}): largest spread (max - min over the scans) per "
+          "section value, per tooth value (what the NC reads), and the largest error against truth")
+    for k in sorted({k for _, k in spread} | set(worst)):
+        unit, scale = ("um", 1000.0) if k.endswith("_mm") else ("deg", 1.0)
+        def cell(v: float | None) -> str:
+            return "      -" if v is None else f"{scale * v:7.3f}"
+        print(f"  {k.rsplit('_', 1)[0]:18s} spread per section {cell(spread.get(('section', k)))}, per tooth "
+              f"{cell(spread.get(('tooth', k)))} {unit:3s} | error {cell(worst.get(k))} {unit}")
+    print(f"  values left null per scan: {nulls}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
