@@ -1,6 +1,6 @@
 """Benchmark: repeatability -- one tool scanned several times, the spread of every value.
 
-    .venv/bin/python bench/bench_repeat.py [--cache DIR] [--tool NAME] [--rig NAME] [--step-deg S] [--scans K]
+    .venv/bin/python bench/bench_repeat.py [--cache DIR] [--tool NAME] [--rig NAME] [--step-deg S] [--scans K] [--wear]
 
 The same twin tool rendered ``K`` times with different seeds (sensor noise,
 speckle) is analysed as the station does; per value the largest spread
@@ -28,7 +28,7 @@ from bench_geometry import _wrap, errors  # noqa: E402  (the truth matching is b
 
 from scanner.analysis import analyse_scan  # noqa: E402
 from scanner.result_format import TOOTH_KEYS  # noqa: E402
-from scanner.tool_model import load_tool  # noqa: E402
+from scanner.tool_model import load_tool, truth_stock_removal  # noqa: E402
 from scanner.twin import load_rig  # noqa: E402
 from scanner.twin.scan import render_scan  # noqa: E402
 
@@ -61,6 +61,18 @@ def _values(result: dict) -> dict[tuple, float | None]:
     for t in result["teeth"]:   # what the NC reads: per tooth, over the sections
         for k in ("edge_distance_mm", "rake_deg", "clearance_deg", "wedge_deg", "helix_deg"):
             out[(None, t["index"], k)] = t.get(k)
+    for name, block in _depths(result.get("stock_removal")).items():
+        out[(None, name[0], name[1])] = block
+    return out
+
+
+def _depths(stock_removal: dict | None) -> dict[tuple[int, str], float | None]:
+    """(tooth index, "strategy rake/clearance_depth_mm") -> depth, from a ``stock_removal`` block."""
+    out = {}
+    for strategy, block in ((stock_removal or {}).get("strategies") or {}).items():
+        for t in block["teeth"]:
+            for k in ("rake_depth_mm", "clearance_depth_mm"):
+                out[(t["index"], f"{strategy} {k}")] = t.get(k)
     return out
 
 
@@ -71,6 +83,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rig", default="head_1280")
     ap.add_argument("--step-deg", type=float, default=2.0)
     ap.add_argument("--scans", type=int, default=4)
+    ap.add_argument("--wear", action="store_true",
+                    help="also the stock removal against the tool's own unworn faces (a worn --tool)")
     args = ap.parse_args(argv)
     args.cache.mkdir(parents=True, exist_ok=True)
 
@@ -78,8 +92,14 @@ def main(argv: list[str] | None = None) -> int:
     for seed in range(_FIRST_SEED, _FIRST_SEED + args.scans):
         folder = _scan(args.cache, args.tool, args.rig, args.step_deg, seed)
         truth = json.loads((folder / "truth.json").read_text())
-        result = analyse_scan(folder, [s["z_mm"] for s in truth["sections"]])
+        heights = [s["z_mm"] for s in truth["sections"]]
+        result = analyse_scan(folder, heights, reference=folder / "truth.json" if args.wear else None)
         e = errors(result, truth)
+        if args.wear:
+            exact = _depths(truth_stock_removal(load_tool(args.tool), heights))
+            for key, v in _depths(result["stock_removal"]).items():
+                if v is not None and exact.get(key) is not None:
+                    worst[key[1]] = max(worst.get(key[1], 0.0), abs(v - exact[key]))
         for k, v in e["err"].items():
             worst[k] = max(worst.get(k, 0.0), v)
         nulls.append(e["nulls"])

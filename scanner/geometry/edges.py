@@ -480,19 +480,31 @@ def wear_slices(q_xy_mm: np.ndarray, dz_mm: np.ndarray, edge_xy_mm: np.ndarray, 
     unchipped neighbours mixed in. So the carry is cut into
     ``profile_slice_mm`` slices in z, and each slice's closest approach to the
     edge (a chip or chamfer keeps points away from it) is compared with the
-    section's (its two middle slices): outwards from the section, slices are
-    kept up to the first whose edge is sharper by more than
+    section's (one of its two middle slices, see below): outwards from the section,
+    slices are kept up to the first whose edge is sharper by more than
     ``profile_change_mm``. Only sharper neighbours cut: a slice that misses the
     corner reads blunter by up to 20 um (its sampling; bench twins), and a more
-    worn neighbour can only make the stock removal larger, never leave wear
-    standing.
+    worn neighbour makes the stock removal larger.
     """
     dz = np.asarray(dz_mm, float)
     d = np.minimum(np.linalg.norm(q_xy_mm - edge_xy_mm, axis=1), params.profile_near_mm)
     k = np.floor(dz / params.profile_slice_mm).astype(int)
     close = {int(j): float(d[k == j].min()) for j in np.unique(k)}
-    here = min(close.get(-1, params.profile_near_mm), close.get(0, params.profile_near_mm))
-    lo, hi = -1, 0
+    # The section's own slice: the sharper of the two it lies between (a slice that misses
+    # the corner reads blunter), unless the blunter one's next neighbour is as blunt: the
+    # section is then just inside a worn stretch (a chip's end 0.2 mm away), whose sharp
+    # heights, kept, had its corner restored sharp and hid the chip (min_removal 23/20 um
+    # for a 115 um chip).
+    mid = sorted((j for j in (-1, 0) if j in close), key=lambda j: close[j])
+    seed = mid[0] if mid else 0
+    if len(mid) == 2:
+        blunt = mid[1]
+        beyond = close.get(blunt + (1 if blunt == 0 else -1))
+        if close[blunt] - close[seed] > params.profile_change_mm and beyond is not None \
+                and abs(beyond - close[blunt]) <= params.profile_change_mm:
+            seed = blunt
+    here = close.get(seed, params.profile_near_mm)
+    lo = hi = seed
     while lo - 1 in close and here - close[lo - 1] <= params.profile_change_mm:
         lo -= 1
     while hi + 1 in close and here - close[hi + 1] <= params.profile_change_mm:

@@ -92,6 +92,24 @@ def test_the_wear_profile_leaves_out_the_heights_where_the_tooth_is_sharper():
     assert wear_slices(np.concatenate([q1, q2]), np.concatenate([h1, h2]), EDGE).all()
 
 
+def test_a_section_just_inside_a_chip_keeps_only_its_chipped_heights():
+    """0.2 mm inside a chip's end the slice the section shares with the sharp heights
+    looked sharp: kept with them, the corner was restored sharp and min_removal read
+    23/20 um for a 115 um chip (bench_repeat.py --wear)."""
+    from scanner.geometry.edges import wear_slices
+
+    rng = np.random.default_rng(8)
+    dz = np.arange(-2.0, 2.0, 0.05)
+    q1, h1 = _carried_tooth(rng, dz[dz >= -0.2], chip_mm=0.12)
+    q2, h2 = _carried_tooth(rng, dz[dz < -0.2])
+    keep = wear_slices(np.concatenate([q1, q2]), np.concatenate([h1, h2]), EDGE)
+    assert keep[:len(q1)][h1 >= 0].all() and not keep[len(q1):].any()
+    # one slice reading blunter between sharp ones (it missed the corner) is not the section's
+    q1, h1 = _carried_tooth(rng, dz[(dz >= 0) & (dz < 0.5)], chip_mm=0.06)
+    q2, h2 = _carried_tooth(rng, dz[(dz < 0) | (dz >= 0.5)])
+    assert wear_slices(np.concatenate([q1, q2]), np.concatenate([h1, h2]), EDGE).all()
+
+
 def _binned_face(t, b, rng, noise_mm=0.0005):
     return t, b + rng.normal(0.0, noise_mm, len(t))
 
