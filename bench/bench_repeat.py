@@ -5,12 +5,13 @@
 The same twin tool rendered ``K`` times with different seeds (sensor noise,
 speckle) is analysed as the station does; per value the largest spread
 (max - min over the scans) of its per-section readings and of the per-tooth
-values the NC reads, the largest error against truth, and the values left null. A measuring product is
-judged on its repeatability first: a value that jumps between two scans of
-one tool (one run of the demo read a rake face 0.55 deg off, another not at
-all: docs/geometry.md) is a defect even when each reading is within the floor.
-Scans are cached in DIR (default ``$SCANHEAD_BENCH_DIR`` or
-``/tmp/scanhead_bench``; 2-4 min each to render on ``head_1280``).
+values the NC reads, the largest error against truth, and the values left
+null. A measuring product is judged on its repeatability first: a value that
+jumps between two scans of one tool (one run of the demo read a rake face
+0.57 deg off, another not at all: docs/geometry.md) is a defect even when each
+reading is within the floor. Scans are cached in DIR (default
+``$SCANHEAD_BENCH_DIR`` or ``/tmp/scanhead_bench``; about 1 min each to render
+on ``head_1280``, 1.5-2.5 min on the 2560x1920 ``default``).
 """
 from __future__ import annotations
 
