@@ -33,6 +33,8 @@ class EdgeParams:
     edge_blur_spacings: float = 1.0    # ... and at least this many line point spacings (stripe cut off)
     bias_spacings: float = 3.0         # a face bending slightly this close to the gap: the stripe's bias there
     max_bias_bend_deg: float = 6.0     # (a land meets its secondary clearance at a sharper bend)
+    min_wear_bend_deg: float = 20.0    # a sharper bend within 2 min_window_mm of a face's start is wear
+                                       # there, not the face's end (secondaries: 10-15 deg more than lands)
     max_angle_se_deg: float = 0.35     # a face whose direction is more uncertain than this is not reported
     min_angle_span_gaps: float = 2.5   # ... nor one spread over fewer corner zones (~ pixel footprints): its
                                        # bin scatter promises too much (2f6 land: +-0.18 deg, 0.85-1.05 off)
@@ -197,9 +199,15 @@ def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, para
         # Next to the edge a bend is the stripe's bias if slight, or if the run before it is
         # too short to be a face at all: one biased bin there makes a steep first piece (a
         # demo tooth's 6 um at 0.04 mm bent its rake face by 9.7 deg, ending it at 0.11 mm)
-        if tau - start < bias_mm and (abs(np.degrees(np.arctan(bend))) < params.max_bias_bend_deg
-                                      or tau - start < params.min_window_mm):
+        turn = abs(np.degrees(np.arctan(bend)))
+        if tau - start < bias_mm and (turn < params.max_bias_bend_deg or tau - start < params.min_window_mm):
             start = tau
+        elif tau - start < 2 * params.min_window_mm and turn > params.min_wear_bend_deg:
+            # a sharp turn soon after the start is a worn corner's (a chamfer leaves the land at
+            # 25-40 deg), not the face's end: ended there, a tooth 1 mm into its chamfer had its
+            # land fitted on the chamfer and its edge placed 76 um in. The run starts a corner
+            # zone past it: the stripe's blur rounds that turn too
+            start = tau + corner_mm
         else:
             end = max(tau - corner_mm, start + params.min_window_mm)
     return start, end

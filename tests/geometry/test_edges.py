@@ -133,3 +133,16 @@ def test_a_short_land_still_ends_at_its_secondary_clearance():
     b = np.where(t > 0.16, -np.tan(np.radians(12.0)) * (t - 0.16), 0.0)  # a 0.13 mm land
     start, end = _straight_window(*_binned_face(t, b, rng), 0.03, 1.0, EdgeParams(), bias_mm=0.091, corner_mm=0.03)
     assert start < 0.05 and 0.1 < end < 0.17
+
+
+def test_a_chamfer_at_the_start_of_the_land_is_skipped_not_taken_for_the_land():
+    """1 mm into a 100/150 um chamfer the land's first fit ended where the chamfer meets it
+    (a 26 deg bend 0.13 mm out): the land was fitted on the chamfer, the edge placed 76 um
+    in (bench_repeat.py --wear, one scan in four)."""
+    from scanner.geometry.edges import EdgeParams, _straight_window
+    rng = np.random.default_rng(2)
+    t = np.linspace(0.03, 1.0, 1000)
+    b = np.where(t < 0.13, -np.tan(np.radians(35.0)) * (0.13 - t), 0.0)          # the chamfer
+    b = b + np.where(t > 0.45, -np.tan(np.radians(12.0)) * (t - 0.45), 0.0)      # the secondary
+    start, end = _straight_window(*_binned_face(t, b, rng), 0.03, 1.0, EdgeParams(), bias_mm=0.091, corner_mm=0.03)
+    assert 0.13 <= start < 0.2 and start + 0.1 < end < 0.46   # on the land: past the chamfer, short of the secondary
