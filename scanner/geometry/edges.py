@@ -177,7 +177,9 @@ def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, para
     ``max_bias_bend_deg``) within ``bias_mm`` of the run's start is the
     stripe's bias next to the edge (cut off by the edge, blurred by the
     camera): the run then starts there; so it does after any bend closer to
-    the start than ``min_window_mm``, too short a run to be a face. Any other hinge ends
+    the start than ``min_window_mm``, too short a run to be a face. A turn
+    sharper than ``min_wear_bend_deg`` within twice that is a worn corner's:
+    the run starts ``corner_mm`` past it. Any other hinge ends
     the run -- the land at the secondary clearance, the rake face where the
     flute curve begins -- ``corner_mm`` before it: the stripe's blur rounds
     that bend too, and a land's last blurred points tilt a short land's fit
