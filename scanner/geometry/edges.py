@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import make_splrep
 
-__all__ = ["EdgeParams", "FaceFit", "ToothFit", "fit_tooth", "psi_deg"]
+__all__ = ["EdgeParams", "FaceFit", "ToothFit", "fit_tooth", "psi_deg", "oblique_xy"]
 
 
 @dataclass(frozen=True)
@@ -195,13 +195,12 @@ def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, para
         tt, bb = tc[m], bc[m]
         rss, tau, bend, rss1 = _hinge(tt, bb, np.linspace(min(lo, start + 0.5 * bias_mm), tt.max() - 0.5 * params.min_window_mm, 24))
         sigma2 = max(rss / max(len(tt) - 3, 1), (0.5 * params.min_sag_mm) ** 2)
-        if tau is None or rss1 - rss <= params.straightness_sigmas ** 2 * sigma2 \
-                or abs(np.degrees(np.arctan(bend))) < params.min_bend_deg:
+        turn = abs(np.degrees(np.arctan(bend)))
+        if tau is None or rss1 - rss <= params.straightness_sigmas ** 2 * sigma2 or turn < params.min_bend_deg:
             break
         # Next to the edge a bend is the stripe's bias if slight, or if the run before it is
         # too short to be a face at all: one biased bin there makes a steep first piece (a
         # demo tooth's 6 um at 0.04 mm bent its rake face by 9.7 deg, ending it at 0.11 mm)
-        turn = abs(np.degrees(np.arctan(bend)))
         if tau - start < bias_mm and (turn < params.max_bias_bend_deg or tau - start < params.min_window_mm):
             start = tau
         elif tau - start < 2 * params.min_window_mm and turn > params.min_wear_bend_deg:
@@ -522,6 +521,12 @@ def wear_slices(q_xy_mm: np.ndarray, dz_mm: np.ndarray, edge_xy_mm: np.ndarray, 
     return (k >= lo) & (k <= hi)
 
 
+def oblique_xy(p_xy_mm: np.ndarray, edge: np.ndarray, r_f: np.ndarray, c_f: np.ndarray) -> np.ndarray:
+    """Tool-frame points (N, 2) to (x along r_f, y along c_f) from the edge: p - E = x r_f + y c_f."""
+    basis = np.stack([np.asarray(r_f, float), np.asarray(c_f, float)], axis=1)
+    return (np.asarray(p_xy_mm, float) - np.asarray(edge, float)) @ np.linalg.inv(basis).T
+
+
 def boundary_order(q_xy_mm: np.ndarray, edge_xy_mm: np.ndarray, r_f: np.ndarray, c_f: np.ndarray) -> np.ndarray:
     """A parameter along the tooth's boundary (mm, (M,)): ``-y`` on the clearance side of
     the wedge bisector, ``x`` on the rake side, with (x, y) the point's oblique coordinates
@@ -533,8 +538,7 @@ def boundary_order(q_xy_mm: np.ndarray, edge_xy_mm: np.ndarray, r_f: np.ndarray,
     on itself along it (2f6's rake face: out 0.5 mm and back to the edge, so the corner
     was restored at the chain's far end and its chord read as 40-90 um of wear).
     """
-    basis = np.stack([np.asarray(r_f, float), np.asarray(c_f, float)], axis=1)
-    x, y = ((np.asarray(q_xy_mm, float) - np.asarray(edge_xy_mm, float)) @ np.linalg.inv(basis).T).T
+    x, y = oblique_xy(q_xy_mm, edge_xy_mm, r_f, c_f).T
     return np.where(x >= y, x, -y)
 
 

@@ -203,18 +203,20 @@ def fit_corner(profile_xy_mm: np.ndarray, edge, r_f, c_f, sigma_mm: float, radiu
         # the blur model's own misfit at a chamfer's corners (head_1280's straight chamfers:
         # rms 1.7-2x smaller, their median depth error 4 um instead of 1), and does not
         # resolve the rendered 40 um round.
+        def half_chord(a_: float, b_: float) -> float:
+            return 0.5 * float(np.linalg.norm(a_ * r_f - b_ * c_f))
+
         def notch(p) -> tuple[float, float, float]:
             a_, b_ = leg(p[0]), leg(p[1])   # at most a half circle on its chord
-            return a_, b_, -min(abs(float(p[2])), 0.5 * float(np.linalg.norm(a_ * r_f - b_ * c_f)))
+            return a_, b_, -min(abs(float(p[2])), half_chord(a_, b_))
 
         def notch_residuals(p) -> np.ndarray:
             a_, b_, sag_ = notch(p)
             return _residuals(pts, edge, r_f, c_f, a_, b_, sigma_mm, reach, sag_)
 
-        half = 0.5 * float(np.linalg.norm(a * r_f - b * c_f))
         bowed = None
         for start in (0.25, 0.5):
-            r = least_squares(notch_residuals, (a, b, start * half), loss="soft_l1", f_scale=3.0 * noise_mm,
+            r = least_squares(notch_residuals, (a, b, start * half_chord(a, b)), loss="soft_l1", f_scale=3.0 * noise_mm,
                               diff_step=1e-3, x_scale=0.05, xtol=1e-4, ftol=1e-5)
             if bowed is None or r.cost < bowed.cost:
                 bowed = r

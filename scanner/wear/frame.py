@@ -21,15 +21,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scanner.geometry.edges import oblique_xy
 from scanner.wear.polygon import area, clip_convex, last_interval, line_intervals
 
-__all__ = ["ToothSection", "oblique_xy", "rake_deg", "clearance_deg", "rake_dir_from_deg", "clearance_dir_from_deg"]
-
-
-def oblique_xy(p_xy_mm: np.ndarray, edge: np.ndarray, r_f: np.ndarray, c_f: np.ndarray) -> np.ndarray:
-    """Tool-frame points (N, 2) to (x along r_f, y along c_f) from the edge: p - E = x r_f + y c_f."""
-    basis = np.stack([np.asarray(r_f, float), np.asarray(c_f, float)], axis=1)
-    return (np.asarray(p_xy_mm, float) - np.asarray(edge, float)) @ np.linalg.inv(basis).T
+__all__ = ["ToothSection", "rake_deg", "clearance_deg", "rake_dir_from_deg", "clearance_dir_from_deg"]
 
 
 def _radial(edge_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

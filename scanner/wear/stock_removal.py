@@ -18,8 +18,8 @@ from typing import Sequence
 
 import numpy as np
 
-from scanner.wear.frame import (ToothSection, clearance_deg, clearance_dir_from_deg, oblique_xy, rake_deg,
-                                rake_dir_from_deg)
+from scanner.geometry.edges import oblique_xy
+from scanner.wear.frame import ToothSection, clearance_deg, clearance_dir_from_deg, rake_deg, rake_dir_from_deg
 from scanner.wear.blur import CornerFit, fit_corner, fit_sigma, restore_corner, smallest_chamfer_mm
 from scanner.wear.faces import place_faces, tooth_faces
 from scanner.wear.inputs import WornSection
