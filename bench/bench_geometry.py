@@ -98,8 +98,11 @@ def _rig(name: str, variant: str | None):
     return rig
 
 
-def scan_for(cache: Path, label: str, tool_name: str, rig_name: str, variant: str | None, step: float) -> Path:
-    folder = cache / f"{tool_name}__{rig_name}{'_' + variant if variant else ''}__{step:g}deg"
+def scan_for(cache: Path, label: str, tool_name: str, rig_name: str, variant: str | None, step: float,
+             seed: int = 1) -> Path:
+    """The cached twin scan (rendered into ``cache`` when missing); ``seed`` other than 1 in its name."""
+    folder = cache / (f"{tool_name}__{rig_name}{'_' + variant if variant else ''}__{step:g}deg"
+                      + (f"__seed{seed}" if seed != 1 else ""))
     if (folder / "scan.json").exists() and (folder / "truth.json").exists():
         return folder
     t0 = time.perf_counter()
@@ -109,7 +112,7 @@ def scan_for(cache: Path, label: str, tool_name: str, rig_name: str, variant: st
     if tmp.exists():
         import shutil
         shutil.rmtree(tmp)
-    render_scan(load_tool(tool_name), _rig(rig_name, variant), tmp, step_deg=step, seed=1, workers=2)
+    render_scan(load_tool(tool_name), _rig(rig_name, variant), tmp, step_deg=step, seed=seed, workers=2)
     tmp.rename(folder)
     print(f"  rendered in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
     return folder

@@ -19,35 +19,18 @@ import argparse
 import json
 import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_geometry import _wrap, errors  # noqa: E402  (the truth matching is bench_geometry's)
+from bench_geometry import _wrap, errors, scan_for  # noqa: E402  (bench_geometry's cache and truth matching)
 
 from scanner.analysis import analyse_scan  # noqa: E402
 from scanner.result_format import TOOTH_KEYS  # noqa: E402
 from scanner.tool_model import load_tool, truth_stock_removal  # noqa: E402
-from scanner.twin import load_rig  # noqa: E402
-from scanner.twin.scan import render_scan  # noqa: E402
 
 _FIRST_SEED = 11   # bench_geometry's scans use seed 1
-
-
-def _scan(cache: Path, tool: str, rig: str, step: float, seed: int) -> Path:
-    folder = cache / f"repeat_{tool}__{rig}__{step:g}deg__seed{seed}"
-    if not (folder / "scan.json").exists():
-        t0 = time.perf_counter()
-        tmp = folder.with_name(folder.name + ".part")
-        if tmp.exists():
-            import shutil
-            shutil.rmtree(tmp)
-        render_scan(load_tool(tool), load_rig(rig), tmp, step_deg=step, seed=seed, workers=2)
-        tmp.rename(folder)
-        print(f"  rendered {folder.name} in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-    return folder
 
 
 def _values(result: dict) -> dict[tuple, float | None]:
@@ -91,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
 
     readings, worst, nulls = [], {}, []
     for seed in range(_FIRST_SEED, _FIRST_SEED + args.scans):
-        folder = _scan(args.cache, args.tool, args.rig, args.step_deg, seed)
+        folder = scan_for(args.cache, f"seed {seed}", args.tool, args.rig, None, args.step_deg, seed)
         truth = json.loads((folder / "truth.json").read_text())
         heights = [s["z_mm"] for s in truth["sections"]]
         result = analyse_scan(folder, heights, reference=folder / "truth.json" if args.wear else None)
