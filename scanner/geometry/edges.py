@@ -33,8 +33,9 @@ class EdgeParams:
     edge_blur_spacings: float = 1.0    # ... and at least this many line point spacings (stripe cut off)
     bias_spacings: float = 3.0         # a face bending slightly this close to the gap: the stripe's bias there
     max_bias_bend_deg: float = 6.0     # (a land meets its secondary clearance at a sharper bend)
-    min_wear_bend_deg: float = 20.0    # a sharper bend within 2 min_window_mm of a face's start is wear
+    min_wear_bend_deg: float = 20.0    # a sharper bend within worn_zone_mm of a face's start is wear
                                        # there, not the face's end (secondaries: 10-15 deg more than lands)
+    worn_zone_mm: float = 0.3          # (a chamfer's leg on the land: up to 0.2 mm on the twins)
     max_angle_se_deg: float = 0.35     # a face whose direction is more uncertain than this is not reported
     min_angle_span_gaps: float = 2.5   # ... nor one spread over fewer corner zones (~ pixel footprints): its
                                        # bin scatter promises too much (2f6 land: +-0.18 deg, 0.85-1.05 off)
@@ -178,7 +179,7 @@ def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, para
     stripe's bias next to the edge (cut off by the edge, blurred by the
     camera): the run then starts there; so it does after any bend closer to
     the start than ``min_window_mm``, too short a run to be a face. A turn
-    sharper than ``min_wear_bend_deg`` within twice that is a worn corner's:
+    sharper than ``min_wear_bend_deg`` within ``worn_zone_mm`` is a worn corner's:
     the run starts ``corner_mm`` past it. Any other hinge ends
     the run -- the land at the secondary clearance, the rake face where the
     flute curve begins -- ``corner_mm`` before it: the stripe's blur rounds
@@ -203,7 +204,7 @@ def _straight_window(t: np.ndarray, b: np.ndarray, t0: float, t_max: float, para
         # demo tooth's 6 um at 0.04 mm bent its rake face by 9.7 deg, ending it at 0.11 mm)
         if tau - start < bias_mm and (turn < params.max_bias_bend_deg or tau - start < params.min_window_mm):
             start = tau
-        elif tau - start < 2 * params.min_window_mm and turn > params.min_wear_bend_deg:
+        elif tau - start < params.worn_zone_mm and turn > params.min_wear_bend_deg:
             # a sharp turn soon after the start is a worn corner's (a chamfer leaves the land at
             # 25-40 deg), not the face's end: ended there, a tooth 1 mm into its chamfer had its
             # land fitted on the chamfer and its edge placed 76 um in. The run starts a corner
@@ -392,8 +393,13 @@ def _iterate(q, side, corner, gap, bias, reach, sigma0, params, faces):
                 # rake face's may hold such stretches (a chip's floor), so
                 # there any point off the line within half the window counts.
                 near_edge = side[f] & (t >= gap) & (t < 0.5 * window[f]) & (np.abs(b) < 0.5 * window[f])
-                start[f] = _worn_end(t[near_edge], np.abs(b[near_edge]) > max(5.0 * s, 3.0 * sigma0), gap,
-                                     params.bin_mm, 0.5 * window[f] if f == "r" else max(gap, bias))
+                # The land's, never before where the last pass found its straight run to start:
+                # its line, fitted on a chamfer as well, is close to the chamfer's points, which
+                # then do not count as off it (1 mm into a 100/150 um chamfer, 0.05 mm of land
+                # was left: not seen)
+                start[f] = max(_worn_end(t[near_edge], np.abs(b[near_edge]) > max(5.0 * s, 3.0 * sigma0), gap,
+                                         params.bin_mm, 0.5 * window[f] if f == "r" else max(gap, bias)),
+                               start[f] if f == "c" else gap)
                 # Near the previous line only: carried points of another face (a helix
                 # carries rake points to sheet angles before the edge) or a false
                 # reflection must not tilt it. The rake face's own scatter can be

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import pytest
 
 from scanner.geometry.edges import fit_tooth
 
@@ -135,14 +136,17 @@ def test_a_short_land_still_ends_at_its_secondary_clearance():
     assert start < 0.05 and 0.1 < end < 0.17
 
 
-def test_a_chamfer_at_the_start_of_the_land_is_skipped_not_taken_for_the_land():
+@pytest.mark.parametrize("chamfer_mm", [0.13, 0.2])
+def test_a_chamfer_at_the_start_of_the_land_is_skipped_not_taken_for_the_land(chamfer_mm):
     """1 mm into a 100/150 um chamfer the land's first fit ended where the chamfer meets it
     (a 26 deg bend 0.13 mm out): the land was fitted on the chamfer, the edge placed 76 um
-    in (bench_repeat.py --wear, one scan in four)."""
+    in (bench_repeat.py --wear, one scan in four). The paper tool's 120/200 um chamfer meets
+    its land 0.2 mm out: at 1 deg on the 2560 head that land was not seen at all."""
     from scanner.geometry.edges import EdgeParams, _straight_window
     rng = np.random.default_rng(2)
     t = np.linspace(0.03, 1.0, 1000)
-    b = np.where(t < 0.13, -np.tan(np.radians(35.0)) * (0.13 - t), 0.0)          # the chamfer
-    b = b + np.where(t > 0.45, -np.tan(np.radians(12.0)) * (t - 0.45), 0.0)      # the secondary
+    b = np.where(t < chamfer_mm, -np.tan(np.radians(35.0)) * (chamfer_mm - t), 0.0)   # the chamfer
+    b = b + np.where(t > 0.5, -np.tan(np.radians(12.0)) * (t - 0.5), 0.0)            # the secondary
     start, end = _straight_window(*_binned_face(t, b, rng), 0.03, 1.0, EdgeParams(), bias_mm=0.091, corner_mm=0.03)
-    assert 0.13 <= start < 0.2 and start + 0.1 < end < 0.46   # on the land: past the chamfer, short of the secondary
+    # on the land: past the chamfer, short of the secondary, and long enough to be fitted
+    assert chamfer_mm <= start and start + 0.15 < end < 0.51
