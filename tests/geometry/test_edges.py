@@ -150,3 +150,33 @@ def test_a_chamfer_at_the_start_of_the_land_is_skipped_not_taken_for_the_land(ch
     start, end = _straight_window(*_binned_face(t, b, rng), 0.03, 1.0, EdgeParams(), bias_mm=0.091, corner_mm=0.03)
     # on the land: past the chamfer, short of the secondary, and long enough to be fitted
     assert chamfer_mm <= start and start + 0.15 < end < 0.51
+
+
+@pytest.mark.parametrize("b_mm", [0.15, 0.2])
+def test_a_land_behind_a_chamfer_is_fitted_on_the_land(b_mm):
+    """A 0.1 mm x ``b_mm`` chamfer between the rake face and a 0.5 mm land (then a 12 deg
+    steeper secondary): the faces and the edge are the unworn ones, and the land's window
+    reaches past the chamfer to the secondary."""
+    rng = np.random.default_rng(5)
+    r_f, c_f = _direction(75.0), _direction(6.0)
+    land_end = EDGE + 0.5 * c_f
+    parts, keys = [], []
+    t = np.arange(b_mm + 0.002, 0.5, 0.002)                               # the land
+    parts.append(EDGE + t[:, None] * c_f)
+    keys.append(-(1e-3 + t * 1e-2))
+    t = np.arange(0.0, 0.7, 0.002)                                        # the secondary
+    parts.append(land_end + t[:, None] * _direction(18.0))
+    keys.append(-(1e-3 + (0.5 + t) * 1e-2))
+    u = np.linspace(0.0, 1.0, 60)[:, None]                                # the chamfer, land to rake face
+    parts.append(EDGE + (1 - u) * b_mm * c_f + u * 0.1 * r_f)
+    keys.append(1e-4 * (u[:, 0] - 0.5))
+    t = np.arange(0.102, 1.5, 0.002)                                      # the rake face
+    parts.append(EDGE + t[:, None] * r_f)
+    keys.append(1e-3 + t * 1e-2)
+    q = np.concatenate(parts)
+    q = q + rng.normal(0, 0.001, q.shape)
+    tf = fit_tooth(q, np.concatenate(keys), EDGE + 0.5 * b_mm * c_f, 3.0, 2.2, 0.001, 0.01)
+    assert tf.values["clearance_deg"] == pytest.approx(6.0, abs=0.2), tf.reasons
+    assert tf.values["rake_deg"] == pytest.approx(15.0, abs=0.2), tf.reasons
+    assert np.linalg.norm(tf.edge_xy_mm - EDGE) < 0.003
+    assert b_mm < tf.clearance_window_mm
