@@ -1,0 +1,275 @@
+"""Benchmark: where a worn corner's measured points lie along the laser sheet, against the
+truth and against a 1-D model of the imaging (``docs/wear.md``, "The imaging, modelled").
+
+Every triangulated point lies on the sheet's centre plane, so a point's whole error is a
+shift along the sheet's trace in the section. On a rendered twin scan this script
+measures that shift for each camera's points against the tool model's true crossing,
+binned by arc length along the true section from the corner (a chamfer's rake-side end
+``A`` when the tooth carries one at that height, else its sharp edge ``E``; positive
+towards the clearance side). Beside it, per camera, what a 1-D model of one camera's
+profile across the line gives: the sheet's Gaussian times the face's incidence, the lens
+PSF and the pixel, the extraction's own log-parabola fit, triangulated on the sheet.
+
+The model is a diagnosis, not the analysis: it needs the truth's section and the twin's
+optics (sheet sigma, PSF). It assumes the line runs along the image's v axis (the rigs'
+cameras image z along v), ignores the lens distortion over the few pixels of one
+profile, the along-line blur through the helix, and the extraction's refusals (a line too
+dim or too grazing): it is printed only where the camera's extraction found points.
+
+    .venv/bin/python bench/bench_corner_shift.py --scan DIR --tool NAME --tooth K --z Z
+        [--rig default] [--half-height-mm 1] [--bin-um 20] [--fit-floor 0.02]
+
+``--tooth`` is the tool model's tooth index (its ``[[wear]]`` tables' ``tooth``).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import time
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+
+from scanner.calibration import Camera, LaserPlane
+from scanner.scan_format import open_scan
+from scanner.tool_model import load_tool
+from scanner.tool_model.model import section_mm
+from scanner.tool_model.truth import _edge_points
+from scanner.twin.rig import load_rig
+from scanner.vision import build_cloud
+from scanner.vision.line_gaussian import _fit_profiles
+from scanner.vision.params import VisionParams
+from scanner.vision.preprocess import Frame
+
+_STEP_PX = 0.05          # sampling of the modelled intensity across the line
+_HALF_PX = 14.0          # modelled across the line this far each side of the crossing's pixel
+_PHASES = np.linspace(-0.5, 0.5, 8, endpoint=False)   # pixel phases the model averages over
+_SWEEP_STEP_DEG = 0.01
+
+
+def rot2(theta_rad: float) -> np.ndarray:
+    c, s = math.cos(theta_rad), math.sin(theta_rad)
+    return np.array([[c, -s], [s, c]])
+
+
+def sheet_trace(laser: LaserPlane, projector_mm: np.ndarray, z_mm: float):
+    """The sheet's trace in the section plane ``z = z_mm``, machine frame: unit normal ``n``
+    and offset ``c`` (``n . X = c``), unit direction ``t`` away from the projector, and the
+    projector's (x, y)."""
+    n = laser.normal[:2]
+    c = laser.d_mm - laser.normal[2] * z_mm
+    k = float(np.linalg.norm(n))
+    n, c = n / k, c / k
+    t = np.array([-n[1], n[0]])
+    p = np.asarray(projector_mm, float)[:2]
+    foot = c * n
+    if (foot - p) @ t < 0:
+        t = -t
+    return n, c, t, p
+
+
+def _crossings(poly: np.ndarray, n: np.ndarray, c: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where the open polyline ``poly`` (K, 2) meets the line ``n . X = c``: points, segments."""
+    q0, d = poly[:-1], np.diff(poly, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mu = (c - q0 @ n) / (d @ n)
+    ok = (mu >= 0) & (mu < 1)
+    return q0[ok] + mu[ok, None] * d[ok], np.flatnonzero(ok)
+
+
+def first_crossing(poly: np.ndarray, n: np.ndarray, c: float, t: np.ndarray, p: np.ndarray):
+    """The lit crossing of the trace with the boundary: the one nearest the projector (or None)."""
+    x, _ = _crossings(poly, n, c)
+    return None if not len(x) else x[np.argmin((x - p) @ t)]
+
+
+def _column_lines(cam: Camera, u_px: np.ndarray, z_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Image column ``u`` as a line ``m . X = b`` in the section plane (machine frame, no distortion)."""
+    q = (u_px - cam.K[0, 2]) / cam.K[0, 0]
+    row = cam.R[0][None, :] - q[:, None] * cam.R[2][None, :]
+    return row[:, :2], q * cam.t[2] - cam.t[0] - row[:, 2] * z_mm
+
+
+def _column(cam: Camera, x_mm: np.ndarray, z_mm: float) -> float:
+    X = np.array([x_mm[0], x_mm[1], z_mm])
+    return float(cam.K[0, 0] * (cam.R[0] @ X + cam.t[0]) / (cam.R[2] @ X + cam.t[2]) + cam.K[0, 2])
+
+
+def modelled_shift(poly_m: np.ndarray, normals_m: np.ndarray, z_mm: float, laser: LaserPlane,
+                   projector_mm: np.ndarray, cam: Camera, sheet_sigma_mm: float, psf_sigma_px: float,
+                   vision: VisionParams) -> tuple[np.ndarray, float] | None:
+    """One camera's measured point for the boundary ``poly_m`` (open polyline, machine frame at
+    height ``z_mm``, outward unit ``normals_m`` per segment) lit by the sheet: the true crossing
+    ``X0`` and the shift (mm) of the triangulated point along the trace; None where the camera
+    does not see the crossing's line or the fit fails."""
+    n, c, t, p = sheet_trace(laser, projector_mm, z_mm)
+    x0 = first_crossing(poly_m, n, c, t, p)
+    if x0 is None:
+        return None
+    centre = cam.centre_mm[:2]
+    u = _column(cam, x0, z_mm) + np.arange(-_HALF_PX, _HALF_PX + 1e-9, _STEP_PX)
+    m, b = _column_lines(cam, u, z_mm)
+    q0, d = poly_m[:-1], np.diff(poly_m, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mu = (b[:, None] - m @ q0.T) / (m @ d.T)
+    ok = (mu >= 0) & (mu < 1)
+    hits = q0[None] + np.nan_to_num(mu)[..., None] * d[None]
+    dist = np.where(ok, np.linalg.norm(hits - centre, axis=2), np.inf)
+    seg = np.argmin(dist, axis=1)
+    seen = np.isfinite(dist.min(axis=1))
+    x = hits[np.arange(len(u)), seg]
+    face = normals_m[seg]
+    seen &= np.einsum("ij,ij->i", face, centre - x) > 0
+    # lit: nothing of the boundary between the projector and the point
+    to_p = p - x
+    cos_i = np.einsum("ij,ij->i", face, to_p) / np.linalg.norm(to_p, axis=1)
+    den = to_p[:, None, 0] * d[None, :, 1] - to_p[:, None, 1] * d[None, :, 0]
+    rel = q0[None] - x[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_ray = (rel[..., 0] * d[None, :, 1] - rel[..., 1] * d[None, :, 0]) / den
+        s_seg = (rel[..., 0] * to_p[:, None, 1] - rel[..., 1] * to_p[:, None, 0]) / den
+    shadow = np.any((s_ray > 1e-9) & (s_ray < 1.0) & (s_seg >= 0) & (s_seg < 1), axis=1)
+    lit = seen & ~shadow & (cos_i > 0)
+    s = np.column_stack([x, np.full(len(x), z_mm)]) @ laser.normal - laser.d_mm
+    signal = np.where(lit, np.exp(-0.5 * (s / sheet_sigma_mm) ** 2) * np.maximum(cos_i, 0.0), 0.0)
+    if signal.max() <= 0:
+        return None
+    box = np.ones(int(round(1 / _STEP_PX)) + 1)
+    box[[0, -1]] = 0.5
+    signal = np.convolve(gaussian_filter1d(signal, psf_sigma_px / _STEP_PX), box / box.sum(), mode="same")
+    peak = float(np.round(u[np.argmax(signal)]))
+    pix = np.arange(-vision.half_window_px, vision.half_window_px + 1)
+    prof = np.array([np.interp(peak + pix + ph, u, signal) for ph in _PHASES])
+    prof *= 200.0 / prof.max()
+    zero = np.zeros(len(_PHASES))
+    frame = Frame(np.zeros((1, 1)), np.zeros((1, 1)), 255.0, 255.0, 0.0, 1.0, "", False)
+    uv, _, _, fitted = _fit_profiles(frame, vision, prof, np.zeros_like(prof, bool), np.ones_like(prof, bool),
+                                     zero, zero, np.ones(len(_PHASES)), zero)
+    if not fitted.any():
+        return None
+    u_star = peak + float(np.mean(uv[fitted, 0] + _PHASES[fitted]))
+    m1, b1 = _column_lines(cam, np.array([u_star]), z_mm)
+    x_star = np.linalg.solve(np.vstack([m1[0], n]), np.array([b1[0], c]))
+    return x0, float((x_star - x0) @ t)
+
+
+def _local_chain(poly: np.ndarray, edge: np.ndarray, radius_mm: float) -> np.ndarray:
+    """The section's vertices within ``radius_mm`` of ``edge``, as one open run in polygon order."""
+    k = int(np.argmin(np.linalg.norm(poly - edge, axis=1)))
+    rolled = np.roll(poly, len(poly) // 2 - k, axis=0)
+    near = np.flatnonzero(np.linalg.norm(rolled - edge, axis=1) < radius_mm)
+    return rolled[near.min():near.max() + 1]
+
+
+def _arc(chain: np.ndarray):
+    """Arc length along ``chain`` of the point nearest to any X (a closure)."""
+    d = np.diff(chain, axis=0)
+    length = np.linalg.norm(d, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(length)])
+
+    def at(x: np.ndarray) -> float:
+        u = np.clip(np.einsum("ij,ij->i", x - chain[:-1], d) / length ** 2, 0.0, 1.0)
+        k = int(np.argmin(np.linalg.norm(chain[:-1] + u[:, None] * d - x, axis=1)))
+        return float(cum[k] + u[k] * length[k])
+    return at
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scan", required=True, help="a rendered twin scan folder")
+    ap.add_argument("--tool", required=True, help="the tool model it was rendered from")
+    ap.add_argument("--rig", default="default", help="the rig it was rendered on (for the optics)")
+    ap.add_argument("--tooth", type=int, required=True, help="the tool model's tooth index")
+    ap.add_argument("--z", type=float, required=True, help="section height, mm")
+    ap.add_argument("--half-height-mm", type=float, default=1.0, help="points this far above and below, carried along the helix")
+    ap.add_argument("--bin-um", type=float, default=20.0)
+    ap.add_argument("--reach-mm", type=float, default=0.3, help="points this far from E")
+    ap.add_argument("--fit-floor", type=float, default=VisionParams().fit_floor,
+                    help="the modelled extraction's floor (fraction of the peak, VisionParams.fit_floor)")
+    a = ap.parse_args()
+
+    t0 = time.perf_counter()
+    tool, rig, scan = load_tool(a.tool), load_rig(a.rig), open_scan(a.scan)
+    laser, cams = scan.calibration.laser, scan.calibration.cameras
+    edge, r_f, c_f = _edge_points(tool, a.z)[a.tooth]
+    rate = (math.atan2(*_edge_points(tool, a.z + 1.0)[a.tooth][0][::-1]) - math.atan2(edge[1], edge[0]))
+    wear = [w for w in tool.wear if w.tooth == a.tooth and w.z_mm[0] <= a.z <= w.z_mm[1] and w.kind == "chamfer"]
+    section = section_mm(tool, a.z)
+    chain = _local_chain(section, edge, a.reach_mm + 1.0)
+    seg = np.diff(chain, axis=0)
+    normals = np.column_stack([seg[:, 1], -seg[:, 0]]) / np.linalg.norm(seg, axis=1)[:, None]  # CCW: outward
+    arc = _arc(chain)
+    origin = arc(edge + wear[0].a_mm * r_f) if wear else arc(edge)
+    towards_land = 1.0 if arc(edge + 0.05 * c_f) > arc(edge + 0.05 * r_f) else -1.0
+    corner = f"chamfer {1e3 * wear[0].a_mm:.0f}/{1e3 * wear[0].b_mm:.0f} um, from A" if wear else "sharp, from E"
+
+    # measured: each camera's points near E, carried to the section along the helix
+    cloud = build_cloud(scan, None)
+    measured = {name: [] for name in cams}
+    for line in cloud.per_camera:
+        sel = np.abs(line.xyz_mm[:, 2] - a.z) <= a.half_height_mm
+        if not sel.any():
+            continue
+        for x3 in line.xyz_mm[sel]:
+            back = rot2(-rate * (x3[2] - a.z))
+            to_tool = back @ rot2(math.radians(line.theta_deg))    # machine (at x3's height) -> tool at z
+            x = back @ x3[:2]
+            if np.linalg.norm(x - edge) > a.reach_mm:
+                continue
+            n, c, t, p = sheet_trace(laser, rig.optics.projector_mm, x3[2])
+            x0 = first_crossing(chain, to_tool @ n, c, to_tool @ t, to_tool @ p)
+            if x0 is not None:
+                measured[line.camera].append((towards_land * (arc(x0) - origin), float((x - x0) @ (to_tool @ t))))
+    t1 = time.perf_counter()
+
+    # modelled: the sheet swept over the corner
+    vision = dataclasses.replace(VisionParams(), fit_floor=a.fit_floor)
+    modelled = {name: [] for name in cams}
+    n, c, _, _ = sheet_trace(laser, rig.optics.projector_mm, a.z)
+    r, alpha, beta = float(np.linalg.norm(edge)), math.atan2(edge[1], edge[0]), math.atan2(n[1], n[0])
+    through_e = [alpha - beta + s * math.acos(np.clip(c / r, -1, 1)) for s in (1.0, -1.0)]
+    # of the two angles the sheet passes E at, the one it lights the corner at (the other
+    # reaches E through the tool), judged on the whole section: the sweep sees only the corner
+    closed = np.vstack([section, section[:1]])
+    _, _, t_, p_ = sheet_trace(laser, rig.optics.projector_mm, a.z)
+    through_e = [th for th in through_e
+                 if np.linalg.norm(first_crossing(closed @ rot2(-th).T, n, c, t_, p_) - rot2(-th) @ edge) < a.reach_mm]
+    span = 1.5 * a.reach_mm / r
+    for th_e in through_e:
+        for th in th_e + np.arange(-span, span, math.radians(_SWEEP_STEP_DEG)):
+            to_machine = rot2(-th)
+            poly_m, normals_m = chain @ to_machine.T, normals @ to_machine.T
+            for name, cam in cams.items():
+                got = modelled_shift(poly_m, normals_m, a.z, laser, rig.optics.projector_mm, cam,
+                                     rig.optics.sheet_sigma_mm, rig.optics.psf_sigma_px, vision)
+                if got is None:
+                    continue
+                x0 = rot2(th) @ got[0]
+                if np.linalg.norm(x0 - edge) <= a.reach_mm:
+                    modelled[name].append((towards_land * (arc(x0) - origin), got[1]))
+    t2 = time.perf_counter()
+
+    print(f"== {a.tool} tooth {a.tooth} at z = {a.z:g} mm ({corner}), scan {a.scan}, rig {a.rig}: "
+          f"sheet sigma {1e3 * rig.optics.sheet_sigma_mm:g} um, PSF {rig.optics.psf_sigma_px:g} px; "
+          f"points within {a.half_height_mm:g} mm of z carried along the helix (vision {t1 - t0:.0f} s, model {t2 - t1:.0f} s) ==")
+    names = list(cams)
+    print("arc from the corner um | " + " | ".join(f"{nm}: n  measured um (sd)   model um" for nm in names))
+    bins = a.bin_um * 1e-3
+    edges = np.arange(-a.reach_mm, a.reach_mm + bins, bins)
+    for lo in edges[:-1]:
+        cells, any_ = [], False
+        for nm in names:
+            meas = np.array([s for u, s in measured[nm] if lo <= u < lo + bins])
+            mod = np.array([s for u, s in modelled[nm] if lo <= u < lo + bins])
+            any_ |= bool(len(meas))
+            # the model is shown where the camera's extraction found points: it does not
+            # model the extraction's refusals (a line too dim or too grazing)
+            cells.append(f"{len(meas):4d}  " + (f"{1e3 * meas.mean():+7.1f} ({1e3 * meas.std():4.1f})" if len(meas) else " " * 14)
+                         + "   " + (f"{1e3 * mod.mean():+7.1f}" if len(mod) and len(meas) else "      -"))
+        if any_:
+            print(f"{1e3 * lo:6.0f} .. {1e3 * (lo + bins):5.0f}     | " + " | ".join(cells))
+
+
+if __name__ == "__main__":
+    main()
