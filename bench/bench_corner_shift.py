@@ -29,7 +29,7 @@ import math
 import time
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
+from scipy.ndimage import gaussian_filter1d, uniform_filter1d
 
 from scanner.calibration import Camera, LaserPlane
 from scanner.scan_format import open_scan
@@ -96,20 +96,16 @@ def _column(cam: Camera, x_mm: np.ndarray, z_mm: float) -> float:
     return float(cam.K[0, 0] * (cam.R[0] @ X + cam.t[0]) / (cam.R[2] @ X + cam.t[2]) + cam.K[0, 2])
 
 
-def modelled_shift(poly_m: np.ndarray, normals_m: np.ndarray, z_mm: float, laser: LaserPlane,
-                   projector_mm: np.ndarray, cam: Camera, sheet_sigma_mm: float, psf_sigma_px: float,
-                   vision: VisionParams) -> tuple[np.ndarray, float] | None:
-    """One camera's measured point for the boundary ``poly_m`` (open polyline, machine frame at
-    height ``z_mm``, outward unit ``normals_m`` per segment) lit by the sheet: the true crossing
-    ``X0`` and the shift (mm) of the triangulated point along the trace; None where the camera
-    does not see the crossing's line or the fit fails."""
-    n, c, t, p = sheet_trace(laser, projector_mm, z_mm)
-    x0 = first_crossing(poly_m, n, c, t, p)
-    if x0 is None:
-        return None
+def band_signal(poly_m: np.ndarray, normals_m: np.ndarray, z_mm: float, laser: LaserPlane,
+                projector_mm: np.ndarray, cam: Camera, sheet_sigma_mm: float, u_px: np.ndarray) -> np.ndarray:
+    """The laser light one camera's image columns ``u_px`` see in the section plane, before the
+    lens: the sheet's Gaussian at the surface point each column's ray hits first, times the
+    cosine of the light's incidence there (0 where the point faces away or lies in shadow).
+    ``poly_m``: the boundary as an open polyline, machine frame at ``z_mm``; ``normals_m`` its
+    segments' outward unit normals."""
+    _, _, _, p = sheet_trace(laser, projector_mm, z_mm)
     centre = cam.centre_mm[:2]
-    u = _column(cam, x0, z_mm) + np.arange(-_HALF_PX, _HALF_PX + 1e-9, _STEP_PX)
-    m, b = _column_lines(cam, u, z_mm)
+    m, b = _column_lines(cam, u_px, z_mm)
     q0, d = poly_m[:-1], np.diff(poly_m, axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         mu = (b[:, None] - m @ q0.T) / (m @ d.T)
@@ -118,7 +114,7 @@ def modelled_shift(poly_m: np.ndarray, normals_m: np.ndarray, z_mm: float, laser
     dist = np.where(ok, np.linalg.norm(hits - centre, axis=2), np.inf)
     seg = np.argmin(dist, axis=1)
     seen = np.isfinite(dist.min(axis=1))
-    x = hits[np.arange(len(u)), seg]
+    x = hits[np.arange(len(u_px)), seg]
     face = normals_m[seg]
     seen &= np.einsum("ij,ij->i", face, centre - x) > 0
     # lit: nothing of the boundary between the projector and the point
@@ -132,26 +128,29 @@ def modelled_shift(poly_m: np.ndarray, normals_m: np.ndarray, z_mm: float, laser
     shadow = np.any((s_ray > 1e-9) & (s_ray < 1.0) & (s_seg >= 0) & (s_seg < 1), axis=1)
     lit = seen & ~shadow & (cos_i > 0)
     s = np.column_stack([x, np.full(len(x), z_mm)]) @ laser.normal - laser.d_mm
-    signal = np.where(lit, np.exp(-0.5 * (s / sheet_sigma_mm) ** 2) * np.maximum(cos_i, 0.0), 0.0)
+    return np.where(lit, np.exp(-0.5 * (s / sheet_sigma_mm) ** 2) * np.maximum(cos_i, 0.0), 0.0)
+
+
+def line_centre_px(u_px: np.ndarray, signal: np.ndarray, vision: VisionParams) -> float | None:
+    """Where the extraction's fit (its own ``_fit_profiles``) puts the centre of the blurred
+    ``signal`` sampled on ``u_px`` (a fine grid), averaged over the pixel phases; None if it fails."""
     if signal.max() <= 0:
         return None
-    box = np.ones(int(round(1 / _STEP_PX)) + 1)
-    box[[0, -1]] = 0.5
-    signal = np.convolve(gaussian_filter1d(signal, psf_sigma_px / _STEP_PX), box / box.sum(), mode="same")
-    peak = float(np.round(u[np.argmax(signal)]))
+    peak = float(np.round(u_px[np.argmax(signal)]))
     pix = np.arange(-vision.half_window_px, vision.half_window_px + 1)
-    prof = np.array([np.interp(peak + pix + ph, u, signal) for ph in _PHASES])
+    prof = np.array([np.interp(peak + pix + ph, u_px, signal) for ph in _PHASES])
     prof *= 200.0 / prof.max()
     zero = np.zeros(len(_PHASES))
     frame = Frame(np.zeros((1, 1)), np.zeros((1, 1)), 255.0, 255.0, 0.0, 1.0, "", False)
     uv, _, _, fitted = _fit_profiles(frame, vision, prof, np.zeros_like(prof, bool), np.ones_like(prof, bool),
                                      zero, zero, np.ones(len(_PHASES)), zero)
-    if not fitted.any():
-        return None
-    u_star = peak + float(np.mean(uv[fitted, 0] + _PHASES[fitted]))
-    m1, b1 = _column_lines(cam, np.array([u_star]), z_mm)
-    x_star = np.linalg.solve(np.vstack([m1[0], n]), np.array([b1[0], c]))
-    return x0, float((x_star - x0) @ t)
+    return peak + float(np.mean(uv[fitted, 0] + _PHASES[fitted])) if fitted.any() else None
+
+
+def on_sheet(cam: Camera, u_px: float, z_mm: float, n: np.ndarray, c: float) -> np.ndarray:
+    """The point of the sheet's trace (``n . X = c``) that image column ``u_px`` sees."""
+    m, b = _column_lines(cam, np.array([u_px]), z_mm)
+    return np.linalg.solve(np.vstack([m[0], n]), np.array([b[0], c]))
 
 
 def _local_chain(poly: np.ndarray, edge: np.ndarray, radius_mm: float) -> np.ndarray:
@@ -185,6 +184,9 @@ def main() -> None:
     ap.add_argument("--half-height-mm", type=float, default=1.0, help="points this far above and below, carried along the helix")
     ap.add_argument("--bin-um", type=float, default=20.0)
     ap.add_argument("--reach-mm", type=float, default=0.3, help="points this far from E")
+    ap.add_argument("--along-line", action="store_true",
+                    help="also blur the model along the line: the PSF's rows through the helix, mixed at a "
+                         "fixed column (the extraction samples along the tilted line normal: this overshoots)")
     ap.add_argument("--fit-floor", type=float, default=VisionParams().fit_floor,
                     help="the modelled extraction's floor (fraction of the peak, VisionParams.fit_floor)")
     a = ap.parse_args()
@@ -223,31 +225,51 @@ def main() -> None:
                 measured[line.camera].append((towards_land * (arc(x0) - origin), float((x - x0) @ (to_tool @ t))))
     t1 = time.perf_counter()
 
-    # modelled: the sheet swept over the corner
+    # modelled: the sheet swept over the corner, every camera's columns on one grid so that
+    # the lens's blur along the line (neighbouring rows see the section turned through the
+    # helix) can mix neighbouring sweep angles
     vision = dataclasses.replace(VisionParams(), fit_floor=a.fit_floor)
     modelled = {name: [] for name in cams}
-    n, c, _, _ = sheet_trace(laser, rig.optics.projector_mm, a.z)
+    n, c, t, p = sheet_trace(laser, rig.optics.projector_mm, a.z)
     r, alpha, beta = float(np.linalg.norm(edge)), math.atan2(edge[1], edge[0]), math.atan2(n[1], n[0])
     through_e = [alpha - beta + s * math.acos(np.clip(c / r, -1, 1)) for s in (1.0, -1.0)]
     # of the two angles the sheet passes E at, the one it lights the corner at (the other
     # reaches E through the tool), judged on the whole section: the sweep sees only the corner
     closed = np.vstack([section, section[:1]])
-    _, _, t_, p_ = sheet_trace(laser, rig.optics.projector_mm, a.z)
     through_e = [th for th in through_e
-                 if np.linalg.norm(first_crossing(closed @ rot2(-th).T, n, c, t_, p_) - rot2(-th) @ edge) < a.reach_mm]
-    span = 1.5 * a.reach_mm / r
+                 if np.linalg.norm(first_crossing(closed @ rot2(-th).T, n, c, t, p) - rot2(-th) @ edge) < a.reach_mm]
+    span, d_th = 1.5 * a.reach_mm / r, math.radians(_SWEEP_STEP_DEG)
+    psf = rig.optics.psf_sigma_px
+    box = np.ones(int(round(1 / _STEP_PX)) + 1)
+    box[[0, -1]] = 0.5
+    box /= box.sum()
     for th_e in through_e:
-        for th in th_e + np.arange(-span, span, math.radians(_SWEEP_STEP_DEG)):
-            to_machine = rot2(-th)
-            poly_m, normals_m = chain @ to_machine.T, normals @ to_machine.T
-            for name, cam in cams.items():
-                got = modelled_shift(poly_m, normals_m, a.z, laser, rig.optics.projector_mm, cam,
-                                     rig.optics.sheet_sigma_mm, rig.optics.psf_sigma_px, vision)
-                if got is None:
+        thetas = th_e + np.arange(-span, span, d_th)
+        polys = [(chain @ rot2(-th).T, normals @ rot2(-th).T) for th in thetas]
+        x0s = [first_crossing(pm, n, c, t, p) for pm, _ in polys]
+        for name, cam in cams.items():
+            u0 = np.array([np.nan if x is None else _column(cam, x, a.z) for x in x0s])
+            if not np.isfinite(u0).any():
+                continue
+            u = np.arange(np.nanmin(u0) - _HALF_PX, np.nanmax(u0) + _HALF_PX, _STEP_PX)
+            img = np.array([band_signal(pm, nm, a.z, laser, rig.optics.projector_mm, cam,
+                                        rig.optics.sheet_sigma_mm, u) for pm, nm in polys])
+            if a.along_line:
+                # one pixel row is this much turn of the section at the corner
+                x_e = np.array([*rot2(-th_e) @ edge, a.z])
+                row_rad = (cam.R[2] @ x_e + cam.t[2]) / cam.K[1, 1] * abs(rate)
+                img = gaussian_filter1d(img, psf * row_rad / d_th, axis=0, mode="nearest")
+                img = uniform_filter1d(img, max(int(round(row_rad / d_th)), 1), axis=0, mode="nearest")
+            img = gaussian_filter1d(img, psf / _STEP_PX, axis=1)
+            img = np.apply_along_axis(np.convolve, 1, img, box, mode="same")
+            for th, x0, row in zip(thetas, x0s, img):
+                u_star = None if x0 is None else line_centre_px(u, row, vision)
+                if u_star is None:
                     continue
-                x0 = rot2(th) @ got[0]
-                if np.linalg.norm(x0 - edge) <= a.reach_mm:
-                    modelled[name].append((towards_land * (arc(x0) - origin), got[1]))
+                x0_t = rot2(th) @ x0
+                if np.linalg.norm(x0_t - edge) <= a.reach_mm:
+                    shift = float((on_sheet(cam, u_star, a.z, n, c) - x0) @ t)
+                    modelled[name].append((towards_land * (arc(x0_t) - origin), shift))
     t2 = time.perf_counter()
 
     print(f"== {a.tool} tooth {a.tooth} at z = {a.z:g} mm ({corner}), scan {a.scan}, rig {a.rig}: "
