@@ -35,7 +35,7 @@ from scanner.calibration import Camera, LaserPlane
 from scanner.scan_format import open_scan
 from scanner.tool_model import load_tool
 from scanner.tool_model.model import section_mm
-from scanner.tool_model.truth import _edge_points
+from scanner.tool_model.truth import edge_frames
 from scanner.twin.rig import load_rig
 from scanner.vision import build_cloud
 from scanner.vision.line_gaussian import _fit_profiles
@@ -194,8 +194,8 @@ def main() -> None:
     t0 = time.perf_counter()
     tool, rig, scan = load_tool(a.tool), load_rig(a.rig), open_scan(a.scan)
     laser, cams = scan.calibration.laser, scan.calibration.cameras
-    edge, r_f, c_f = _edge_points(tool, a.z)[a.tooth]
-    rate = (math.atan2(*_edge_points(tool, a.z + 1.0)[a.tooth][0][::-1]) - math.atan2(edge[1], edge[0]))
+    edge, r_f, c_f = edge_frames(tool, a.z)[a.tooth]
+    rate = (math.atan2(*edge_frames(tool, a.z + 1.0)[a.tooth][0][::-1]) - math.atan2(edge[1], edge[0]))
     wear = [w for w in tool.wear if w.tooth == a.tooth and w.z_mm[0] <= a.z <= w.z_mm[1] and w.kind == "chamfer"]
     section = section_mm(tool, a.z)
     chain = _local_chain(section, edge, a.reach_mm + 1.0)

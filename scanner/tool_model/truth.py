@@ -18,13 +18,13 @@ from ..result_format import build_result, section_summary
 from .model import EndMill, _halfplane_clip, section_mm
 from .profile import rot2, signed_area, worn_corner
 
-__all__ = ["truth", "truth_stock_removal", "tooth_values", "result_index"]
+__all__ = ["truth", "truth_stock_removal", "tooth_values", "result_index", "edge_frames"]
 
 _DIR_STEP_MM = 1e-4   # face directions from points this far along the (very nearly straight) section curves
 _HELIX_STEP_MM = 1e-3
 
 
-def _edge_points(tool: EndMill, z_mm: float) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def edge_frames(tool: EndMill, z_mm: float) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per model tooth: ``(E, r_f, c_f)`` in the TOOL-frame section at ``z_mm``."""
     out = []
     for tf in tool.frames:
@@ -55,7 +55,7 @@ def _in_fluted(tool: EndMill, z_mm: float) -> bool:
 
 def result_index(tool: EndMill, z_first_mm: float) -> list[int]:
     """Result index of each model tooth: teeth count in increasing edge angle at the first section."""
-    angles = [tooth_values(*e)["edge_angle_deg"] for e in _edge_points(tool, z_first_mm)]
+    angles = [tooth_values(*e)["edge_angle_deg"] for e in edge_frames(tool, z_first_mm)]
     order = np.argsort(angles, kind="stable")
     index = [0] * tool.flutes
     for rank, j in enumerate(order):
@@ -65,7 +65,7 @@ def result_index(tool: EndMill, z_first_mm: float) -> list[int]:
 
 def _helix_deg(tool: EndMill, z_mm: float) -> list[float]:
     """Local helix of every model tooth: ``tan(lambda) = |E| dphi_E/dz`` (central difference)."""
-    lo, mid, hi = (_edge_points(tool, z_mm + dz) for dz in (-_HELIX_STEP_MM, 0.0, _HELIX_STEP_MM))
+    lo, mid, hi = (edge_frames(tool, z_mm + dz) for dz in (-_HELIX_STEP_MM, 0.0, _HELIX_STEP_MM))
     out = []
     for (e0, _, _), (e1, _, _), (e2, _, _) in zip(lo, mid, hi):
         dphi = math.remainder(math.atan2(e2[1], e2[0]) - math.atan2(e0[1], e0[0]), 2 * math.pi)
@@ -91,7 +91,7 @@ def truth(tool: EndMill, z_list_mm) -> dict:
         envelope = 2.0 * float(np.hypot(*poly.T).max()) if len(poly) else None
         teeth = []
         if _in_fluted(tool, z):
-            for j, (e, r_f, c_f) in enumerate(_edge_points(tool, z)):
+            for j, (e, r_f, c_f) in enumerate(edge_frames(tool, z)):
                 teeth.append({"index": index[j], **tooth_values(e, r_f, c_f)})
             for j, lam in enumerate(_helix_deg(tool, z)):
                 helix.setdefault(index[j], []).append(lam)
