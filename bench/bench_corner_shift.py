@@ -13,11 +13,13 @@ PSF and the pixel, the extraction's own log-parabola fit, triangulated on the sh
 The model is a diagnosis, not the analysis: it needs the truth's section and the twin's
 optics (sheet sigma, PSF). It assumes the line runs along the image's v axis (the rigs'
 cameras image z along v), ignores the lens distortion over the few pixels of one
-profile, the along-line blur through the helix, and the extraction's refusals (a line too
-dim or too grazing): it is printed only where the camera's extraction found points.
+profile and the extraction's refusals (a line too dim or too grazing: it is printed only
+where the camera's extraction found points), and by default the lens's blur along the
+line (``--along-line`` adds it, mixing neighbouring rows at a fixed column, which
+overshoots: the extraction samples along the tilted line normal).
 
     .venv/bin/python bench/bench_corner_shift.py --scan DIR --tool NAME --tooth K --z Z
-        [--rig default] [--half-height-mm 1] [--bin-um 20] [--fit-floor 0.02]
+        [--rig default] [--half-height-mm 1] [--bin-um 20] [--fit-floor 0.02] [--along-line]
 
 ``--tooth`` is the tool model's tooth index (its ``[[wear]]`` tables' ``tooth``).
 """
