@@ -1,0 +1,102 @@
+"""Benchmark: a worn chamfer's legs corrected by analysis by synthesis, with the twin as the
+forward model (``docs/wear.md``, "What does converge").
+
+The corner fit reads a short chamfer's legs off by up to 15 um (the sheet's thickness;
+``bench_corner_shift.py``). Here the fitted corner is rendered back: the tool model with
+that tooth's chamfer set to the measured legs, on the same rig and step with another
+noise seed. That scan is analysed like the first, and the legs are corrected by the
+difference, ``h <- h + (measured - what h reads)``. This repeats ``--steps`` times.
+Printed per step: the legs fed in, what the analysis reads from them, and the truth.
+
+This is a diagnosis of the method, not the product: the hypothesis borrows the tool
+model's own base geometry (a product would build it from the measurement), and it needs
+the twin's optics to be the head's. Each step renders a whole scan (about 2 minutes on the
+2560 head at 2 deg on this machine).
+
+    .venv/bin/python bench/bench_synthesis.py --scan DIR --tool NAME --tooth K
+        [--z 40,50,54] [--rig default] [--step-deg 2] [--steps 2] [--work DIR]
+
+``--tooth`` is the tool model's tooth index (its ``[[wear]]`` tables' ``tooth``); its
+chamfer's legs are the mean over the analysed sections it covers.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from scanner.geometry import analyse_geometry
+from scanner.scan_format import open_scan
+from scanner.tool_model import load_tool, result_index
+from scanner.twin.rig import load_rig
+from scanner.twin.scan import render_scan
+from scanner.vision import build_cloud
+from scanner.wear import WearParams
+from scanner.wear.stock_removal import measured_teeth
+
+
+def measured_legs_mm(scan_dir: Path, z_mm: list[float], result_tooth: int, heights: tuple[float, float],
+                     params: WearParams) -> tuple[float, float, int]:
+    """The mean fitted chamfer legs (a, b) of one tooth over the analysed sections within
+    ``heights``, and how many sections gave them."""
+    _, fits = analyse_geometry(build_cloud(open_scan(scan_dir), None), z_mm)
+    ts = measured_teeth(fits, None, params).per_tooth[result_tooth]
+    if isinstance(ts, str):
+        raise SystemExit(f"bench_synthesis: {ts}")
+    legs = [(t.corner.a_mm, t.corner.b_mm) for t in ts
+            if heights[0] <= t.z_mm <= heights[1] and t.corner is not None and t.corner.a_mm > 0]
+    if not legs:
+        raise SystemExit(f"bench_synthesis: tooth {result_tooth} reads sharp in every section within {heights} mm")
+    a, b = np.mean(legs, axis=0)
+    return float(a), float(b), len(legs)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scan", required=True, type=Path, help="a rendered twin scan folder")
+    ap.add_argument("--tool", required=True, help="the tool model it was rendered from")
+    ap.add_argument("--tooth", type=int, required=True, help="the tool model's tooth index (a chamfer)")
+    ap.add_argument("--z", default="40,50,54", help="analysed heights, mm")
+    ap.add_argument("--rig", default="default")
+    ap.add_argument("--step-deg", type=float, default=2.0, help="the scan's axis step (the renders use it too)")
+    ap.add_argument("--steps", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=7, help="noise seed of the first render (then +1 per step)")
+    ap.add_argument("--work", type=Path, default=None, help="folder for the renders (default: a temporary one)")
+    a = ap.parse_args()
+
+    z_mm = [float(z) for z in a.z.split(",")]
+    tool, rig, params = load_tool(a.tool), load_rig(a.rig), WearParams()
+    chamfer = next((w for w in tool.wear if w.tooth == a.tooth and w.kind == "chamfer"), None)
+    if chamfer is None:
+        raise SystemExit(f"bench_synthesis: tooth {a.tooth} of {a.tool} has no chamfer")
+    tooth = result_index(tool, z_mm[0])[a.tooth]
+    work = a.work or Path(tempfile.mkdtemp(prefix="scanhead_synthesis_"))
+    work.mkdir(parents=True, exist_ok=True)
+
+    m_a, m_b, n = measured_legs_mm(a.scan, z_mm, tooth, chamfer.z_mm, params)
+    print(f"== {a.tool} tooth {a.tooth} (result tooth {tooth}), chamfer truth {1e3 * chamfer.a_mm:.1f}/"
+          f"{1e3 * chamfer.b_mm:.1f} um, {a.rig} at {a.step_deg:g} deg, legs the mean of {n} section(s) ==")
+    print(f"step 0: the scan itself reads {1e3 * m_a:.1f}/{1e3 * m_b:.1f} um")
+    h_a, h_b = m_a, m_b
+    for k in range(1, a.steps + 1):
+        wear = tuple(dataclasses.replace(w, a_mm=h_a, b_mm=h_b) if w is chamfer else w for w in tool.wear)
+        out = work / f"step{k}"
+        t0 = time.perf_counter()
+        if not (out / "scan.json").exists():
+            render_scan(dataclasses.replace(tool, wear=wear), rig, out, a.step_deg, seed=a.seed + k - 1)
+        t1 = time.perf_counter()
+        f_a, f_b, _ = measured_legs_mm(out, z_mm, tooth, chamfer.z_mm, params)
+        nxt = (h_a + m_a - f_a, h_b + m_b - f_b)
+        print(f"step {k}: legs {1e3 * h_a:.1f}/{1e3 * h_b:.1f} um read {1e3 * f_a:.1f}/{1e3 * f_b:.1f}; "
+              f"corrected {1e3 * nxt[0]:.1f}/{1e3 * nxt[1]:.1f} (error {1e3 * (nxt[0] - chamfer.a_mm):+.1f}/"
+              f"{1e3 * (nxt[1] - chamfer.b_mm):+.1f}; render {t1 - t0:.0f} s, analysis {time.perf_counter() - t1:.0f} s)",
+              flush=True)
+        h_a, h_b = nxt
+
+
+if __name__ == "__main__":
+    main()
