@@ -6,7 +6,8 @@ The corner fit reads a short chamfer's legs off by up to 15 um (the sheet's thic
 that tooth's chamfer set to the measured legs, on the same rig and step with another
 noise seed. That scan is analysed like the first, and the legs are corrected by the
 difference, ``h <- h + (measured - what h reads)``. This repeats ``--steps`` times.
-Printed per step: the legs fed in, what the analysis reads from them, and the truth.
+Printed per step: the legs fed in, what the analysis reads from them, and the truth; then
+the tooth's three strategies as measured and with the corrected legs, against the truth.
 
 This is a diagnosis of the method, not the product: the hypothesis borrows the tool
 model's own base geometry (a product would build it from the measurement), and it needs
@@ -31,28 +32,48 @@ import numpy as np
 
 from scanner.geometry import analyse_geometry
 from scanner.scan_format import open_scan
-from scanner.tool_model import load_tool, result_index
+from scanner.tool_model import load_tool, result_index, truth_stock_removal
 from scanner.twin.rig import load_rig
 from scanner.twin.scan import render_scan
 from scanner.vision import build_cloud
 from scanner.wear import WearParams
-from scanner.wear.stock_removal import measured_teeth
+from scanner.wear.faces import tooth_faces
+from scanner.wear.stock_removal import _resolve, measured_teeth, solve_tooth
+
+
+def _worn(t, heights: tuple[float, float]) -> bool:
+    return heights[0] <= t.z_mm <= heights[1] and t.corner is not None and t.corner.a_mm > 0
 
 
 def measured_legs_mm(scan_dir: Path, z_mm: list[float], result_tooth: int, heights: tuple[float, float],
-                     params: WearParams) -> tuple[float, float, int]:
+                     params: WearParams):
     """The mean fitted chamfer legs (a, b) of one tooth over the analysed sections within
-    ``heights``, and how many sections gave them."""
+    ``heights``, how many sections gave them, and the analysis (fits, measured teeth)."""
     _, fits = analyse_geometry(build_cloud(open_scan(scan_dir), None), z_mm)
-    ts = measured_teeth(fits, None, params).per_tooth[result_tooth]
+    measured = measured_teeth(fits, None, params)
+    ts = measured.per_tooth[result_tooth]
     if isinstance(ts, str):
         raise SystemExit(f"bench_synthesis: {ts}")
-    legs = [(t.corner.a_mm, t.corner.b_mm) for t in ts
-            if heights[0] <= t.z_mm <= heights[1] and t.corner is not None and t.corner.a_mm > 0]
+    legs = [(t.corner.a_mm, t.corner.b_mm) for t in ts if _worn(t, heights)]
     if not legs:
         raise SystemExit(f"bench_synthesis: tooth {result_tooth} reads sharp in every section within {heights} mm")
     a, b = np.mean(legs, axis=0)
-    return float(a), float(b), len(legs)
+    return float(a), float(b), len(legs), (fits, measured)
+
+
+def corrected_strategies(fits, measured, result_tooth: int, heights: tuple[float, float],
+                         d_a: float, d_b: float, params: WearParams) -> dict:
+    """The tooth's three strategies with its worn sections' legs moved by (d_a, d_b)."""
+    sections = {s.z_mm: s for s in fits if s.teeth}
+    faces = tooth_faces(t for s in sections.values() for t in s.teeth)
+    again = []
+    for t in measured.per_tooth[result_tooth]:
+        if _worn(t, heights):
+            tooth = next(x for x in sections[t.z_mm].teeth if x.index == result_tooth)
+            corner = dataclasses.replace(t.corner, a_mm=t.corner.a_mm + d_a, b_mm=t.corner.b_mm + d_b)
+            t = _resolve(sections[t.z_mm], tooth, None, params, [], measured.blur_mm, faces.get(result_tooth), corner)
+        again.append(t)
+    return solve_tooth(again, params)
 
 
 def main() -> None:
@@ -77,7 +98,7 @@ def main() -> None:
     work = a.work or Path(tempfile.mkdtemp(prefix="scanhead_synthesis_"))
     work.mkdir(parents=True, exist_ok=True)
 
-    m_a, m_b, n = measured_legs_mm(a.scan, z_mm, tooth, chamfer.z_mm, params)
+    m_a, m_b, n, (fits, measured) = measured_legs_mm(a.scan, z_mm, tooth, chamfer.z_mm, params)
     print(f"== {a.tool} tooth {a.tooth} (result tooth {tooth}), chamfer truth {1e3 * chamfer.a_mm:.1f}/"
           f"{1e3 * chamfer.b_mm:.1f} um, {a.rig} at {a.step_deg:g} deg, legs the mean of {n} section(s) ==")
     print(f"step 0: the scan itself reads {1e3 * m_a:.1f}/{1e3 * m_b:.1f} um")
@@ -89,13 +110,26 @@ def main() -> None:
         if not (out / "scan.json").exists():
             render_scan(dataclasses.replace(tool, wear=wear), rig, out, a.step_deg, seed=a.seed + k - 1)
         t1 = time.perf_counter()
-        f_a, f_b, _ = measured_legs_mm(out, z_mm, tooth, chamfer.z_mm, params)
+        f_a, f_b, _, _ = measured_legs_mm(out, z_mm, tooth, chamfer.z_mm, params)
         nxt = (h_a + m_a - f_a, h_b + m_b - f_b)
         print(f"step {k}: legs {1e3 * h_a:.1f}/{1e3 * h_b:.1f} um read {1e3 * f_a:.1f}/{1e3 * f_b:.1f}; "
               f"corrected {1e3 * nxt[0]:.1f}/{1e3 * nxt[1]:.1f} (error {1e3 * (nxt[0] - chamfer.a_mm):+.1f}/"
               f"{1e3 * (nxt[1] - chamfer.b_mm):+.1f}; render {t1 - t0:.0f} s, analysis {time.perf_counter() - t1:.0f} s)",
               flush=True)
         h_a, h_b = nxt
+    # what the stock removal reads with the corrected legs, against the truth
+    true = {name: next(t for t in entry["teeth"] if t["index"] == tooth)
+            for name, entry in truth_stock_removal(tool, z_mm)["strategies"].items()}
+    for label, got in (("as measured", solve_tooth(measured.per_tooth[tooth], params)),
+                       ("legs corrected", corrected_strategies(fits, measured, tooth, chamfer.z_mm,
+                                                               h_a - m_a, h_b - m_b, params))):
+        cells = []
+        for name, pair in got.items():
+            tr = (true[name]["rake_depth_mm"], true[name]["clearance_depth_mm"])
+            cells.append(f"{name} " + ("null" if pair is None else
+                                       f"{1e3 * pair[0]:.1f}/{1e3 * pair[1]:.1f} ({1e3 * (pair[0] - tr[0]):+.1f}/"
+                                       f"{1e3 * (pair[1] - tr[1]):+.1f})"))
+        print(f"{label:15s} rake/clearance depth um (error): " + "  ".join(cells))
 
 
 if __name__ == "__main__":
