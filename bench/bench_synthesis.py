@@ -15,7 +15,7 @@ the twin's optics to be the head's. Each step renders a whole scan (about 2 minu
 2560 head at 2 deg on this machine).
 
     .venv/bin/python bench/bench_synthesis.py --scan DIR --tool NAME --tooth K
-        [--z 40,50,54] [--rig default] [--step-deg 2] [--steps 2] [--work DIR]
+        [--z 40,50,54] [--rig default] [--step-deg 2] [--steps 2] [--renders 1] [--work DIR]
 
 ``--tooth`` is the tool model's tooth index (its ``[[wear]]`` tables' ``tooth``); its
 chamfer's legs are the mean over the analysed sections it covers.
@@ -85,7 +85,8 @@ def main() -> None:
     ap.add_argument("--rig", default="default")
     ap.add_argument("--step-deg", type=float, default=2.0, help="the scan's axis step (the renders use it too)")
     ap.add_argument("--steps", type=int, default=2)
-    ap.add_argument("--seed", type=int, default=7, help="noise seed of the first render (then +1 per step)")
+    ap.add_argument("--seed", type=int, default=7, help="noise seed of the first render (then +1 per render)")
+    ap.add_argument("--renders", type=int, default=1, help="renders (seeds) averaged per step")
     ap.add_argument("--work", type=Path, default=None, help="folder for the renders (default: a temporary one)")
     a = ap.parse_args()
 
@@ -105,16 +106,21 @@ def main() -> None:
     h_a, h_b = m_a, m_b
     for k in range(1, a.steps + 1):
         wear = tuple(dataclasses.replace(w, a_mm=h_a, b_mm=h_b) if w is chamfer else w for w in tool.wear)
-        out = work / f"step{k}"
-        t0 = time.perf_counter()
-        if not (out / "scan.json").exists():
-            render_scan(dataclasses.replace(tool, wear=wear), rig, out, a.step_deg, seed=a.seed + k - 1)
-        t1 = time.perf_counter()
-        f_a, f_b, _, _ = measured_legs_mm(out, z_mm, tooth, chamfer.z_mm, params)
+        render_s, reads = 0.0, []
+        for j in range(a.renders):
+            seed = a.seed + (k - 1) * a.renders + j
+            out = work / f"step{k}_seed{seed}"
+            t0 = time.perf_counter()
+            if not (out / "scan.json").exists():
+                render_scan(dataclasses.replace(tool, wear=wear), rig, out, a.step_deg, seed=seed)
+            t1 = time.perf_counter()
+            render_s += t1 - t0
+            reads.append(measured_legs_mm(out, z_mm, tooth, chamfer.z_mm, params)[:2])
+        f_a, f_b = np.mean(reads, axis=0)
         nxt = (h_a + m_a - f_a, h_b + m_b - f_b)
         print(f"step {k}: legs {1e3 * h_a:.1f}/{1e3 * h_b:.1f} um read {1e3 * f_a:.1f}/{1e3 * f_b:.1f}; "
               f"corrected {1e3 * nxt[0]:.1f}/{1e3 * nxt[1]:.1f} (error {1e3 * (nxt[0] - chamfer.a_mm):+.1f}/"
-              f"{1e3 * (nxt[1] - chamfer.b_mm):+.1f}; render {t1 - t0:.0f} s, analysis {time.perf_counter() - t1:.0f} s)",
+              f"{1e3 * (nxt[1] - chamfer.b_mm):+.1f}; {a.renders} render(s) {render_s:.0f} s)",
               flush=True)
         h_a, h_b = nxt
     # what the stock removal reads with the corrected legs, against the truth
