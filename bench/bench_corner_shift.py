@@ -37,6 +37,7 @@ from scanner.calibration import Camera, LaserPlane
 from scanner.scan_format import open_scan
 from scanner.tool_model import load_tool
 from scanner.tool_model.model import section_mm
+from scanner.tool_model.profile import rot2
 from scanner.tool_model.truth import edge_frames
 from scanner.twin.rig import load_rig
 from scanner.vision import build_cloud
@@ -48,11 +49,6 @@ _STEP_PX = 0.05          # sampling of the modelled intensity across the line
 _HALF_PX = 14.0          # modelled across the line this far each side of the crossing's pixel
 _PHASES = np.linspace(-0.5, 0.5, 8, endpoint=False)   # pixel phases the model averages over
 _SWEEP_STEP_DEG = 0.01
-
-
-def rot2(theta_rad: float) -> np.ndarray:
-    c, s = math.cos(theta_rad), math.sin(theta_rad)
-    return np.array([[c, -s], [s, c]])
 
 
 def sheet_trace(laser: LaserPlane, projector_mm: np.ndarray, z_mm: float):
