@@ -26,6 +26,7 @@ import tty
 from dataclasses import dataclass
 from typing import Callable, Mapping
 
+from machine_interface.silence import SilenceClock
 from scanner.paths import profiles_dir
 
 from ..dfu.image import check_image, parse_image
@@ -243,7 +244,10 @@ class HeadEmulator:
         self._boot_id = self._rng.getrandbits(32)
         self._boot_t = time.monotonic()
         self._last_fault = fault
-        self._last_rx = time.monotonic()
+        # Host silence as the controller counts a drive's (SilenceClock): the
+        # emulator shares the host's process, and a stall of it is no lost host.
+        self._host_clock = SilenceClock(self.watchdog_s, min(0.05, self.watchdog_s))
+        self._host_clock.heard(time.monotonic())
         self._host_alive = False
         self._dedupe: tuple[tuple[int, int, bytes], bytes] | None = None
         self._session: dict[Kind, tuple[int, int, int]] = {}
@@ -282,7 +286,7 @@ class HeadEmulator:
             self._laser_off()
             self.disconnect()
             return
-        if self._host_alive and now - self._last_rx > self.watchdog_s:
+        if self._host_alive and self._host_clock.check(now):
             self._host_alive = False
             if self._laser:
                 self._laser_off(Fault.HEARTBEAT_LOST)
@@ -353,7 +357,7 @@ class HeadEmulator:
                 self._reset_after = None
                 self._boot(Fault.RESET)
                 return
-        self._last_rx = time.monotonic()
+        self._host_clock.heard(time.monotonic())
         self._host_alive = True
         lo, hi = self.protocol_versions
         version = item.version if lo <= item.version <= hi else hi

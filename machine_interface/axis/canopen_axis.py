@@ -38,6 +38,7 @@ from .errors import (AxisError, AxisFaulted, BootTimeout, BusError, Configuratio
                      HomingTimeout, ModeNotConfirmed, MoveAborted, NotHomed, TargetNotReached)
 from .motion import move_time_s
 from .profile import DriveProfile
+from ..silence import SilenceClock
 
 __all__ = ["Axis", "CanopenAxis", "open_axis", "AxisStatus"]
 
@@ -122,7 +123,8 @@ class CanopenAxis:
         self._closed = False
         self._resetting = False
         self._booted = threading.Event()
-        self._hb_last = 0.0
+        self._hb_clock = SilenceClock(profile.heartbeat_timeout_ms / 1000.0,
+                                      min(0.05, profile.heartbeat_timeout_ms / 4000.0))
         self._hb_armed = False
         self._hb_operational = False
         self._master_heartbeat = None  # our heartbeat, which the drive watches (0x1016)
@@ -341,7 +343,7 @@ class CanopenAxis:
         self._sdo_write(0x1016, 1, p.master_node_id << 16 | p.master_heartbeat_timeout_ms)
         self._send(setattr, node.nmt, "state", "OPERATIONAL")
         with self._cond:
-            self._hb_last = time.monotonic()
+            self._hb_clock.heard(time.monotonic())
             self._hb_armed = True
         if self._wait(lambda s: True, max(p.state_timeout_s, 5 * p.status_event_timer_ms / 1000.0),
                       supervised=False) is None:
@@ -406,7 +408,7 @@ class CanopenAxis:
         if nmt_state == _NMT_BOOTUP:
             self._booted.set()
         with self._cond:
-            self._hb_last = time.monotonic()
+            self._hb_clock.heard(time.monotonic())
             armed, was_op = self._hb_armed, self._hb_operational
             if armed and nmt_state == _NMT_OPERATIONAL:
                 self._hb_operational = True
@@ -421,10 +423,9 @@ class CanopenAxis:
 
     def _watch(self) -> None:
         """Heartbeat watchdog: the library records heartbeats but never times them out."""
-        timeout_s = self.profile.heartbeat_timeout_ms / 1000.0
-        while not self._watchdog_stop.wait(min(0.05, timeout_s / 4)):
+        while not self._watchdog_stop.wait(self._hb_clock.step_s):
             with self._cond:
-                silent = self._hb_armed and time.monotonic() - self._hb_last > timeout_s
+                silent = self._hb_armed and self._hb_clock.check(time.monotonic())
             if silent:
                 self._trip(HeartbeatLost(f"no heartbeat from node {self.profile.node_id} "
                                          f"for {self.profile.heartbeat_timeout_ms} ms"))

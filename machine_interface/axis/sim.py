@@ -30,6 +30,7 @@ import canopen
 
 from .motion import Trajectory, ramp_to_velocity, trapezoid
 from .profile import DriveProfile
+from ..silence import SilenceClock
 
 __all__ = ["SimulatedDrive", "MoveRecord", "FAULTS"]
 
@@ -122,8 +123,12 @@ class SimulatedDrive:
             rpdo.add_callback(self._on_rpdo)
         self.network.subscribe(0, self._on_nmt)  # after NmtSlave's own handler
         self._tpdo_sent: dict[int, float] = {}
-        self._consumer: tuple[int, float] | None = None  # (COB-ID, timeout s) per 0x1016:1
-        self._consumer_seen: float | None = None  # monitoring starts with the first heartbeat
+        # (COB-ID, silence clock) per 0x1016:1. The twin runs in the controller's
+        # process, so it counts silence as the controller does (SilenceClock): a
+        # stall of the process is not a lost controller, as it is not for a
+        # drive's own timer.
+        self._consumer: tuple[int, SilenceClock] | None = None
+        self._consumer_live = False  # monitoring starts with the first heartbeat
         self._in_pdo = False
         self._cw_pending: int | None = None
 
@@ -270,14 +275,16 @@ class SimulatedDrive:
         node_id, time_ms = entry >> 16 & 0x7F, entry & 0xFFFF
         if self._consumer is not None:
             self.network.unsubscribe(self._consumer[0], self._on_consumed_heartbeat)
-        self._consumer, self._consumer_seen = None, None
+        self._consumer, self._consumer_live = None, False
         if node_id and time_ms:
-            self._consumer = (0x700 + node_id, time_ms / 1000.0)
+            self._consumer = (0x700 + node_id, SilenceClock(time_ms / 1000.0, min(0.05, time_ms / 1000.0)))
             self.network.subscribe(0x700 + node_id, self._on_consumed_heartbeat)
 
     def _on_consumed_heartbeat(self, can_id, data, timestamp) -> None:
         with self._lock:
-            self._consumer_seen = time.monotonic()
+            if self._consumer is not None:
+                self._consumer[1].heard(time.monotonic())
+                self._consumer_live = True
 
     def _on_read(self, index, subindex, od):
         with self._lock:
@@ -510,8 +517,8 @@ class SimulatedDrive:
         while not self._stop.is_set():
             with self._lock:
                 now = time.monotonic()
-                if self._consumer_seen is not None and now - self._consumer_seen > self._consumer[1]:
-                    self._consumer_seen = None
+                if self._consumer_live and self._consumer[1].check(now):
+                    self._consumer_live = False
                     self._fault(EMCY_HEARTBEAT)
                 self._advance(now)
                 self._transmit(now)

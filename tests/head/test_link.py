@@ -127,6 +127,16 @@ def test_heartbeat_keeps_laser_and_its_loss_switches_it_off(emu):
     silent.close()
 
 
+def test_a_stall_of_the_host_process_is_no_lost_heartbeat(emu, stall_process):
+    with HeadLink(emu.start(), heartbeat_period_s=0.05) as head:
+        head.laser(True, max_on_s=5)
+        stall_process(3 * emu.watchdog_s)
+        time.sleep(2 * emu.watchdog_s)  # the firmware's watchdog runs on
+        assert emu.laser_on
+        assert head.status().last_fault is not Fault.HEARTBEAT_LOST
+        head.laser(False)
+
+
 def emu_path(emu):
     emu.disconnect()
     return emu.start()
