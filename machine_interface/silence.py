@@ -1,4 +1,4 @@
-"""A heartbeat consumer's clock: how long a peer has been silent while we listened.
+"""A supervisor's clock: how long a peer has been silent while we listened.
 
 A monitor in a user-space process measures two things at once: the peer's
 silence and its own scheduling latency. When the process is not scheduled (a
@@ -8,6 +8,8 @@ silence the peer never had. So each check counts at most one check period of
 elapsed time: a stall of ours costs the peer one period, not a fault, and a
 peer that is really silent is still declared so after ``timeout_s`` of checks
 that ran on time (after ``timeout_s / step_s`` checks under any load).
+Heartbeat consumers use it, and so do the axis's waits for a drive's answer
+(a target reached, a state): that answer, too, may be queued behind a stall.
 """
 from __future__ import annotations
 

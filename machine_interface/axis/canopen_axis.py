@@ -514,8 +514,13 @@ class CanopenAxis:
 
     def _wait(self, pred, timeout_s: float, moving: bool = False,
               supervised: bool = True) -> AxisStatus | None:
-        """Wait for a status satisfying ``pred``; raise a latched fault or an abort at once."""
-        deadline = time.monotonic() + timeout_s
+        """Wait for a status satisfying ``pred``; raise a latched fault or an abort at once.
+
+        The timeout is counted like the heartbeat's silence, in wake-ups of at
+        most one watchdog period: after a stall of this process the drive's
+        answer may still be queued, and must be read before time is up."""
+        clock = SilenceClock(timeout_s, min(self._hb_clock.step_s, timeout_s))
+        clock.heard(time.monotonic())
         with self._cond:
             while True:
                 if supervised:
@@ -528,10 +533,9 @@ class CanopenAxis:
                 if moving and st is not None and self._state_name(st) != "OPERATION ENABLED":
                     raise DriveFault(f"drive left OPERATION ENABLED during the move "
                                      f"({self._state_name(st)})", self._last_emcy)
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
+                if clock.check(time.monotonic()):
                     return None
-                self._cond.wait(remaining)
+                self._cond.wait(min(clock.step_s, timeout_s - clock.silent_s))
 
     def _latest_seq(self) -> int:
         with self._cond:

@@ -1,10 +1,12 @@
 """The heartbeat consumers' clock, and a stall of the whole process on the real stack."""
 from __future__ import annotations
 
+import threading
 import time
 
 import pytest
 
+from machine_interface.axis.motion import move_time_s
 from machine_interface.silence import SilenceClock
 
 
@@ -46,3 +48,17 @@ def test_a_stall_of_the_whole_process_is_no_lost_heartbeat(homed_rig, profile, s
     assert axis.state == "ready"
     assert sim.state == "OPERATION ENABLED"
     assert axis.move_to(30.0) == pytest.approx(30.0, abs=2 * profile.in_position_window_deg)
+
+
+def test_a_stall_of_the_whole_process_mid_move_is_no_missed_target(homed_rig, profile, stall_process):
+    """Stopped mid-move beyond planned time + settle timeout: the target report is read, not timed out."""
+    sim, axis = homed_rig
+    planned_s = move_time_s(90.0, profile.velocity_deg_s, profile.acceleration_deg_s2, profile.deceleration_deg_s2)
+    stall_s = 4 * (planned_s + profile.settle_timeout_s)
+    stopper = threading.Timer(0.05, stall_process, args=(stall_s,))
+    stopper.start()
+    try:
+        assert axis.move_to(90.0) == pytest.approx(90.0, abs=2 * profile.in_position_window_deg)
+    finally:
+        stopper.join()
+    assert axis.state == "ready"
