@@ -373,6 +373,11 @@ class SimulatedDrive:
         self._transmit(force=True)
 
     def _controlword(self, cw: int) -> None:
+        # A command acts on the motion as it is now: bring the model up to now
+        # first. Otherwise a cycle that ran late (a loaded PC) integrates a new
+        # trajectory from before its start, where its ramp extrapolates
+        # backwards: a following error no drive would have.
+        self._advance(time.monotonic())
         old, self._cw = self._cw, cw
         state = self._state
         if state == "FAULT":

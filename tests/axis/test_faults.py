@@ -182,3 +182,14 @@ def test_drive_stops_by_itself_when_the_controller_heartbeat_stops(homed_rig):
     assert info.value.emcy_code == EMCY_HEARTBEAT
     assert_no_further_motion(sim)
     assert sim.state == "FAULT"
+
+
+def test_moves_on_a_twin_whose_control_cycle_runs_late(make_rig, profile):
+    """A set-point that arrives 0.3 s after the twin's last control cycle (a loaded PC)
+    moves as any other: the model catches up before the command, not across it."""
+    sim, axis = make_rig(seed=4, tick_s=0.05)
+    axis.home()
+    for target in (40.0, 95.0, 20.0):
+        with sim._lock:
+            sim._t_last -= 0.3  # the last cycle ran 0.3 s ago
+        assert axis.move_to(target) == pytest.approx(target, abs=2 * profile.in_position_window_deg)
