@@ -1,5 +1,5 @@
 """Benchmark: a worn chamfer's legs corrected by analysis by synthesis, with the twin as the
-forward model (``docs/wear.md``, "What does converge").
+forward model (``docs/wear.md``, "Analysis by synthesis").
 
 The corner fit reads a short chamfer's legs off by up to 15 um (the sheet's thickness;
 ``bench_corner_shift.py``). Here the fitted corner is rendered back: the tool model with
@@ -7,7 +7,9 @@ that tooth's chamfer set to the measured legs, on the same rig and step with ano
 noise seed. That scan is analysed like the first, and the legs are corrected by the
 difference, ``h <- h + (measured - what h reads)``. This repeats ``--steps`` times.
 Printed per step: the legs fed in, what the analysis reads from them, and the truth; then
-the tooth's three strategies as measured and with the corrected legs, against the truth.
+the tooth's three strategies as measured, with the corrected legs and with the truth's
+legs put into every worn section (what is left then is not the legs' error), against the
+truth. ``--steps 0`` renders nothing and prints the first and the last.
 
 This is a diagnosis of the method, not the product: the hypothesis borrows the tool
 model's own base geometry (a product would build it from the measurement), and it needs
@@ -62,15 +64,16 @@ def measured_legs_mm(scan_dir: Path, z_mm: list[float], result_tooth: int, heigh
 
 
 def corrected_strategies(fits, measured, result_tooth: int, heights: tuple[float, float],
-                         d_a: float, d_b: float, params: WearParams) -> dict:
-    """The tooth's three strategies with its worn sections' legs moved by (d_a, d_b)."""
+                         legs, params: WearParams) -> dict:
+    """The tooth's three strategies with its worn sections' legs set to ``legs(section) -> (a, b)``."""
     sections = {s.z_mm: s for s in fits if s.teeth}
     faces = tooth_faces(t for s in sections.values() for t in s.teeth)
     again = []
     for t in measured.per_tooth[result_tooth]:
         if _worn(t, heights):
             tooth = next(x for x in sections[t.z_mm].teeth if x.index == result_tooth)
-            corner = dataclasses.replace(t.corner, a_mm=t.corner.a_mm + d_a, b_mm=t.corner.b_mm + d_b)
+            a, b = legs(t)
+            corner = dataclasses.replace(t.corner, a_mm=a, b_mm=b)
             t = _resolve(sections[t.z_mm], tooth, None, params, [], measured.blur_mm, faces.get(result_tooth), corner)
         again.append(t)
     return solve_tooth(again, params)
@@ -126,9 +129,12 @@ def main() -> None:
     # what the stock removal reads with the corrected legs, against the truth
     true = {name: next(t for t in entry["teeth"] if t["index"] == tooth)
             for name, entry in truth_stock_removal(tool, z_mm)["strategies"].items()}
-    for label, got in (("as measured", solve_tooth(measured.per_tooth[tooth], params)),
-                       ("legs corrected", corrected_strategies(fits, measured, tooth, chamfer.z_mm,
-                                                               h_a - m_a, h_b - m_b, params))):
+    # the truth's legs put into the measured sections: what is left is not the legs' error
+    for label, legs in (("as measured", None),
+                        ("legs corrected", lambda t: (t.corner.a_mm + h_a - m_a, t.corner.b_mm + h_b - m_b)),
+                        ("truth's legs", lambda t: (chamfer.a_mm, chamfer.b_mm))):
+        got = (solve_tooth(measured.per_tooth[tooth], params) if legs is None else
+               corrected_strategies(fits, measured, tooth, chamfer.z_mm, legs, params))
         cells = []
         for name, pair in got.items():
             tr = (true[name]["rake_depth_mm"], true[name]["clearance_depth_mm"])

@@ -56,6 +56,9 @@ def clearance_dir_from_deg(edge_xy: np.ndarray, clearance: float) -> np.ndarray:
     return -np.cos(a) * et - np.sin(a) * er
 
 
+_EXACT_TOL_MM = 1e-4  # a probe riding on a model face must still count as on it
+
+
 @dataclass
 class ToothSection:
     """A tooth's worn profile near its edge, ready for offset queries (all mm)."""
@@ -75,15 +78,18 @@ class ToothSection:
     sin_beta: float
     corner: object = None    # the fitted worn corner (scanner.wear.blur.CornerFit) when the blur was undone
     min_dip_mm: float = 0.0  # a face dipping less than this between sound stretches is form error, not wear
+    exact_edges: np.ndarray | None = None  # edges of ``local`` on the restored corner (a model, no noise)
 
     @classmethod
     def build(cls, z_mm: float, index: int, profile_xy_mm: np.ndarray, edge: np.ndarray, r_f: np.ndarray,
               c_f: np.ndarray, rake_window_mm: float, clearance_window_mm: float, tol_mm: float,
               min_gap_mm: float = 0.0, sigma_mm: float = 0.0,
-              counts: np.ndarray | None = None, min_dip_mm: float = 0.0) -> "ToothSection":
+              counts: np.ndarray | None = None, min_dip_mm: float = 0.0,
+              exact_within_mm: float = 0.0) -> "ToothSection":
         """``sigma_mm``: noise of one profile point; ``counts``: how many points each vertex
         averages (smoothing), so each face's tolerance is 3 sigma / sqrt(its points' count);
-        ``min_dip_mm``: see :meth:`stretch`."""
+        ``min_dip_mm``: see :meth:`stretch`; ``exact_within_mm``: the profile within this
+        distance of E is a model (the restored corner), which needs no noise tolerance."""
         edge, r_f, c_f = (np.asarray(v, float) for v in (edge, r_f, c_f))
         r_f, c_f = r_f / np.linalg.norm(r_f), c_f / np.linalg.norm(c_f)
         basis = np.stack([r_f, c_f], axis=1)          # p - E = basis @ (x, y)
@@ -104,8 +110,13 @@ class ToothSection:
         # window ends ((p - E).r_f <= L_r, (p - E).c_f <= L_c)
         window = clip_convex(crop, [(np.array([-1.0, 0.0]), 0.0), (np.array([0.0, -1.0]), 0.0),
                                     (np.array([1.0, cos_b]), lr), (np.array([cos_b, 1.0]), lc)])
-        return cls(z_mm, index, edge, r_f, c_f, lr, lc, tol_mm, face_tol, min_gap_mm, edge + crop @ basis.T, window,
-                   abs(float(r_f[0] * c_f[1] - r_f[1] * c_f[0])), min_dip_mm=min_dip_mm)
+        local = edge + crop @ basis.T
+        exact = None
+        if exact_within_mm > 0:
+            near = np.linalg.norm(local - edge, axis=1) <= exact_within_mm
+            exact = near & np.roll(near, -1)
+        return cls(z_mm, index, edge, r_f, c_f, lr, lc, tol_mm, face_tol, min_gap_mm, local, window,
+                   abs(float(r_f[0] * c_f[1] - r_f[1] * c_f[0])), min_dip_mm=min_dip_mm, exact_edges=exact)
 
     @staticmethod
     def margin(tol_mm: float) -> float:
@@ -124,13 +135,22 @@ class ToothSection:
         # body does not, and there a tolerance would only bias where it enters (tol / sin).
         face = self.face_tol_mm[line]
         tol = face * float(np.clip(3.0 - depth_mm / face, 0.0, 1.0)) if face > 0 else 0.0
-        iv = line_intervals(self.local, origin, direction, tol, (-self.margin(self.tol_mm), length))
+        # Nor does the restored corner, a model: there a tolerance would let a riding
+        # probe enter a chamfer tol / tan(angle) early (keep_length 4-7 um short).
+        iv = line_intervals(self.local, origin, direction, self._edge_tol(tol),
+                            (-self.margin(self.tol_mm), length))
         if len(iv) > 1:  # bridge gaps between inside stretches that are no departure of the face
             keep = np.r_[True, [self._departs(line, k, g0, g1, tol) for g0, g1 in zip(iv[:-1, 1], iv[1:, 0])]]
             ends = np.r_[np.flatnonzero(keep)[1:] - 1, len(iv) - 1]
             iv = np.stack([iv[keep, 0], iv[ends, 1]], axis=1)
         last = last_interval(iv)
         return None if last is None or last[1] < 0 else (max(last[0], 0.0), last[1])
+
+    def _edge_tol(self, tol: float):
+        """``tol`` per edge of ``local``, numerical only on the restored corner's edges."""
+        if self.exact_edges is None or tol <= _EXACT_TOL_MM:
+            return tol
+        return np.where(self.exact_edges, _EXACT_TOL_MM, tol)
 
     def _departs(self, line: str, k: float, g0: float, g1: float, tol: float) -> bool:
         """Does the gap ``(g0, g1)`` (along the new ``line`` face ``k`` in from the old one)

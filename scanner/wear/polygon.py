@@ -67,11 +67,13 @@ def _merge(iv: np.ndarray) -> np.ndarray:
 
 
 def line_intervals(poly: np.ndarray, origin: np.ndarray, direction: np.ndarray,
-                   tol: float, s_range: tuple[float, float]) -> np.ndarray:
+                   tol, s_range: tuple[float, float]) -> np.ndarray:
     """Where the line ``origin + s * direction`` (unit direction) is inside ``poly`` or
     within ``tol`` of its boundary, as sorted disjoint ``[s0, s1]`` intervals (K, 2)
-    clipped to ``s_range``.
+    clipped to ``s_range``. ``tol``: one value, or one per edge (edge k runs from
+    vertex k to vertex k + 1).
     """
+    tol_e = np.broadcast_to(np.asarray(tol, float), (len(poly),))
     d = np.asarray(direction, float)
     n = np.array([-d[1], d[0]])
     rel = np.asarray(poly, float) - origin
@@ -89,8 +91,9 @@ def line_intervals(poly: np.ndarray, origin: np.ndarray, direction: np.ndarray,
 
     # Tolerance band: the line meets each edge's capsule (radius tol) in one
     # interval, the hull of its meetings with the two end discs and the band.
-    near = (np.minimum(np.abs(h), np.abs(h2)) <= tol) | cross
+    near = (np.minimum(np.abs(h), np.abs(h2)) <= tol_e) | cross
     if near.any():
+        tol = tol_e[near]
         a = np.stack([s[near], h[near]], axis=1)
         b = np.stack([s2[near], h2[near]], axis=1)
         lo = np.full(len(a), np.inf)

@@ -141,8 +141,9 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
                                f"the edge is {1e3 * corner.rms_mm:.0f} um rms off any blurred worn corner "
                                f"(at most {1e3 * params.max_corner_rms_mm:g}: glare or a face not lit)")
         chain, exact = restore_corner(chain, edge, dirs["rake"], dirs["clearance"], corner, blur_mm)
+        exact_within = float(np.linalg.norm(chain[exact] - edge, axis=1).max()) if exact.any() else 0.0
     else:
-        corner = None
+        corner, exact_within = None, 0.0
     # one point out of the body is noise, not a chip: a gap must span two of the chain's spacings
     min_gap = params.min_gap_mm
     if chain is not None:
@@ -156,7 +157,8 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
         smoothed[:len(exact)][exact] = poly[:len(exact)][exact]
     poly = smoothed
     ts = ToothSection.build(z, i, poly, edge, dirs["rake"], dirs["clearance"], windows["rake"],
-                            windows["clearance"], params.tol_mm, min_gap, sigma, counts, params.min_dip_mm)
+                            windows["clearance"], params.tol_mm, min_gap, sigma, counts, params.min_dip_mm,
+                            exact_within)
     ts.corner = corner
     return ts
 

@@ -288,3 +288,26 @@ def test_one_stray_point_between_sound_stretches_is_not_a_chip(tooth):
             sec.profile_xy_mm = np.vstack([poly[:i], pts, poly[i:]])
         _, sol = _solve(sec)
         assert (sol["keep_length"][1] > 0.3 * math.sin(t.beta_rad)) == chip, (inside, sol)
+
+def test_a_restored_corner_needs_no_noise_tolerance(tooth):
+    """A noisy profile's tolerance (here 12 um) lets a probe riding on its face enter a chamfer
+    early; on the restored corner, a model, it must not: the closed forms hold again."""
+    a, b = 0.08, 0.04
+    t = tooth(chamfer=(a, b))
+    sb = math.sin(t.beta_rad)
+    params = WearParams()
+    # vertices every 10 um, as a restored corner and the profile around it have them
+    poly = t.polygon()
+    poly = np.vstack([np.linspace(p, q, max(int(np.linalg.norm(q - p) / 0.01), 1), endpoint=False)
+                      for p, q in zip(poly, np.roll(poly, -1, axis=0))])
+    depths = {}
+    for exact_within_mm in (0.0, 0.2):
+        ts = ToothSection.build(10.0, 0, poly, t.edge, t.r_f, t.c_f, t.rake_face_mm,
+                                t.land_mm + t.secondary_mm, params.tol_mm, sigma_mm=0.004,
+                                exact_within_mm=exact_within_mm)
+        assert ts.face_tol_mm["rake"] == pytest.approx(0.012)
+        depths[exact_within_mm] = solve_tooth([ts], params)
+    biased, exact = depths[0.0], depths[0.2]
+    assert biased["keep_length"][1] < a * sb - 0.005  # the bias this removes
+    assert exact["keep_length"][1] == pytest.approx(a * sb, abs=3e-4)
+    assert exact["keep_diameter"][0] == pytest.approx(b * sb, abs=3e-4)

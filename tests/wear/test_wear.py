@@ -67,6 +67,10 @@ def test_line_intervals_and_clipping():
     iv = line_intervals(square, np.array([-1.0, 0.0]), np.array([1.0, 0.0]), 0.01, (-5, 5))
     assert np.allclose(iv, [[0.99, 2.01]])
     assert len(line_intervals(square, np.array([-1.0, 1.5]), np.array([1.0, 0.0]), 0.01, (-5, 5))) == 0
+    # a tolerance per edge: none on the bottom edge, a line just below it meets only the side edges' end discs
+    w = math.sqrt(0.01 ** 2 - 0.005 ** 2)
+    iv = line_intervals(square, np.array([-1.0, -0.005]), np.array([1.0, 0.0]), [0.0, 0.01, 0.01, 0.01], (-5, 5))
+    assert np.allclose(iv, [[1.0 - w, 1.0 + w], [2.0 - w, 2.0 + w]])
     u = np.array([1.0, 1.0]) / math.sqrt(2)
     iv = line_intervals(square, np.array([0.0, 0.0]), u, 0.0, (0.0, 1.0))
     assert np.allclose(iv, [[0.0, 1.0]])  # clipped to the range
