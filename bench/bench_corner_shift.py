@@ -67,18 +67,14 @@ def sheet_trace(laser: LaserPlane, projector_mm: np.ndarray, z_mm: float):
     return n, c, t, p
 
 
-def _crossings(poly: np.ndarray, n: np.ndarray, c: float) -> tuple[np.ndarray, np.ndarray]:
-    """Where the open polyline ``poly`` (K, 2) meets the line ``n . X = c``: points, segments."""
+def first_crossing(poly: np.ndarray, n: np.ndarray, c: float, t: np.ndarray, p: np.ndarray):
+    """The lit crossing of the trace ``n . X = c`` with the open polyline ``poly`` (K, 2):
+    the one nearest the projector (or None)."""
     q0, d = poly[:-1], np.diff(poly, axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
         mu = (c - q0 @ n) / (d @ n)
     ok = (mu >= 0) & (mu < 1)
-    return q0[ok] + mu[ok, None] * d[ok], np.flatnonzero(ok)
-
-
-def first_crossing(poly: np.ndarray, n: np.ndarray, c: float, t: np.ndarray, p: np.ndarray):
-    """The lit crossing of the trace with the boundary: the one nearest the projector (or None)."""
-    x, _ = _crossings(poly, n, c)
+    x = q0[ok] + mu[ok, None] * d[ok]
     return None if not len(x) else x[np.argmin((x - p) @ t)]
 
 

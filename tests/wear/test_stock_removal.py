@@ -289,6 +289,7 @@ def test_one_stray_point_between_sound_stretches_is_not_a_chip(tooth):
         _, sol = _solve(sec)
         assert (sol["keep_length"][1] > 0.3 * math.sin(t.beta_rad)) == chip, (inside, sol)
 
+
 def test_a_restored_corner_needs_no_noise_tolerance(tooth):
     """A noisy profile's tolerance (here 12 um) lets a probe riding on its face enter a chamfer
     early; on the restored corner, a model, it must not: the closed forms hold again."""
