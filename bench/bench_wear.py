@@ -24,7 +24,7 @@ Prints, per case, strategy and tooth, the error of every depth (um) and area
 (%) against ``truth_stock_removal``; target depths 5 um, areas 5 %; floor 20 um.
 
     .venv/bin/python bench/bench_wear.py [--step-deg 0.02] [--raw-step-deg 0.25] [--noise-um 2]
-        [--rendered DIR [--rig head_1280] [--scan-step-deg 2]] [--sharp-suite DIR]
+        [--rendered DIR [--rig head_1280] [--scan-step-deg 2] [--corner-response FILE]] [--sharp-suite DIR]
 """
 from __future__ import annotations
 
@@ -169,8 +169,9 @@ RENDERED = (("endmill_4f_12", [40.0, 46.0, 52.0]),
             ("paper_table1_worn", [45.0, 62.0, 66.0]))
 
 
-def run_rendered(folder: Path, rig: str, step_deg: float) -> None:
-    """The full chain on twin scans: what the sharp tool reads as wear, the worn presets' errors."""
+def run_rendered(folder: Path, rig: str, step_deg: float, params: WearParams = WearParams()) -> None:
+    """The full chain on twin scans: what the sharp tool reads as wear, the worn presets' errors
+    (``params``: the wear analysis's, e.g. with a corner response)."""
     from scanner.geometry import analyse_geometry
     from scanner.scan_format import open_scan
     from scanner.twin import load_rig
@@ -187,7 +188,7 @@ def run_rendered(folder: Path, rig: str, step_deg: float) -> None:
         t0 = time.perf_counter()
         _, fits = analyse_geometry(build_cloud(open_scan(scan_dir), None), z_list)
         t1 = time.perf_counter()
-        block = stock_removal(fits, None)
+        block = stock_removal(fits, None, params)
         t2 = time.perf_counter()
         order = result_index(tool, z_list[0])
         kinds = {i: "sharp" for i in range(tool.flutes)}
@@ -243,6 +244,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sharp-suite", type=Path, metavar="DIR",
                     help="also the false wear on bench_geometry.py's sharp twin scans cached in DIR")
     ap.add_argument("--scan-step-deg", type=float, default=2.0, help="axis step of the rendered scans")
+    ap.add_argument("--corner-response", type=Path, metavar="RESPONSE.toml",
+                    help="the rendered cases' corner response (scanhead calibrate-corners; its step must be the scans')")
     args = ap.parse_args(argv)
 
     sharp, tool = worn_tool()
@@ -275,7 +278,15 @@ def main(argv=None) -> int:
     for name in PRESETS:
         run_preset(name, args.noise_um * 1e-3)
     if args.rendered is not None:
-        run_rendered(args.rendered, args.rig, args.scan_step_deg)
+        params = WearParams()
+        if args.corner_response is not None:
+            from scanner.wear.corner_response import load_corner_response
+            response = load_corner_response(args.corner_response)
+            why = response.not_for_scan(args.scan_step_deg, response.edge_blur_mm)
+            if why:
+                raise SystemExit(f"bench_wear: {args.corner_response}: {why}")
+            params = WearParams(corner_response=response)
+        run_rendered(args.rendered, args.rig, args.scan_step_deg, params)
     if args.sharp_suite is not None:
         run_sharp_suite(args.sharp_suite)
     return 0

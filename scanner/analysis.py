@@ -30,7 +30,8 @@ class AnalysisError(ValueError):
 def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = None, reference: str | Path | None = None,
                  plots_dir: str | Path | None = None, progress: Progress | None = None,
                  ply_path: str | Path | None = None, vision_params: VisionParams | None = None,
-                 geometry_params: GeometryParams = GeometryParams(), cloud: OrganisedCloud | None = None) -> dict:
+                 geometry_params: GeometryParams = GeometryParams(), cloud: OrganisedCloud | None = None,
+                 corner_response: str | Path | None = None) -> dict:
     """Analyse the ``regrind-scan/1`` folder ``scan_folder``; returns the result document.
 
     ``sections``: heights (mm, tool frame) in the order wanted, None to let
@@ -42,6 +43,9 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
     Timings per stage (seconds) are in ``analysis.timing_s``. ``cloud``: the
     organised cloud of this scan when it was already built from the live
     frames during the scan (the controller does); vision is then not run again.
+    ``corner_response``: the head's calibrated reading of worn corners (a TOML of
+    ``scanhead calibrate-corners``) for the stock removal; applied when the scan's step
+    and edge blur are the calibration's, else a warning says why not.
     """
     say = progress or (lambda stage, frac: None)
     t0 = time.perf_counter()
@@ -50,6 +54,10 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
     if reference is not None:
         from scanner.wear import load_reference  # only analyses with a reference need wear
         ref = load_reference(reference)  # before the long part: a bad reference fails at once
+    response = None
+    if corner_response is not None:
+        from scanner.wear.corner_response import load_corner_response
+        response = load_corner_response(corner_response)
     t_open = time.perf_counter()
     if cloud is None:
         cloud = build_cloud(scan, vision_params, progress=lambda done, total: say("vision", done / total))
@@ -63,14 +71,21 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
         warnings.append(f"{missing} frame(s) missing in the scan (missed triggers): analysed with the others")
     measured = None
     if ref is not None:
-        from scanner.wear import measured_teeth, stock_removal_of, wear_of
+        from scanner.wear import WearParams, measured_teeth, stock_removal_of, wear_of
         if not any(f.teeth for f in fits):
             raise AnalysisError("stock removal asked for, but no section has measured teeth")
-        measured = measured_teeth(fits, ref)  # the corner fits, once for both blocks
-        block = stock_removal_of(measured, ref)
+        params = WearParams()
+        if response is not None:
+            why = response.not_for_scan(doc["analysis"]["step_deg"], response.edge_blur_mm)
+            if why:
+                warnings.append(f"the corner response {corner_response} is not applied: {why}")
+            else:
+                params = WearParams(corner_response=response)  # measured_teeth checks the blur
+        measured = measured_teeth(fits, ref, params)  # the corner fits, once for both blocks
+        block = stock_removal_of(measured, ref, params)
         warnings += block.pop("warnings", [])
         doc["stock_removal"] = block
-        doc["wear"] = wear_of(measured, ref)
+        doc["wear"] = wear_of(measured, ref, params)
         doc["wear"].pop("warnings", None)  # the same as the stock removal's, already in the result's
     t_wear = time.perf_counter()
     if ply_path is not None:

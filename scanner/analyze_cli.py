@@ -1,7 +1,7 @@
 """``scanhead analyze``: a recorded scan in, a ``regrind-result/1`` document out (formats.md).
 
     scanhead analyze SCAN [--sections Z1,Z2,...] [--reference RESULT_OR_PROFILE] [--out RESULT.json]
-                          [--ply OUT.ply] [--plots DIR]
+                          [--ply OUT.ply] [--plots DIR] [--corner-response RESPONSE.toml]
 
 The result goes to standard output without ``--out``; progress goes to
 standard error when that is a terminal. Bad input exits 2 with one line on
@@ -36,6 +36,9 @@ def add_commands(subparsers) -> None:
     p.add_argument("--plots", type=Path, metavar="DIR",
                    help="also write PNG plots (sections, edges, cloud; with a reference the stock removal as "
                         "the paper's Fig. 10)")
+    p.add_argument("--corner-response", type=Path, metavar="RESPONSE.toml",
+                   help="the head's calibrated reading of worn corners (scanhead calibrate-corners), for the "
+                        "stock removal's chamfer legs")
     p.set_defaults(func=_run)
 
 
@@ -96,7 +99,8 @@ def _run(args) -> int:
         return _fail(f"{args.out}: the folder for --out does not exist")
     try:
         progress = _Progress() if sys.stderr.isatty() else None  # a log or a pipe gets only the outcome
-        doc = analyse_scan(args.scan, sections, args.reference, args.plots, progress, ply_path=args.ply)
+        doc = analyse_scan(args.scan, sections, args.reference, args.plots, progress, ply_path=args.ply,
+                           corner_response=args.corner_response)
     except (AnalysisError, CalibrationError, GeometryError, ResultFormatError, ScanFormatError, SchemaError,
             VisionError, WearError) as exc:
         return _fail(str(exc))

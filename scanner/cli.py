@@ -14,6 +14,7 @@ import sys
 COMMAND_MODULES = (
     "scanner.controller.cli",     # scan, serve
     "scanner.analyze_cli",        # analyze
+    "scanner.wear.calibrate_cli",  # calibrate-corners
     "scanner.twin.cli",           # sim
     "firmware_host.cli",          # profile, firmware
 )

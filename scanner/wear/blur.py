@@ -96,6 +96,8 @@ class CornerFit:
     b_se_mm: float | None = None
     n_departing: int = 0         # points farther than 3 noise from the blurred sharp corner: the wear's evidence
     sag_mm: float = 0.0          # a notch's bow off its chord, away from E (< 0: a chip); 0: a chamfer
+    a_read_mm: float | None = None  # the legs as fitted, where a corner response corrected them
+    b_read_mm: float | None = None
 
 
 def _near(points, edge, radius_mm):

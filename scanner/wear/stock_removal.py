@@ -13,7 +13,7 @@ smallest clearing pairs and takes the one with the least mean removed area.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
@@ -21,6 +21,7 @@ import numpy as np
 from scanner.geometry.edges import oblique_xy
 from scanner.wear.frame import ToothSection, clearance_deg, clearance_dir_from_deg, rake_deg, rake_dir_from_deg
 from scanner.wear.blur import CornerFit, fit_corner, fit_sigma, restore_corner, smallest_chamfer_mm
+from scanner.wear.corner_response import CornerResponse
 from scanner.wear.faces import place_faces, tooth_faces
 from scanner.wear.inputs import WornSection
 from scanner.wear.polygon import smooth
@@ -61,6 +62,8 @@ class WearParams:
     #                              the neighbouring sections, is sharp (tooth_sections)
     max_corner_rms_mm: float = 0.015  # a corner fit this far off its points: glare or a hidden face, not
     #                              a worn corner (5f16's glare: 40-180 um; a rendered chip: 10 um, others 1-5)
+    corner_response: CornerResponse | None = None  # the head's calibrated bias on a chamfer's legs
+    #                              (scanner.wear.corner_response); None: the legs as fitted
 
 
 class _Unobserved(str):
@@ -136,6 +139,8 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
                       params.min_leg_blurs * blur_mm)
             corner = fit_corner(chain, edge, dirs["rake"], dirs["clearance"], blur_mm, params.corner_radius_mm,
                                 noise, leg)
+            if params.corner_response is not None and corner.a_mm > 0 and corner.sag_mm == 0:
+                corner = _calibrated(corner, params.corner_response, edge, dirs, i, z, warnings)
         if corner.rms_mm > params.max_corner_rms_mm:
             return _Unobserved(f"tooth {i}: z = {z:g} mm left out of wear and stock removal: its profile near "
                                f"the edge is {1e3 * corner.rms_mm:.0f} um rms off any blurred worn corner "
@@ -161,6 +166,18 @@ def _resolve(section: WornSection, tooth, reference: Reference | None, params: W
                             exact_within)
     ts.corner = corner
     return ts
+
+
+def _calibrated(corner: CornerFit, response: CornerResponse, edge: np.ndarray, dirs: dict, i: int, z: float,
+                warnings: list[str]) -> CornerFit:
+    """The chamfer's legs with the head's calibrated bias taken out (a notch is not a chamfer:
+    left as fitted), or as fitted where the tooth is not the calibration artefact's form."""
+    why = response.not_for_tooth(rake_deg(edge, dirs["rake"]), clearance_deg(edge, dirs["clearance"]))
+    if why:
+        warnings.append(f"tooth {i}: the corner response is not applied at z = {z:g} mm: {why}")
+        return corner
+    a, b, a_se, b_se = response.true_legs_mm(corner.a_mm, corner.b_mm, (corner.a_se_mm, corner.b_se_mm))
+    return replace(corner, a_mm=a, b_mm=b, a_se_mm=a_se, b_se_mm=b_se, a_read_mm=corner.a_mm, b_read_mm=corner.b_mm)
 
 
 def _corner_unobserved(chain: np.ndarray, edge: np.ndarray, r_f: np.ndarray, c_f: np.ndarray,
@@ -410,6 +427,11 @@ def measured_teeth(fits: Sequence[WornSection], reference: Reference | None,
         raise WearError("stock removal needs at least one analysed section with teeth")
     warnings = reference.check(analysed) if reference is not None else []
     blur = edge_blur_mm(analysed, params)
+    if params.corner_response is not None:
+        why = params.corner_response.not_for_scan(None, blur)
+        if why:
+            warnings.append(f"the corner response is not applied: {why}")
+            params = replace(params, corner_response=None)
     chains = any(getattr(t, "profile_xy_mm", None) is not None for f in analysed for t in f.teeth)
     if params.edge_blur_mm is None and chains and blur < params.min_blur_mm:
         # bench: 2f6's 0.13 mm lands and 4f20's unlit rake faces measure 0-5 um (head_1280's
@@ -485,4 +507,5 @@ def _corner_entry(t: ToothSection) -> dict:
     c: CornerFit | None = t.corner
     return {"z_mm": t.z_mm} | ({} if c is None else {"a_mm": c.a_mm, "b_mm": c.b_mm, "a_se_mm": c.a_se_mm,
                                                       "b_se_mm": c.b_se_mm, "sag_mm": c.sag_mm,
-                                                      "rms_mm": c.rms_mm, "sharp": c.a_mm == 0.0})
+                                                      "rms_mm": c.rms_mm, "sharp": c.a_mm == 0.0}) | (
+        {} if c is None or c.a_read_mm is None else {"a_read_mm": c.a_read_mm, "b_read_mm": c.b_read_mm})
