@@ -176,3 +176,16 @@ def densify(poly: np.ndarray, step_mm: float, noise_mm: float = 0.0, seed: int =
 @pytest.fixture
 def dense():
     return densify
+
+
+def rendered_fits(tool, rig_name: str, folder, z_mm, seed: int, step_deg: float = 2.0):
+    """A twin scan of ``tool`` rendered into ``folder`` (a full turn) and its geometry at ``z_mm``:
+    ``(folder, section fits)``, what the wear analysis takes."""
+    from scanner.geometry import analyse_geometry
+    from scanner.scan_format import open_scan
+    from scanner.twin import load_rig
+    from scanner.twin.scan import render_scan
+    from scanner.vision import build_cloud
+
+    folder = render_scan(tool, load_rig(rig_name), folder, step_deg=step_deg, seed=seed, workers=2)
+    return folder, analyse_geometry(build_cloud(open_scan(folder), None), z_mm)[1]

@@ -17,15 +17,12 @@ from pathlib import Path
 import pytest
 
 from scanner import analyze_cli
-from scanner.geometry import analyse_geometry
 from scanner.result_format import load_result
-from scanner.scan_format import open_scan
 from scanner.tool_model import load_tool, result_index, truth, truth_stock_removal
-from scanner.twin import load_rig
-from scanner.twin.scan import render_scan
-from scanner.vision import build_cloud
 from scanner.wear import WearParams, stock_removal
 from scanner.wear.corner_response import load_corner_response
+
+from tests.wear.conftest import rendered_fits
 
 Z_MM = [40.0, 50.0, 54.0]
 FLOOR_MM = 0.02
@@ -35,9 +32,7 @@ RESPONSES = Path(__file__).parents[2] / "profiles" / "corner_response"
 @pytest.fixture(scope="module")
 def chamfered(tmp_path_factory):
     tool = load_tool("endmill_4f_12_chamfered")
-    folder = render_scan(tool, load_rig("default"), tmp_path_factory.mktemp("chamfered") / "scan", step_deg=2.0,
-                         seed=5, workers=2)
-    _, fits = analyse_geometry(build_cloud(open_scan(folder), None), Z_MM)
+    folder, fits = rendered_fits(tool, "default", tmp_path_factory.mktemp("chamfered") / "scan", Z_MM, seed=5)
     response = load_corner_response(RESPONSES / "default_endmill_4f_12_2deg.toml")
     blocks = {"as fitted": stock_removal(fits, None),
               "response": stock_removal(fits, None, WearParams(corner_response=response))}

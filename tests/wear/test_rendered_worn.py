@@ -16,14 +16,11 @@ import json
 import pytest
 
 from scanner import analyze_cli
-from scanner.geometry import analyse_geometry
 from scanner.result_format import load_result
-from scanner.scan_format import open_scan
 from scanner.tool_model import load_tool, result_index, truth, truth_stock_removal
-from scanner.twin import load_rig
-from scanner.twin.scan import render_scan
-from scanner.vision import build_cloud
 from scanner.wear import stock_removal
+
+from tests.wear.conftest import rendered_fits
 
 Z_MM = [38.0, 53.0, 56.0]
 FLOOR_MM = 0.02
@@ -32,9 +29,7 @@ FLOOR_MM = 0.02
 @pytest.fixture(scope="module")
 def worn(tmp_path_factory):
     tool = load_tool("endmill_4f_12_worn")
-    folder = render_scan(tool, load_rig("head_1280"), tmp_path_factory.mktemp("worn") / "scan", step_deg=2.0,
-                         seed=0, workers=2)
-    _, fits = analyse_geometry(build_cloud(open_scan(folder), None), Z_MM)
+    folder, fits = rendered_fits(tool, "head_1280", tmp_path_factory.mktemp("worn") / "scan", Z_MM, seed=0)
     order = result_index(tool, Z_MM[0])
     kind = {order[w.tooth]: w.kind for w in tool.wear}
     return stock_removal(fits, None), truth_stock_removal(tool, Z_MM), kind, folder
