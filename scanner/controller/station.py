@@ -164,7 +164,9 @@ class Station:
         fam = record.family
         try:
             result = await asyncio.to_thread(self._analyse_folder, None, sections=fam.data["sections"]["z_mm"],
-                                             reference=fam.source, vision_params=record.vision, cloud=record.cloud)
+                                             reference=fam.source, vision_params=record.vision, cloud=record.cloud,
+                                             corner_response=self.config.corner_response_for(
+                                                 fam.data["scan"]["step_deg"]))
         except Exception as exc:
             raise ScanFailure("analysis", f"{type(exc).__name__}: {exc}") from exc
         result.setdefault("warnings", []).extend(record.warnings)

@@ -2,7 +2,8 @@
 
 A station file (``profiles/stations/*.toml``) names the drive profile, the CAN
 interface, the head's serial port, the cameras, the head calibration, the NC
-link and the tool families the NC can select by number. Paths are relative to
+link, the tool families the NC can select by number and the head's corner
+responses (``scanhead calibrate-corners``, one per scan step). Paths are relative to
 the profiles folder. A ``[sim]`` table makes it a simulated station: the twins
 are started and the same device classes are opened against them.
 """
@@ -38,6 +39,9 @@ _SCHEMA = Table({
         "record_frames": Field(bool, default=True, doc="keep raw frames as a regrind-scan/1 folder"),
     }),
     "families": Table({}, allow_extra=True, doc="NC profile number -> tool family profile"),
+    "corner_responses": Field(list, item=str, default=[],
+                              doc="the head's corner responses, at most one per scan step: the one of a "
+                                  "scan's step is applied to its stock removal"),
     "sim": Table({
         "tool": Field(str, doc="twin tool preset or file"),
         "rig": Field(str, doc="twin rig preset"),
@@ -62,6 +66,16 @@ class StationConfig:
     def simulated(self) -> bool:
         return "sim" in self.raw
 
+    def corner_response_for(self, step_deg: float) -> Path | None:
+        """The head's corner response calibrated at this scan step; None if the station has none."""
+        from scanner.wear.corner_response import load_corner_response
+
+        for rel in self.raw["corner_responses"]:
+            response = load_corner_response(self.path(rel))
+            if response.not_for_scan(step_deg, response.edge_blur_mm) is None:
+                return self.path(rel)
+        return None
+
     def family_for(self, profile_number: int) -> Path | None:
         """The tool-family profile the NC selects by number; None if the station has none."""
         rel = self.raw["families"].get(str(profile_number))
@@ -83,4 +97,22 @@ def load_station(path: str | Path) -> StationConfig:
     for number, rel in raw["families"].items():
         if not number.isdigit() or not 1 <= int(number) <= 65535 or not isinstance(rel, str):
             raise SchemaError(str(path), f"families.{number}", "keys are profile numbers 1..65535, values paths")
-    return StationConfig(path, raw)
+    config = StationConfig(path, raw)
+    _check_corner_responses(config)
+    return config
+
+
+def _check_corner_responses(config: StationConfig) -> None:
+    """Every corner response loads (a bad one fails at start, not after a scan), one per step."""
+    from scanner.wear.corner_response import load_corner_response
+
+    steps = {}
+    for k, rel in enumerate(config.raw["corner_responses"]):
+        try:
+            step = load_corner_response(config.path(rel)).step_deg
+        except ValueError as exc:  # SchemaError is one
+            raise SchemaError(str(config.source), f"corner_responses[{k}]", str(exc)) from None
+        if step in steps:
+            raise SchemaError(str(config.source), f"corner_responses[{k}]",
+                              f"{rel} and {steps[step]} are both for a {step:g} deg step: one response per step")
+        steps[step] = rel

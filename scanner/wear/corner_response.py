@@ -104,7 +104,8 @@ class CornerResponse:
 
     def not_for_scan(self, step_deg: float | None, edge_blur_mm: float) -> str | None:
         """Why this response does not apply to a scan of that step and edge blur, or None."""
-        if step_deg is not None and abs(step_deg - self.step_deg) > 1e-6:
+        # a scan's step is measured from its axis readings: within 1 % is the same step
+        if step_deg is not None and abs(step_deg - self.step_deg) > 0.01 * self.step_deg:
             return f"it was calibrated at a {self.step_deg:g} deg step, the scan has {step_deg:g} deg"
         if abs(edge_blur_mm / self.edge_blur_mm - 1.0) > self.blur_tol:
             return (f"the scan's edge blur {1e3 * edge_blur_mm:.1f} um is more than {100 * self.blur_tol:g} % "
