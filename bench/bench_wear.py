@@ -282,7 +282,7 @@ def main(argv=None) -> int:
         if args.corner_response is not None:
             from scanner.wear.corner_response import load_corner_response
             response = load_corner_response(args.corner_response)
-            why = response.not_for_scan(args.scan_step_deg, response.edge_blur_mm)
+            why = response.not_for_scan(step_deg=args.scan_step_deg)
             if why:
                 raise SystemExit(f"bench_wear: {args.corner_response}: {why}")
             params = WearParams(corner_response=response)

@@ -76,7 +76,7 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
             raise AnalysisError("stock removal asked for, but no section has measured teeth")
         params = WearParams()
         if response is not None:
-            why = response.not_for_scan(doc["analysis"]["step_deg"], response.edge_blur_mm)
+            why = response.not_for_scan(step_deg=doc["analysis"]["step_deg"])
             if why:
                 warnings.append(f"the corner response {corner_response} is not applied: {why}")
             else:

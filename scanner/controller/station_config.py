@@ -72,7 +72,7 @@ class StationConfig:
 
         for rel in self.raw["corner_responses"]:
             response = load_corner_response(self.path(rel))
-            if response.not_for_scan(step_deg, response.edge_blur_mm) is None:
+            if response.not_for_scan(step_deg=step_deg) is None:
                 return self.path(rel)
         return None
 

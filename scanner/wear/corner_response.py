@@ -81,17 +81,22 @@ class CornerResponse:
         """The chamfer whose reading is ``(a_read_mm, b_read_mm)``, and the read legs' 1-sigma
         carried through the response (None stays None).
 
-        Solved by fixed-point iteration ``x <- read - bias(x)``: a contraction, since the
-        reading takes up more than half of a change of the legs (on the calibrations: 0.6-1)."""
+        Solved by fixed-point iteration ``x <- read - bias(x)``: a contraction where the bias
+        changes by less than a change of the legs (the shipped responses: at most 0.25 of it).
+        Raises ``ValueError`` where it does not converge or a leg comes out under half the
+        shortest calibrated one (no chamfer the response knows reads so)."""
         m = np.array([a_read_mm, b_read_mm], float)
         x = m.copy()
         for _ in range(100):
             nxt = m - (np.array(self.read_mm(*x)) - x)
-            nxt = np.maximum(nxt, 1e-6)
-            done = float(np.abs(nxt - x).max()) < 1e-8
-            x = nxt
-            if done:
+            step, x = float(np.abs(nxt - x).max()), nxt
+            if step < 1e-8 or x.min() < 0.5 * self.legs_mm[0]:
                 break
+        else:
+            step = math.inf
+        if step >= 1e-8 or x.min() < 0.5 * self.legs_mm[0]:
+            raise ValueError(f"no chamfer the response was calibrated on reads {1e3 * a_read_mm:.1f}/"
+                             f"{1e3 * b_read_mm:.1f} um")
         a, b = float(x[0]), float(x[1])
         if se_mm[0] is None or se_mm[1] is None:
             return a, b, None, None
@@ -102,12 +107,13 @@ class CornerResponse:
         cov = inv @ np.diag(np.square(se_mm)) @ inv.T
         return a, b, float(math.sqrt(cov[0, 0])), float(math.sqrt(cov[1, 1]))
 
-    def not_for_scan(self, step_deg: float | None, edge_blur_mm: float) -> str | None:
-        """Why this response does not apply to a scan of that step and edge blur, or None."""
+    def not_for_scan(self, step_deg: float | None = None, edge_blur_mm: float | None = None) -> str | None:
+        """Why this response does not apply to a scan of that step and edge blur (None: not
+        checked), or None."""
         # a scan's step is measured from its axis readings: within 1 % is the same step
         if step_deg is not None and abs(step_deg - self.step_deg) > 0.01 * self.step_deg:
             return f"it was calibrated at a {self.step_deg:g} deg step, the scan has {step_deg:g} deg"
-        if abs(edge_blur_mm / self.edge_blur_mm - 1.0) > self.blur_tol:
+        if edge_blur_mm is not None and abs(edge_blur_mm / self.edge_blur_mm - 1.0) > self.blur_tol:
             return (f"the scan's edge blur {1e3 * edge_blur_mm:.1f} um is more than {100 * self.blur_tol:g} % "
                     f"off the calibration's {1e3 * self.edge_blur_mm:.1f} um")
         return None

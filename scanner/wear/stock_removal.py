@@ -176,7 +176,11 @@ def _calibrated(corner: CornerFit, response: CornerResponse, edge: np.ndarray, d
     if why:
         warnings.append(f"tooth {i}: the corner response is not applied at z = {z:g} mm: {why}")
         return corner
-    a, b, a_se, b_se = response.true_legs_mm(corner.a_mm, corner.b_mm, (corner.a_se_mm, corner.b_se_mm))
+    try:
+        a, b, a_se, b_se = response.true_legs_mm(corner.a_mm, corner.b_mm, (corner.a_se_mm, corner.b_se_mm))
+    except ValueError as exc:
+        warnings.append(f"tooth {i}: the corner response is not applied at z = {z:g} mm: {exc}")
+        return corner
     return replace(corner, a_mm=a, b_mm=b, a_se_mm=a_se, b_se_mm=b_se, a_read_mm=corner.a_mm, b_read_mm=corner.b_mm)
 
 
@@ -428,7 +432,7 @@ def measured_teeth(fits: Sequence[WornSection], reference: Reference | None,
     warnings = reference.check(analysed) if reference is not None else []
     blur = edge_blur_mm(analysed, params)
     if params.corner_response is not None:
-        why = params.corner_response.not_for_scan(None, blur)
+        why = params.corner_response.not_for_scan(edge_blur_mm=blur)
         if why:
             warnings.append(f"the corner response is not applied: {why}")
             params = replace(params, corner_response=None)

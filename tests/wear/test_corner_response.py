@@ -3,6 +3,7 @@ the stock removal only where it was calibrated for (step, blur, tooth form)."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +69,19 @@ def test_outside_the_calibrated_legs_the_bias_is_held_at_the_edge():
                                                                                        (0.035, 0.1)), abs=1e-12)
 
 
+def test_a_reading_no_calibrated_chamfer_gives_is_refused_not_bent(tooth):
+    r = _response(bias_b=(0.0, 0.0, 0.0, 0.0, 0.3, 0.0))   # a clearance leg read far too long
+    with pytest.raises(ValueError, match="no chamfer the response was calibrated on reads 50.0/60.0 um"):
+        r.true_legs_mm(0.05, 0.06)
+    assert r.true_legs_mm(0.15, 0.4)[:2] == pytest.approx((0.15, 0.4 - 0.3 * (BLUR_MM / 0.15) * (BLUR_MM / 0.21)))
+    # in the stock removal: a warning, and the legs as fitted
+    fits = [_chamfered_section(tooth, (0.09, 0.066), z, seed) for z, seed in ((10.0, 0), (12.0, 5))]
+    params = WearParams(noise_mm=NOISE_MM, edge_blur_mm=BLUR_MM)
+    block = stock_removal(fits, None, replace(params, corner_response=r))
+    assert block["strategies"] == stock_removal(fits, None, params)["strategies"]
+    assert any("no chamfer the response was calibrated on reads" in w for w in block["warnings"])
+
+
 def test_too_few_or_too_alike_samples_are_refused():
     with pytest.raises(ValueError, match="at least 12"):
         fit_corner_response(_samples(0.0)[:11], BLUR_MM, 2.0, 5.0, 12.0)
@@ -93,9 +107,9 @@ def test_toml_round_trip_and_validation(tmp_path: Path):
 
 def test_a_response_says_which_scans_and_teeth_it_is_not_for():
     r = _response()
-    assert r.not_for_scan(2.0, BLUR_MM * 1.2) is None
-    assert "1 deg" in r.not_for_scan(1.0, BLUR_MM)
-    assert "edge blur" in r.not_for_scan(2.0, BLUR_MM * 1.3)
+    assert r.not_for_scan(2.0, BLUR_MM * 1.2) is None and r.not_for_scan(1.99) is None   # a measured step
+    assert "1 deg" in r.not_for_scan(step_deg=1.0)
+    assert "edge blur" in r.not_for_scan(edge_blur_mm=BLUR_MM * 1.3)
     assert r.not_for_tooth(6.0, 10.0) is None
     assert "rake -6.0 deg" in r.not_for_tooth(-6.0, 12.0)
 
