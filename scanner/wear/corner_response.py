@@ -27,7 +27,7 @@ from typing import Sequence
 
 import numpy as np
 
-from scanner.toml_schema import Field, ListOf, Table, load_toml
+from scanner.toml_schema import Field, ListOf, SchemaError, Table, load_toml
 
 __all__ = ["CornerResponse", "CornerSample", "fit_corner_response", "load_corner_response",
            "corner_response_toml"]
@@ -188,7 +188,7 @@ def load_corner_response(path: str | Path) -> CornerResponse:
     """Read and validate a corner-response TOML (:func:`corner_response_toml` writes one)."""
     d = load_toml(path, _SCHEMA)
     if not d["legs_mm"][0] < d["legs_mm"][1]:
-        raise ValueError(f"{path}: legs_mm: must be increasing, got {d['legs_mm']}")
+        raise SchemaError(str(path), "legs_mm", f"must be increasing, got {d['legs_mm']}")
     samples = tuple(CornerSample(tuple(s["true_mm"]), tuple(s["read_mm"]), tuple(s["se_mm"]), s["z_mm"], s["tooth"])
                     for s in d.get("sample", []))
     return CornerResponse(d["description"], d["step_deg"], d["edge_blur_mm"], d["rake_deg"], d["clearance_deg"],

@@ -103,6 +103,9 @@ def test_toml_round_trip_and_validation(tmp_path: Path):
     path.write_text(text.replace("step_deg = 2.0", "step_deg = -1.0"), encoding="utf-8")
     with pytest.raises(SchemaError, match="step_deg: must be > 0"):
         load_corner_response(path)
+    path.write_text(text.replace("legs_mm = [0.035, 0.21]", "legs_mm = [0.21, 0.035]"), encoding="utf-8")
+    with pytest.raises(SchemaError, match="legs_mm: must be increasing"):
+        load_corner_response(path)
 
 
 def test_a_response_says_which_scans_and_teeth_it_is_not_for():
