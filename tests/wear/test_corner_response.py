@@ -165,3 +165,16 @@ def test_a_shipped_response_is_what_its_calibration_samples_give(path):
     again = fit_corner_response(r.samples, r.edge_blur_mm, r.step_deg, r.rake_deg, r.clearance_deg, r.description)
     assert again.bias_a == pytest.approx(r.bias_a, abs=1e-12) and again.bias_b == pytest.approx(r.bias_b, abs=1e-12)
     assert max(r.rms_mm) < 0.005   # the samples' own noise (3-8 um per leg on short chamfers)
+
+
+def test_calibrate_corners_refuses_artefacts_it_cannot_use(tmp_path: Path, capsys):
+    from scanner.cli import main
+
+    out = tmp_path / "r.toml"
+    common = ["--sharp", str(tmp_path), "--out", str(out)]
+    assert main(["calibrate-corners", "--scan", "endmill_4f_12", str(tmp_path)] + common) == 2
+    assert "endmill_4f_12: the artefact has no chamfer in its [[wear]] tables" in capsys.readouterr().err
+    assert main(["calibrate-corners", "--scan", "artefact_4f_12_chamfers_a", str(tmp_path),
+                 "--scan", "paper_table1_worn", str(tmp_path)] + common) == 2
+    assert "different tooth forms" in capsys.readouterr().err
+    assert not out.exists()
