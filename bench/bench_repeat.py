@@ -1,6 +1,7 @@
 """Benchmark: repeatability -- one tool scanned several times, the spread of every value.
 
-    .venv/bin/python bench/bench_repeat.py [--cache DIR] [--tool NAME] [--rig NAME] [--step-deg S] [--scans K] [--wear]
+    .venv/bin/python bench/bench_repeat.py [--cache DIR] [--tool NAME] [--rig NAME] [--step-deg S] [--scans K]
+        [--wear [--corner-response FILE]]
 
 The same twin tool rendered ``K`` times with different seeds (sensor noise,
 speckle) is analysed as the station does; per value the largest spread
@@ -69,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scans", type=int, default=4)
     ap.add_argument("--wear", action="store_true",
                     help="also the stock removal against the tool's own unworn faces (a worn --tool)")
+    ap.add_argument("--corner-response", type=Path, metavar="FILE",
+                    help="with --wear: the head's corner response, as scanhead analyze --corner-response")
     args = ap.parse_args(argv)
     args.cache.mkdir(parents=True, exist_ok=True)
 
@@ -77,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
         folder = scan_for(args.cache, f"seed {seed}", args.tool, args.rig, None, args.step_deg, seed)
         truth = json.loads((folder / "truth.json").read_text())
         heights = [s["z_mm"] for s in truth["sections"]]
-        result = analyse_scan(folder, heights, reference=folder / "truth.json" if args.wear else None)
+        result = analyse_scan(folder, heights, reference=folder / "truth.json" if args.wear else None,
+                              corner_response=args.corner_response)
         e = errors(result, truth)
         if args.wear:
             exact = _depths(truth_stock_removal(load_tool(args.tool), heights))
