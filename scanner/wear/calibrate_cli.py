@@ -79,6 +79,9 @@ def _run(args) -> int:
     from scanner.wear.corner_response import corner_response_toml, fit_corner_response
     from scanner.wear.stock_removal import edge_blur_mm
 
+    if not args.out.parent.is_dir():   # before minutes of analysis
+        print(f"scanhead calibrate-corners: {args.out}: the folder for --out does not exist", file=sys.stderr)
+        return 2
     try:
         artefacts = [(load_tool(name), Path(scan)) for name, scan in args.scan]
         forms = set()

@@ -178,3 +178,6 @@ def test_calibrate_corners_refuses_artefacts_it_cannot_use(tmp_path: Path, capsy
                  "--scan", "paper_table1_worn", str(tmp_path)] + common) == 2
     assert "different tooth forms" in capsys.readouterr().err
     assert not out.exists()
+    assert main(["calibrate-corners", "--scan", "artefact_4f_12_chamfers_a", str(tmp_path), "--sharp", str(tmp_path),
+                 "--out", str(tmp_path / "no" / "r.toml")]) == 2
+    assert "the folder for --out does not exist" in capsys.readouterr().err
