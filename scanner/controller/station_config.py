@@ -9,8 +9,9 @@ are started and the same device classes are opened against them.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 from scanner.paths import profiles_dir
 from scanner.toml_schema import Field, SchemaError, Table, load_toml
@@ -56,6 +57,7 @@ _CAMERA = Table({"device": Field(str), "trigger_bit": Field(int, min=0, max=7)})
 class StationConfig:
     source: Path
     raw: dict
+    corner_responses: tuple[tuple[Path, Any], ...] = ()  # (file, CornerResponse), loaded and checked at start
 
     def path(self, rel: str) -> Path:
         """A profile path of this station, relative to the profiles folder."""
@@ -68,13 +70,8 @@ class StationConfig:
 
     def corner_response_for(self, step_deg: float) -> Path | None:
         """The head's corner response calibrated at this scan step; None if the station has none."""
-        from scanner.wear.corner_response import load_corner_response
-
-        for rel in self.raw["corner_responses"]:
-            response = load_corner_response(self.path(rel))
-            if response.not_for_scan(step_deg=step_deg) is None:
-                return self.path(rel)
-        return None
+        return next((file for file, response in self.corner_responses
+                     if response.not_for_scan(step_deg=step_deg) is None), None)
 
     def family_for(self, profile_number: int) -> Path | None:
         """The tool-family profile the NC selects by number; None if the station has none."""
@@ -98,21 +95,23 @@ def load_station(path: str | Path) -> StationConfig:
         if not number.isdigit() or not 1 <= int(number) <= 65535 or not isinstance(rel, str):
             raise SchemaError(str(path), f"families.{number}", "keys are profile numbers 1..65535, values paths")
     config = StationConfig(path, raw)
-    _check_corner_responses(config)
-    return config
+    return replace(config, corner_responses=_corner_responses(config))
 
 
-def _check_corner_responses(config: StationConfig) -> None:
-    """Every corner response loads (a bad one fails at start, not after a scan), one per step."""
+def _corner_responses(config: StationConfig) -> tuple[tuple[Path, Any], ...]:
+    """Every corner response, loaded (a bad one fails at start, not after a scan), one per step."""
     from scanner.wear.corner_response import load_corner_response
 
-    steps = {}
+    out, steps = [], {}
     for k, rel in enumerate(config.raw["corner_responses"]):
         try:
-            step = load_corner_response(config.path(rel)).step_deg
+            response = load_corner_response(config.path(rel))
         except ValueError as exc:  # SchemaError is one
             raise SchemaError(str(config.source), f"corner_responses[{k}]", str(exc)) from None
-        if step in steps:
+        if response.step_deg in steps:
             raise SchemaError(str(config.source), f"corner_responses[{k}]",
-                              f"{rel} and {steps[step]} are both for a {step:g} deg step: one response per step")
-        steps[step] = rel
+                              f"{rel} and {steps[response.step_deg]} are both for a {response.step_deg:g} deg "
+                              "step: one response per step")
+        steps[response.step_deg] = rel
+        out.append((config.path(rel), response))
+    return tuple(out)

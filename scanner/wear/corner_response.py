@@ -64,15 +64,9 @@ class CornerResponse:
     blur_tol: float = 0.25            # and to scans whose edge blur is this close (relative)
     samples: tuple[CornerSample, ...] = ()
 
-    def _features(self, a_mm: float, b_mm: float) -> np.ndarray:
-        lo, hi = self.legs_mm
-        u = self.edge_blur_mm / min(max(a_mm, lo), hi)
-        v = self.edge_blur_mm / min(max(b_mm, lo), hi)
-        return np.array([1.0, u, v, u * u, u * v, v * v])
-
     def read_mm(self, a_mm: float, b_mm: float) -> tuple[float, float]:
         """The legs the corner fit reads, on average, of a chamfer ``(a_mm, b_mm)``."""
-        f = self._features(a_mm, b_mm)
+        f = _basis(np.array([[a_mm, b_mm]]), self.edge_blur_mm, self.legs_mm)[0]
         return a_mm + float(f @ self.bias_a), b_mm + float(f @ self.bias_b)
 
     def true_legs_mm(self, a_read_mm: float, b_read_mm: float,
@@ -128,6 +122,7 @@ class CornerResponse:
 
 
 def _basis(true: np.ndarray, blur_mm: float, legs_mm: tuple[float, float]) -> np.ndarray:
+    """The model's terms for legs ``true`` (N, 2), each leg held inside the calibrated ``legs_mm``."""
     lo, hi = legs_mm
     u = blur_mm / np.clip(true[:, 0], lo, hi)
     v = blur_mm / np.clip(true[:, 1], lo, hi)
