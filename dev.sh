@@ -1,8 +1,13 @@
 #!/usr/bin/env bash
-# Set up the environment (a local .venv from PyPI) and run the product.
-#   ./dev.sh demo   - a complete simulated scan, end to end, through the real protocol stacks
-#   ./dev.sh test   - the test suite
-# Needs only Python 3.11 and network access to PyPI.
+# Set up the environment (a local .venv, exactly the versions in requirements/dev.lock) and run the product.
+#   ./dev.sh demo [args]          a complete simulated scan, end to end, through the real protocol stacks
+#   ./dev.sh test [pytest args]   the test suite
+#   ./dev.sh test --latest|--oldest [pytest args]
+#                                 the suite in .venv-latest / .venv-oldest, on the newest (oldest) versions
+#                                 pyproject.toml's ranges allow today: a breaking release shows here before
+#                                 the lock is moved (requirements/README.md)
+#   ./dev.sh lock [--upgrade]     regenerate the locks from pyproject.toml's ranges
+# Needs only Python 3.11 and access to PyPI.
 set -euo pipefail
 cd "$(dirname "$0")"
 
@@ -16,18 +21,41 @@ if [ -z "$PY" ]; then
 fi
 [ -n "$PY" ] || { echo "dev.sh: Python 3.11 is required (set PYTHON=/path/to/python3.11)" >&2; exit 2; }
 
-# (Re)install when pyproject.toml changed since the last install.
-stamp=.venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)
-if [ ! -f "$stamp" ]; then
-  [ -x .venv/bin/python ] || "$PY" -m venv .venv
-  .venv/bin/python -m pip install --quiet --upgrade pip
-  .venv/bin/python -m pip install --quiet -e '.[test]'
-  rm -f .venv/.installed-*; touch "$stamp"
-fi
+# venv DIR LOCK: (re)create DIR with exactly LOCK's packages (hash-checked, nothing resolved), then the
+# project itself, editable and without build isolation (its build backend is in the lock too).
+venv() {
+  local dir=$1 lock=$2 stamp
+  stamp=$dir/.installed-$(cat "$lock" pyproject.toml | sha1sum | cut -c1-12)
+  [ -f "$stamp" ] && return
+  rm -rf "$dir"
+  "$PY" -m venv "$dir"
+  "$dir/bin/python" -m pip install --quiet --no-deps --require-hashes -r "$lock"
+  "$dir/bin/python" -m pip install --quiet --no-deps --no-build-isolation -e .
+  touch "$stamp"
+}
 
+# A lock resolved today at one end of the ranges, into a scratch file (the tracked locks are not touched).
+lane_lock() {
+  local out=.venv-$1.lock resolution=$2
+  .venv/bin/uv pip compile pyproject.toml requirements/build.in requirements/tools.in --extra test --quiet --generate-hashes \
+    --no-emit-package scanhead --python-version 3.11 --resolution "$resolution" -o "$out"
+  echo "$out"
+}
+
+venv .venv requirements/dev.lock
 cmd=${1:-}; shift || true
 case "$cmd" in
   demo) exec .venv/bin/scanhead scan --sim --out out/demo "$@" ;;
-  test) exec .venv/bin/python -m pytest "$@" ;;
-  *) echo "usage: ./dev.sh demo|test [args]" >&2; exit 2 ;;
+  test)
+    case "${1:-}" in
+      --latest|--oldest)
+        lane=${1#--}; shift
+        lock=$(lane_lock "$lane" "$([ "$lane" = latest ] && echo highest || echo lowest-direct)")
+        venv ".venv-$lane" "$lock"
+        echo "dev.sh: $lane lane:" $(grep -E '^(pymodbus|canopen|python-can|numpy|opencv[a-z-]*)==' "$lock" | cut -d' ' -f1)
+        exec ".venv-$lane/bin/python" -m pytest "$@" ;;
+    esac
+    exec .venv/bin/python -m pytest "$@" ;;
+  lock) exec requirements/lock.sh "$@" ;;
+  *) echo "usage: ./dev.sh demo|test|lock [args]" >&2; exit 2 ;;
 esac

@@ -20,6 +20,7 @@ class NcConfig:
     host: str = "127.0.0.1"
     port: int = 502
     allow: tuple[str, ...] = ()
+    max_connections: int = 16
     serial_port: str = ""
     baudrate: int = 19200
     parity: str = "E"
@@ -53,6 +54,7 @@ _SCHEMA = Table({
             "host": _IP,
             "port": Field(int, min=1, max=65535),
             "allow": Field(list, item=str, default=[]),
+            "max_connections": Field(int, min=1, max=256, default=16),
         }),
         "rtu": Table({
             "port": Field(str),
@@ -96,7 +98,7 @@ def load_nc_config(path: str | Path | None = None) -> NcConfig:
     s, tcp, rtu = doc["server"], doc["server"]["tcp"], doc["server"]["rtu"]
     return NcConfig(transport=s["transport"], unit_id=s["unit_id"], alive_period_s=s["alive_period_s"],
                     command_timeout_s=s["command_timeout_s"],
-                    host=tcp["host"], port=tcp["port"], allow=tuple(tcp["allow"]),
+                    host=tcp["host"], port=tcp["port"], allow=tuple(tcp["allow"]), max_connections=tcp["max_connections"],
                     serial_port=rtu["port"], baudrate=rtu["baudrate"], parity=rtu["parity"],
                     stopbits=rtu["stopbits"], bytesize=rtu["bytesize"])
 

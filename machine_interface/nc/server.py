@@ -1,8 +1,8 @@
-"""The NC link's Modbus server (TCP or RTU) on pymodbus' SimDevice datastore.
+"""The NC link's Modbus server: TCP (modbus_tcp.py) or RTU (pymodbus' serial server).
 
-The server owns a register *image* (one word per address). Every request
-passes through the device ``action``: reads copy the requested words from the
-image into pymodbus' registers, writes are checked against the map and turn
+The server owns a register *image* (one word per address). Every request, on
+either transport, passes through :meth:`NcServer.execute`: reads copy the
+requested words from the image, writes are checked against the map and turn
 into :class:`Command` objects for the controller. The controller's own updates
 (``set_status``, ``publish_result``) change the image synchronously, between
 two awaits, and the action copies without awaiting, so on the single asyncio
@@ -13,30 +13,28 @@ from __future__ import annotations
 
 import asyncio
 import inspect
-import ipaddress
 import logging
 from dataclasses import dataclass
 from typing import Any, Awaitable, Callable, Mapping
 
 from pymodbus.constants import ExcCodes
 from pymodbus.framer import FramerType
-from pymodbus.pdu import ExceptionResponse
-from pymodbus.server import ModbusSerialServer, ModbusTcpServer
-from pymodbus.server.requesthandler import ServerRequestHandler
+from pymodbus.server import ModbusSerialServer
 from pymodbus.simulator import DataType, SimData, SimDevice
-from pymodbus.transport import CommType
 
 from .config import NcConfig
 from .errors import CommandRefused, NcLinkError
 from .image import RegisterImage
+from .modbus_tcp import READ_FCS, WRITE_FCS, ExceptionCode, ModbusTcpListener
 from .register_map import STRATEGIES, Register, RegisterMap
 
 __all__ = ["Command", "NcServer"]
 
 log = logging.getLogger(__name__)
 
-_READ_FCS = (3, 4)
-_WRITE_FCS = (6, 16)
+# Over TCP the unit identifier is not significant for a device addressed by its IP address: the
+# Messaging Implementation Guide v1.0b (4.4.2) has such a device take 0xFF, and 0 too, beside its own.
+_TCP_DIRECT_UNITS = frozenset({0, 0xFF})
 
 
 @dataclass(frozen=True)
@@ -73,7 +71,7 @@ class NcServer:
         self.image = RegisterImage(register_map)
         self._on_command = on_command
         self._writable = {r.address: r for r in register_map.writable()}
-        self._server: _TcpServer | _SerialServer | None = None
+        self._server: ModbusTcpListener | ModbusSerialServer | None = None
         self._alive_task: asyncio.Task | None = None
 
     @property
@@ -81,10 +79,15 @@ class NcServer:
         """Sequence number of the last published result (0 before the first)."""
         return self.image.result_seq
 
+    @property
+    def connections(self) -> int:
+        """NC connections open now (TCP; 0 on RTU)."""
+        return self._server.connections if isinstance(self._server, ModbusTcpListener) else 0
+
     # -------------------------------------------------------- lifecycle
     def _device(self) -> SimDevice:
-        # One SimData per run of equal access; addresses the map leaves free
-        # are reserved: readable (0), never writable.
+        # RTU: pymodbus' datastore, one SimData per run of equal access; addresses the map leaves
+        # free are reserved: readable (0), never writable. Every request goes through _rtu_action.
         img = self.image
         access = ["r"] * len(img.words)
         for reg in self.map.writable():
@@ -96,25 +99,31 @@ class NcServer:
                 runs.append(SimData(address=img.lo + start, values=img.words[start:i],
                                     datatype=DataType.REGISTERS, readonly=access[start] == "r"))
                 start = i
-        return SimDevice(id=self.config.unit_id, simdata=runs, action=self._action)
+        return SimDevice(id=self.config.unit_id, simdata=runs, action=self._rtu_action)
 
     async def start(self) -> None:
         """Listen (TCP) or open the serial port (RTU); raises NcLinkError when that fails."""
         cfg = self.config
         if cfg.transport == "tcp":
-            allow = frozenset(ipaddress.ip_address(a) for a in cfg.allow)
-            self._server = _TcpServer(self._device(), allow=allow, address=(cfg.host, cfg.port))
-            where = f"{cfg.host}:{cfg.port}"
+            self._server = ModbusTcpListener(self.execute, host=cfg.host, port=cfg.port, allow=frozenset(cfg.allow),
+                                             units=_TCP_DIRECT_UNITS | {cfg.unit_id},
+                                             max_connections=cfg.max_connections)
+            try:
+                await self._server.start()
+            except OSError as exc:
+                self._server = None
+                raise NcLinkError(f"NC link cannot open tcp {cfg.host}:{cfg.port}: {exc.strerror or exc}") from None
         else:
-            self._server = _SerialServer(self._device(), framer=FramerType.RTU, port=cfg.serial_port,
+            # A request for another unit id (another slave on the RS-485 line, or a broadcast) is not
+            # ours to answer: pymodbus' public ignore_missing_devices leaves it unanswered.
+            self._server = ModbusSerialServer(self._device(), framer=FramerType.RTU, port=cfg.serial_port,
                                               baudrate=cfg.baudrate, parity=cfg.parity, stopbits=cfg.stopbits,
-                                              bytesize=cfg.bytesize)
-            where = cfg.serial_port
-        try:
-            await self._server.serve_forever(background=True)
-        except RuntimeError as exc:
-            self._server = None
-            raise NcLinkError(f"NC link cannot open {cfg.transport} {where}: {exc}") from None
+                                              bytesize=cfg.bytesize, ignore_missing_devices=True)
+            try:
+                await self._server.serve_forever(background=True)
+            except RuntimeError as exc:
+                self._server = None
+                raise NcLinkError(f"NC link cannot open rtu {cfg.serial_port}: {exc}") from None
         self._alive_task = asyncio.create_task(self._alive(), name="nc-alive")
 
     async def stop(self) -> None:
@@ -122,9 +131,11 @@ class NcServer:
             self._alive_task.cancel()
             await asyncio.gather(self._alive_task, return_exceptions=True)
             self._alive_task = None
-        if self._server:
+        if isinstance(self._server, ModbusTcpListener):
+            await self._server.stop()
+        elif self._server:
             await self._server.shutdown()
-            self._server = None
+        self._server = None
 
     async def __aenter__(self) -> NcServer:
         await self.start()
@@ -158,30 +169,45 @@ class NcServer:
         self.image.invalidate()
 
     # ------------------------------------------------------ NC requests
-    async def _action(self, function_code: int, start_address: int, address: int, count: int,
-                      registers: list[int], set_values: list[int] | list[bool] | None) -> ExcCodes | None:
-        if function_code not in _READ_FCS + _WRITE_FCS:
-            return ExcCodes.ILLEGAL_FUNCTION
-        if set_values is None:
-            if function_code in _WRITE_FCS:
-                return None  # pymodbus reading back what was just written, for the echo
-            # no await before pymodbus reads `registers`: the answer is one image
-            registers[address - start_address:address - start_address + count] = self.image.read(address, count)
-            return None
-        # pymodbus has refused writes to read-only addresses (illegal address) already
-        new = {}
-        for i, value in enumerate(set_values):
-            reg = self._writable[address + i]
-            if not self._legal(reg, int(value)):
-                return ExcCodes.ILLEGAL_VALUE
-            new[reg.name] = int(value)
-        for name, value in new.items():
-            self.image.put(name, value)
-        code = new.get("cmd.command", 0)
+    async def execute(self, function_code: int, address: int, count: int,
+                      values: list[int] | None) -> list[int] | ExceptionCode | None:
+        """One NC request, whatever the transport: the words read, None for a write done, or the exception.
+
+        Reads copy from the image without an await, so one request is always
+        answered from one consistent image.
+        """
+        img = self.image
+        if function_code in READ_FCS:
+            if address < img.lo or address + count > img.lo + len(img.words):
+                return ExceptionCode.ILLEGAL_ADDRESS
+            return img.read(address, count)
+        if function_code not in WRITE_FCS:
+            return ExceptionCode.ILLEGAL_FUNCTION
+        regs = [self._writable.get(address + i) for i in range(count)]
+        if None in regs:
+            return ExceptionCode.ILLEGAL_ADDRESS
+        if not all(self._legal(reg, int(v)) for reg, v in zip(regs, values)):
+            return ExceptionCode.ILLEGAL_VALUE
+        for reg, value in zip(regs, values):
+            img.put(reg.name, int(value))
+        code = img.get("cmd.command")
         if code:
-            self.image.put("cmd.command", 0)
-            # pymodbus stores the written words after we return; reads come from the image
+            img.put("cmd.command", 0)
             return await self._take(code)
+        return None
+
+    async def _rtu_action(self, function_code: int, start_address: int, address: int, count: int,
+                          registers: list[int], set_values: list[int] | list[bool] | None) -> ExcCodes | None:
+        # pymodbus' SimDevice hook: it has checked the address range and read-only runs already.
+        if set_values is None and function_code in WRITE_FCS:
+            return None  # pymodbus reading back what was just written, for the echo
+        outcome = await self.execute(function_code, address, count,
+                                     None if set_values is None else [int(v) for v in set_values])
+        if isinstance(outcome, ExceptionCode):
+            return ExcCodes(int(outcome))
+        if outcome is not None:
+            # no await before pymodbus reads `registers`: the answer is one image
+            registers[address - start_address:address - start_address + count] = outcome
         return None
 
     def _legal(self, reg: Register, value: int) -> bool:
@@ -207,7 +233,7 @@ class NcServer:
                 return "stale_ack"
         return None
 
-    async def _take(self, code: int) -> ExcCodes | None:
+    async def _take(self, code: int) -> ExceptionCode | None:
         strategy = self.image.get("cmd.strategy")
         cmd = Command(kind=self.map.name_of("command", code), profile_number=self.image.get("cmd.profile_number"),
                       strategy=self.map.name_of("strategy", strategy) if strategy else None,
@@ -231,50 +257,4 @@ class NcServer:
         self.image.put("status.command_echo", code)
         self.image.put("status.command_error", self.map.code("command_error", error))
         self.image.put("status.command_count", (self.image.get("status.command_count") + 1) & 0xFFFF)
-        return ExcCodes.DEVICE_FAILURE if failed else None
-
-
-class _Handler(ServerRequestHandler):
-    """pymodbus' connection handler plus two things it has no hook for.
-
-    Peers outside the allowlist are dropped on connect. Requests for another
-    unit id are not handed to the SimDevice store (which would answer
-    *device failure* for them): on a serial line they get no answer at all,
-    as another slave on the RS-485 bus must answer them; over TCP they get
-    *gateway target failed to respond*.
-    """
-
-    def connection_made(self, transport) -> None:
-        super().connection_made(transport)
-        allow = self.server.allow
-        peer = transport.get_extra_info("peername")
-        if allow and (not peer or ipaddress.ip_address(peer[0]) not in allow):
-            log.warning("NC link: refused connection from %s (not in allow list)", peer and peer[0])
-            self.close()
-
-    async def handle_request(self) -> None:
-        pdu = self.last_pdu
-        if pdu and pdu.dev_id != self.server.unit_id:
-            if self.server.comm_params.comm_type != CommType.SERIAL:
-                self.server_send(ExceptionResponse(pdu.function_code, ExcCodes.GATEWAY_NO_RESPONSE,
-                                                   device_id=pdu.dev_id, transaction=pdu.transaction_id),
-                                 self.last_addr)
-            return
-        await super().handle_request()
-
-
-class _Filtered:
-    def __init__(self, device: SimDevice, *, allow: frozenset = frozenset(), **kwargs):
-        super().__init__(device, **kwargs)
-        self.allow, self.unit_id = allow, device.id
-
-    def callback_new_connection(self):
-        return _Handler(self, self.trace_packet, self.trace_pdu, self.trace_connect)
-
-
-class _TcpServer(_Filtered, ModbusTcpServer):
-    pass
-
-
-class _SerialServer(_Filtered, ModbusSerialServer):
-    pass
+        return ExceptionCode.DEVICE_FAILURE if failed else None

@@ -252,7 +252,11 @@ def test_controller_refusal_and_failure(tcp_link, nc_config, register_map):
 def test_other_unit_ids_are_not_this_device(tcp_link, register_map):
     async def body():
         async with tcp_link() as (server, client):
-            for unit in (0, 2, 255):
+            # 0 and 255 address a directly connected TCP device (Messaging Implementation Guide 4.4.2)
+            for unit in (0, 255):
+                rr = await client.read_holding_registers(19, count=1, device_id=unit)
+                assert rr.registers == [register_map.version], unit
+            for unit in (2, 254):
                 rr = await client.read_holding_registers(10, count=1, device_id=unit)
                 assert rr.isError() and rr.exception_code == 0x0B, unit
                 rr = await client.write_register(0, 1, device_id=unit)
