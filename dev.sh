@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Set up the environment (a local .venv, exactly the versions in requirements/dev.lock) and run the product.
+# Set up the environment (a local .venv, exactly the versions in requirements/requirements-dev.lock) and run the product.
 #   ./dev.sh demo [args]          a complete simulated scan, end to end, through the real protocol stacks
 #   ./dev.sh test [pytest args]   the test suite
 #   ./dev.sh test --latest|--oldest [pytest args]
@@ -42,7 +42,7 @@ lane_lock() {
   echo "$out"
 }
 
-venv .venv requirements/dev.lock
+venv .venv requirements/requirements-dev.lock
 cmd=${1:-}; shift || true
 case "$cmd" in
   demo) exec .venv/bin/scanhead scan --sim --out out/demo "$@" ;;

@@ -13,7 +13,7 @@ rsync -a --delete --exclude .venv --exclude .git --exclude out "$src/" "$prefix/
 [ -x "$prefix/.venv/bin/python" ] || python3.11 -m venv "$prefix/.venv"
 # Exactly the locked, hash-checked versions (requirements/README.md), then the product itself built
 # with the locked setuptools: nothing is resolved on the PC.
-"$prefix/.venv/bin/pip" install --quiet --no-deps --require-hashes -r "$prefix/src/requirements/runtime.lock"
+"$prefix/.venv/bin/pip" install --quiet --no-deps --require-hashes -r "$prefix/src/requirements/requirements-runtime.lock"
 "$prefix/.venv/bin/pip" install --quiet --no-deps --no-build-isolation --force-reinstall "$prefix/src"
 
 # Profiles: first install copies the shipped ones; later installs never overwrite

@@ -9,7 +9,8 @@ cd "$(dirname "$0")/.."
 UV=${UV:-.venv/bin/uv}
 common=(--python-version 3.11 --python-platform x86_64-unknown-linux-gnu --generate-hashes
         --no-emit-package scanhead --custom-compile-command "requirements/lock.sh" "$@")
-# runtime.lock: what deploy/install.sh puts on the industrial PC; dev.lock: that plus the tests' and tools'.
-"$UV" pip compile pyproject.toml requirements/build.in -o requirements/runtime.lock "${common[@]}"
+# requirements-runtime.lock: what deploy/install.sh puts on the industrial PC; requirements-dev.lock: that
+# plus the tests' and the tools'.
+"$UV" pip compile pyproject.toml requirements/build.in -o requirements/requirements-runtime.lock "${common[@]}"
 "$UV" pip compile pyproject.toml requirements/build.in requirements/tools.in --extra test \
-  -c requirements/runtime.lock -o requirements/dev.lock "${common[@]}"
+  -c requirements/requirements-runtime.lock -o requirements/requirements-dev.lock "${common[@]}"
