@@ -98,7 +98,8 @@ def load_nc_config(path: str | Path | None = None) -> NcConfig:
     s, tcp, rtu = doc["server"], doc["server"]["tcp"], doc["server"]["rtu"]
     return NcConfig(transport=s["transport"], unit_id=s["unit_id"], alive_period_s=s["alive_period_s"],
                     command_timeout_s=s["command_timeout_s"],
-                    host=tcp["host"], port=tcp["port"], allow=tuple(tcp["allow"]), max_connections=tcp["max_connections"],
+                    host=tcp["host"], port=tcp["port"], allow=tuple(tcp["allow"]),
+                    max_connections=tcp["max_connections"],
                     serial_port=rtu["port"], baudrate=rtu["baudrate"], parity=rtu["parity"],
                     stopbits=rtu["stopbits"], bytesize=rtu["bytesize"])
 

@@ -1,12 +1,13 @@
 """Modbus TCP server transport: MBAP framing, connections, the allowlist.
 
 Written here rather than taken from pymodbus' server because what the NC link
-promises an integrator (docs/nc_link.md, "Modbus TCP conformance") is about
-exactly the layer pymodbus' server gives no public hook for: refusing peers at
-accept, answering every pipelined request of a connection in order, the
-exception function code always the request's plus 0x80, illegal function for
-everything but 3, 4, 6 and 16 (no diagnostics, no listen-only mode), and
-closing a connection on a malformed MBAP header instead of wedging it. The
+promises an integrator (docs/nc_link.md, "Modbus TCP: what the scanner does
+with every frame") is exactly the layer pymodbus' server gives no public hook
+for: refusing peers at accept, answering every pipelined request of a
+connection in order, the exception function code always the request's plus
+0x80, illegal function for everything but 3, 4, 6 and 16 (no diagnostics, no
+listen-only mode), and closing a connection on a malformed MBAP header
+instead of wedging it. The
 protocol is four function codes over a 7-byte header; the application
 (addresses, values, commands) is the ``execute`` callable the NcServer passes.
 

@@ -5,7 +5,7 @@ either transport, passes through :meth:`NcServer.execute`: reads copy the
 requested words from the image, writes are checked against the map and turn
 into :class:`Command` objects for the controller. The controller's own updates
 (``set_status``, ``publish_result``) change the image synchronously, between
-two awaits, and the action copies without awaiting, so on the single asyncio
+two awaits, and ``execute`` reads it without awaiting, so on the single asyncio
 loop one request always answers from one consistent image. A result longer
 than one request is protected by the handshake documented in docs/nc_link.md.
 """
