@@ -1,10 +1,12 @@
 """The offline analysis: a recorded scan in, a ``regrind-result/1`` document out.
 
 open scan -> vision (lines, triangulation, fusion: the organised cloud) ->
-geometry (sections, recovered edges, teeth, helix) -> wear (stock removal,
-only when a reference is given). Every stage is timed; ``progress(stage,
-fraction)`` is called as the work goes. Bad input raises :class:`AnalysisError`
-(or the loaders' own one-line errors) before any result exists.
+geometry (sections, recovered edges, teeth, helix) -> the trust gate ->
+wear (stock removal, only when a reference is given). Every stage is timed;
+``progress(stage, fraction)`` is called as the work goes. Bad input raises
+:class:`AnalysisError` (or the loaders' own one-line errors) before any result
+exists; a scan that cannot back its result raises
+:class:`scanner.trust.ScanNotTrusted` with the reasons.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ from scanner.geometry import GeometryParams, analyse_geometry
 from scanner.cloud import OrganisedCloud
 from scanner.result_format import json_safe
 from scanner.scan_format import open_scan
+from scanner.trust import ScanNotTrusted, TrustLimits, distrust
 from scanner.vision import VisionParams, build_cloud, write_ply
 
 __all__ = ["AnalysisError", "analyse_scan"]
@@ -31,7 +34,7 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
                  plots_dir: str | Path | None = None, progress: Progress | None = None,
                  ply_path: str | Path | None = None, vision_params: VisionParams | None = None,
                  geometry_params: GeometryParams = GeometryParams(), cloud: OrganisedCloud | None = None,
-                 corner_response: str | Path | None = None) -> dict:
+                 corner_response: str | Path | None = None, trust: TrustLimits = TrustLimits()) -> dict:
     """Analyse the ``regrind-scan/1`` folder ``scan_folder``; returns the result document.
 
     ``sections``: heights (mm, tool frame) in the order wanted, None to let
@@ -45,7 +48,9 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
     frames during the scan (the controller does); vision is then not run again.
     ``corner_response``: the head's calibrated reading of worn corners (a TOML of
     ``scanhead calibrate-corners``) for the stock removal; applied when the scan's step
-    and edge blur are the calibration's, else a warning says why not.
+    and edge blur are the calibration's, else a warning says why not. ``trust``: the
+    bounds of the trust gate (:mod:`scanner.trust`); the reference, when given, is
+    also the family the gate checks flutes, diameter and helix against.
     """
     say = progress or (lambda stage, frac: None)
     t0 = time.perf_counter()
@@ -65,6 +70,9 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
     doc, fits = analyse_geometry(cloud, sections, geometry_params,
                                  progress=lambda stage, frac: say(stage, frac))
     t_geometry = time.perf_counter()
+    reasons = distrust(doc, cloud.stats, ref, trust)
+    if reasons:
+        raise ScanNotTrusted(reasons)
     warnings = doc["warnings"]
     missing = cloud.stats.get("missing_frames", 0)
     if missing:
@@ -106,6 +114,7 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
         "fuse": vt.get("fuse"), "vision_wall": t_vision - t_open,
         "section": gt.get("section"), "fit": gt.get("fit"), "geometry_wall": t_geometry - t_vision,
         "wear": t_wear - t_geometry, "total": time.perf_counter() - t0}
-    doc["analysis"]["cloud"] = {k: cloud.stats.get(k) for k in ("frames", "missing_frames", "points", "fusion")}
+    doc["analysis"]["cloud"] = {k: cloud.stats.get(k) for k in ("frames", "missing_frames", "points", "stray",
+                                                                    "fusion")}
     say("done", 1.0)
     return json_safe(doc)

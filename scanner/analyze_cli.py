@@ -5,7 +5,9 @@
 
 The result goes to standard output without ``--out``; progress goes to
 standard error when that is a terminal. Bad input exits 2 with one line on
-standard error and writes no result.
+standard error and writes no result; a scan that cannot back a result (the
+trust gate, docs/geometry.md) exits 3 with one line giving every reason and
+writes no result either.
 """
 from __future__ import annotations
 
@@ -42,9 +44,9 @@ def add_commands(subparsers) -> None:
     p.set_defaults(func=_run)
 
 
-def _fail(message: str) -> int:
+def _fail(message: str, code: int = 2) -> int:
     print(f"scanhead analyze: {message}", file=sys.stderr)
-    return 2
+    return code
 
 
 def _heights(text: str) -> list[float]:
@@ -88,6 +90,7 @@ def _run(args) -> int:
     from scanner.result_format import ResultFormatError
     from scanner.scan_format import ScanFormatError
     from scanner.toml_schema import SchemaError
+    from scanner.trust import ScanNotTrusted
     from scanner.vision import VisionError
     from scanner.wear import WearError
 
@@ -101,6 +104,8 @@ def _run(args) -> int:
         progress = _Progress() if sys.stderr.isatty() else None  # a log or a pipe gets only the outcome
         doc = analyse_scan(args.scan, sections, args.reference, args.plots, progress, ply_path=args.ply,
                            corner_response=args.corner_response)
+    except ScanNotTrusted as exc:
+        return _fail(f"{args.scan}: {exc}", 3)
     except (AnalysisError, CalibrationError, GeometryError, ResultFormatError, ScanFormatError, SchemaError,
             VisionError, WearError) as exc:
         return _fail(str(exc))

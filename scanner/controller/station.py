@@ -31,7 +31,9 @@ from scanner.calibration import HeadCalibration
 from scanner.controller.machine import ScanFailure, ScanRequest
 from scanner.controller.station_config import StationConfig
 from scanner.cloud import OrganisedCloud
+from scanner.result_format import json_safe
 from scanner.scan_format import ScanWriter
+from scanner.trust import ScanNotTrusted
 from scanner.vision import CloudAccumulator, VisionParams, keep_frame_memory, step_lines, vision_params
 
 log = logging.getLogger(__name__)
@@ -167,16 +169,25 @@ class Station:
                                              reference=fam.source, vision_params=record.vision, cloud=record.cloud,
                                              corner_response=self.config.corner_response_for(
                                                  fam.data["scan"]["step_deg"]))
+        except ScanNotTrusted as exc:
+            # Nothing reaches the NC; the service engineer finds the reasons beside the kept recording.
+            self._write_result(record, {"format": "scanhead-refusal/1", "scan": str(record.folder),
+                                        "reasons": exc.reasons, "cloud": record.cloud.stats,
+                                        "warnings": record.warnings}, suffix=".refused")
+            raise ScanFailure("untrusted", str(exc)) from exc
         except Exception as exc:
             raise ScanFailure("analysis", f"{type(exc).__name__}: {exc}") from exc
         result.setdefault("warnings", []).extend(record.warnings)
         if request.strategy:
             result["selected_strategy"] = request.strategy
-        out = self.data_dir / "results" / f"{record.folder.name}.json"  # named after the scan, recorded or not
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(result, indent=1))
-        log.info("result written: %s", out)
+        self._write_result(record, result)
         return result
+
+    def _write_result(self, record: ScanRecord, doc: dict, suffix: str = "") -> None:
+        out = self.data_dir / "results" / f"{record.folder.name}{suffix}.json"  # named after the scan, recorded or not
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(json_safe(doc), indent=1))
+        log.info("%s written: %s", "refusal" if suffix else "result", out)
 
     async def make_safe(self) -> None:
         """Laser off, then the axis stopped; never raises (it runs on every failure)."""

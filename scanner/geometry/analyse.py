@@ -48,7 +48,8 @@ class GeometryParams:
                                    # faces of a height are gathered from up to max_carry_mm around it)
     sharp_mm: float = 0.01         # faces on their lines this close to the corner zone: a sharp edge
     min_cutoff_teeth: int = 5      # sharp two-face edges needed to measure the stripe's cut-off at an edge
-    max_disagreement: float = 0.1  # fused points the cameras contradicted each other on, beyond which: warned
+    max_disagreement: float = 0.02  # fused points the cameras contradicted each other on, beyond which: warned
+                                    # (the trust gate refuses the scan beyond 10 %)
     envelope_blur_mm: float = 0.02  # how far the stripe's blur at an edge pulls the outermost points in
     jump_angle_deg: float = 1.5    # a tooth's angle varying more than this over the sections is warned
     jump_length_mm: float = 0.03   # ... and its edge distance

@@ -28,7 +28,9 @@ Image formation, per frame:
    filters per sub-pixel phase. Integrating the narrow band over the pixel
    first would leave a sub-pixel bias of the stripe's centre of up to ~0.1 px.
 5. **Sensor.** Multiplicative speckle (grain ~ the PSF), an optional weaker
-   displaced ghost of the line (false reflection), ambient light with
+   displaced ghost of the line (false reflection), optional stray light
+   (straight streaks and round glints at random places, each frame anew:
+   secondary reflections off flutes and holder), ambient light with
    vignetting, shot and read noise, saturation at the full well (flat tops),
    quantisation to the rig's bit depth.
 
@@ -360,7 +362,43 @@ def render_frame(tool, rig: Rig, camera: str, theta_deg: float, seed: int,
             if opt.false_reflection_gain > 0:
                 du, dv = np.round(opt.false_reflection_offset_px).astype(int)
                 _add(signal, opt.false_reflection_gain * laser, u0 + du, v0 + dv)
+        if opt.stray_peak_e > 0 and (opt.stray_streaks_per_frame > 0 or opt.stray_glints_per_frame > 0):
+            # its own generator: stray light on or off leaves the rest of the frame's noise as it was
+            signal += _stray_light(cam.size_px, opt, np.random.default_rng([seed, 0x57A7]))
     return _sensor(signal, rng.standard_normal(signal.shape, dtype=np.float32), opt)
+
+
+def _stray_light(size_px: tuple[int, int], opt, rng: np.random.Generator) -> np.ndarray:
+    """Streaks and glints (electrons, float32 (H, W)) at uniformly random places, angles and lengths.
+
+    A streak is a straight segment blurred across by ``stray_width_px``; a
+    glint a round Gaussian spot of 1.5-5 px sigma. Both are laser light, so
+    they are as sharp as the lens makes them and may saturate the sensor.
+    """
+    w, h = size_px
+    out = np.zeros((h, w), np.float32)
+    for _ in range(rng.poisson(opt.stray_streaks_per_frame)):
+        c = rng.uniform((0, 0), (w, h))
+        a = rng.uniform(0, np.pi)
+        half = 0.5 * rng.uniform(*opt.stray_length_px) * np.array([np.cos(a), np.sin(a)])
+        line = np.zeros((h, w), np.uint8)
+        p0, p1 = np.round((c - half) * 16).astype(int), np.round((c + half) * 16).astype(int)
+        cv2.line(line, tuple(map(int, p0)), tuple(map(int, p1)), 255, 1, cv2.LINE_AA, shift=4)
+        out += line.astype(np.float32) * np.float32(rng.uniform(0.3, 1.0) / 255.0)
+    if out.any():
+        out = cv2.GaussianBlur(out, (0, 0), opt.stray_width_px)
+        out *= np.float32(opt.stray_peak_e * np.sqrt(2 * np.pi) * opt.stray_width_px)  # peak 1 across -> peak_e
+    for _ in range(rng.poisson(opt.stray_glints_per_frame)):
+        cu, cv_ = rng.uniform((0, 0), (w, h))
+        s = rng.uniform(1.5, 5.0)
+        r = int(4 * s) + 1
+        y = np.arange(max(int(cv_) - r, 0), min(int(cv_) + r + 1, h), dtype=np.float32)[:, None]
+        x = np.arange(max(int(cu) - r, 0), min(int(cu) + r + 1, w), dtype=np.float32)[None, :]
+        if y.size and x.size:
+            spot = np.exp(-((x - cu) ** 2 + (y - cv_) ** 2) / (2 * s * s))
+            out[int(y[0, 0]):int(y[-1, 0]) + 1, int(x[0, 0]):int(x[0, -1]) + 1] += np.float32(
+                rng.uniform(0.5, 2.0) * opt.stray_peak_e) * spot
+    return out
 
 
 def _sensor(signal: np.ndarray, z: np.ndarray, opt) -> np.ndarray:

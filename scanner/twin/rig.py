@@ -56,6 +56,17 @@ _OPTICS = Table({
     "false_reflection_gain": Field(float, min=0, max=1.0, default=0.0,
                                    doc="strength of a displaced ghost copy of the line (0 = none)"),
     "false_reflection_offset_px": Field(list, length=2, item=float, default=[0.0, 0.0], unit="px"),
+    # Stray light: secondary reflections of the laser off flutes and holder, at random places in
+    # every laser-on frame (not the ghost above, which follows the line).
+    "stray_streaks_per_frame": Field(float, min=0, max=100, default=0.0,
+                                     doc="mean number of straight streaks per frame (Poisson)"),
+    "stray_glints_per_frame": Field(float, min=0, max=100, default=0.0,
+                                    doc="mean number of round glints per frame (Poisson)"),
+    "stray_peak_e": Field(float, min=0, default=0.0,
+                          doc="peak of a streak, electrons (each streak 0.3-1x, each glint 0.5-2x this)"),
+    "stray_length_px": Field(list, length=2, item=Field(float, gt=0), default=[20.0, 300.0], unit="px",
+                             doc="[shortest, longest] streak"),
+    "stray_width_px": Field(float, gt=0, max=20, default=1.5, unit="px", doc="Gaussian sigma across a streak"),
 })
 _SCHEMA = Table({
     "description": Field(str),
@@ -81,6 +92,11 @@ class Optics:
     speckle_contrast: float
     false_reflection_gain: float = 0.0
     false_reflection_offset_px: tuple[float, float] = (0.0, 0.0)
+    stray_streaks_per_frame: float = 0.0
+    stray_glints_per_frame: float = 0.0
+    stray_peak_e: float = 0.0
+    stray_length_px: tuple[float, float] = (20.0, 300.0)
+    stray_width_px: float = 1.5
 
     @property
     def max_dn(self) -> int:
@@ -128,7 +144,8 @@ def load_rig(name_or_path: str | Path = DEFAULT_RIG) -> Rig:
         raise SchemaError(src, exc.key, exc.problem) from None
     o = raw["optics"]
     optics = Optics(**{**o, "projector_mm": np.array(o["projector_mm"]),
-                       "false_reflection_offset_px": tuple(o["false_reflection_offset_px"])})
+                       "false_reflection_offset_px": tuple(o["false_reflection_offset_px"]),
+                       "stray_length_px": tuple(o["stray_length_px"])})
     off = float(calib.laser.normal @ optics.projector_mm - calib.laser.d_mm)
     if abs(off) > 1e-3:
         raise SchemaError(src, "optics.projector_mm", f"must lie in the laser plane, is {off:.4g} mm off it")

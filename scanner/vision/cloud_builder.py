@@ -1,10 +1,12 @@
 """``build_cloud``: a recorded scan to an organised cloud, frame by frame.
 
-Frames are decoded, extracted, triangulated and fused one step at a time (in
-a small process pool when ``params.workers > 1``: PNG decoding and extraction
-are the cost and parallelise per step); only the lines travel back, so memory
-stays one step's frames per worker however long the scan. The calling process
-collects the steps in order.
+Frames are decoded, extracted and triangulated one step at a time (in a small
+process pool when ``params.workers > 1``: PNG decoding and extraction are the
+cost and parallelise per step); only the lines travel back, so memory stays
+one step's frames per worker however long the scan. The calling process
+collects the steps; once all are in, stray light is rejected (a point needs
+the neighbouring steps' lines to confirm it, :mod:`scanner.vision.stray`) and
+each step's cameras are fused.
 """
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ from scanner.scan_format import Scan
 from scanner.vision.extract import extract_line
 from scanner.vision.fusion import FusionCounts, fuse_lines, order_along_sheet
 from scanner.vision.params import VisionParams
+from scanner.vision.stray import StrayParams, reject_stray
 from scanner.vision.triangulation import triangulate_line
 
 __all__ = ["CloudAccumulator", "build_cloud", "keep_frame_memory", "process_step", "step_lines"]
@@ -117,16 +120,7 @@ def _init_worker(scan: Scan, params: VisionParams) -> None:
 
 
 def _worker_step(step_index: int):
-    # fused in the worker too: the calling process only collects (fusion is ~1.6 ms a step)
-    lines, timing = process_step(_WORKER["scan"], step_index, _WORKER["params"], _WORKER["backgrounds"])
-    return lines, timing, _fuse(lines, _WORKER["params"], timing)
-
-
-def _fuse(lines: list[LaserLine], params: VisionParams, timing: dict[str, float]) -> tuple[LaserLine, FusionCounts]:
-    t0 = time.perf_counter()
-    fused = fuse_lines(lines, params.fuse_tol_mm, params.fuse_cover_mm)
-    timing["fuse"] = timing.get("fuse", 0.0) + time.perf_counter() - t0
-    return fused
+    return process_step(_WORKER["scan"], step_index, _WORKER["params"], _WORKER["backgrounds"])
 
 
 def _backgrounds(scan: Scan) -> dict[str, np.ndarray | None]:
@@ -134,34 +128,29 @@ def _backgrounds(scan: Scan) -> dict[str, np.ndarray | None]:
 
 
 class CloudAccumulator:
-    """Collects per-step lines into an :class:`OrganisedCloud`, fusing each step as it comes.
+    """Collects per-step lines into an :class:`OrganisedCloud`.
 
     Used by :func:`build_cloud` on a recorded scan and by the controller on
     live frames (``add(step_lines(...), timing)`` while the axis moves on).
+    :meth:`cloud` rejects stray light, which needs every step's neighbours,
+    and fuses the cameras of each step.
     """
 
-    def __init__(self, params: VisionParams):
+    def __init__(self, params: VisionParams, stray: StrayParams = StrayParams()):
         self.params = params
+        self.stray = stray
         self.t_start = time.perf_counter()
-        self.timing = {"read": 0.0, "extract": 0.0, "triangulate": 0.0, "fuse": 0.0}
-        self.fused: list[LaserLine] = []
+        self.timing = {"read": 0.0, "extract": 0.0, "triangulate": 0.0, "stray": 0.0, "fuse": 0.0}
         self.per_camera: list[LaserLine] = []
-        self.counts = FusionCounts()
         self.empty: Counter = Counter()
         self.points: Counter = Counter()
         self.frames = 0
         self.missing = 0
 
-    def add(self, lines: list[LaserLine], timing: dict[str, float],
-            fused: tuple[LaserLine, FusionCounts] | None = None) -> None:
-        """One step's per-camera lines; ``fused`` when a worker has fused them already."""
-        if fused is None:
-            fused = _fuse(lines, self.params, timing)
+    def add(self, lines: list[LaserLine], timing: dict[str, float]) -> None:
+        """One step's per-camera lines."""
         for k, v in timing.items():
             self.timing[k] += v
-        line, c = fused
-        self.counts.add(c)
-        self.fused.append(line)
         self.per_camera.extend(lines)
         for ln in lines:
             self.points[ln.camera] += len(ln)
@@ -173,13 +162,25 @@ class CloudAccumulator:
                     self.empty[ln.reason] += 1
 
     def cloud(self) -> OrganisedCloud:
+        t0 = time.perf_counter()
+        per_camera, stray = reject_stray(self.per_camera, self.stray)
+        t1 = time.perf_counter()
+        counts = FusionCounts()
+        fused: dict[int, LaserLine] = {}
+        by_step: dict[int, list[LaserLine]] = {}
+        for ln in per_camera:
+            by_step.setdefault(ln.step, []).append(ln)
+        for step, lines in by_step.items():  # steps in the order they came
+            fused[step], c = fuse_lines(lines, self.params.fuse_tol_mm, self.params.fuse_cover_mm)
+            counts.add(c)
+        self.timing["stray"] += t1 - t0
+        self.timing["fuse"] += time.perf_counter() - t1
         timing = dict(self.timing, wall=time.perf_counter() - self.t_start)
         stats = {"frames": self.frames, "missing_frames": self.missing,
-                 "empty_lines": dict(self.empty), "points": dict(self.points),
-                 "fusion": {"averaged": self.counts.averaged, "single": self.counts.single,
-                            "disagreed": self.counts.disagreed},
+                 "empty_lines": dict(self.empty), "points": dict(self.points), "stray": stray.as_dict(),
+                 "fusion": {"averaged": counts.averaged, "single": counts.single, "disagreed": counts.disagreed},
                  "method": self.params.method, "timing_s": timing}
-        return OrganisedCloud(self.fused, self.per_camera, stats)
+        return OrganisedCloud(list(fused.values()), per_camera, stats)
 
 
 def build_cloud(scan: Scan, params: VisionParams | None = None,
@@ -187,18 +188,20 @@ def build_cloud(scan: Scan, params: VisionParams | None = None,
     """The organised cloud of ``scan``: per-camera lines, one fused line per step, and ``stats``.
 
     ``stats`` holds ``frames``, ``missing_frames``, ``empty_lines`` (reason ->
-    count), ``points`` per camera, ``fusion`` (averaged / single / disagreed
-    point counts) and ``timing_s``: seconds per stage summed over frames
-    (``read`` = PNG decode, ``extract``, ``triangulate``, ``fuse``) and the
-    ``wall`` time of the whole build. ``progress(done, total)`` is called per step.
+    count), ``points`` per camera (as extracted), ``stray`` (points dropped as
+    stray light: ``unconfirmed``, ``outside_envelope``, and the
+    ``envelope_radius_mm``), ``fusion`` (averaged / single / disagreed point
+    counts) and ``timing_s``: seconds per stage summed over frames (``read`` =
+    PNG decode, ``extract``, ``triangulate``; ``stray`` and ``fuse`` over the
+    scan) and the ``wall`` time of the whole build. ``progress(done, total)`` is called per step.
     """
     params = params or VisionParams()
     n = len(scan.steps)
     acc = CloudAccumulator(params)
 
     def consume(results) -> None:
-        for done, (lines, t, *fused) in enumerate(results, 1):
-            acc.add(lines, t, *fused)
+        for done, (lines, t) in enumerate(results, 1):
+            acc.add(lines, t)
             if progress:
                 progress(done, n)
 

@@ -6,6 +6,7 @@ These tests stop, abort or fault scans while they run; the full scan with its
 analysis is in test_scan_e2e.py.
 """
 import asyncio
+import json
 import socket
 from pathlib import Path
 
@@ -134,3 +135,24 @@ def test_interlock_opening_mid_scan_is_a_fault_and_the_laser_stays_off(station):
         await asyncio.sleep(0.3)
         assert abs(world.drive.true_position_deg - angle) < 1e-3
     asyncio.run(_run(station, scenario))
+
+
+def test_a_scan_the_family_rules_out_is_a_fault_and_reaches_no_nc(station, tmp_path):
+    # the twin's tool has 4 flutes; this family says 3: the trust gate refuses the result
+    (tmp_path / "three.toml").write_text(FAMILY.format(step=10.0, sweep=360.0).replace("flutes = 4", "flutes = 3"))
+    station.raw["families"]["2"] = str(tmp_path / "three.toml")
+
+    async def scenario(world, service, nc):
+        await nc.command("start", profile_number=2)
+        st = await nc.wait_state("fault", timeout_s=300)
+        assert st.error_code == service.map.code("fault", "untrusted"), service.controller.error_message
+        assert "4 flutes measured" in service.controller.error_message
+        assert (await nc.result()) is None          # nothing was published
+        assert not world.head.laser_on
+    asyncio.run(_run(station, scenario))
+    data = Path(station.raw["scan"]["data_dir"])
+    (refusal,) = (data / "results").glob("*.refused.json")
+    doc = json.loads(refusal.read_text())
+    assert doc["format"] == "scanhead-refusal/1" and any("4 flutes measured" in r for r in doc["reasons"])
+    assert (Path(doc["scan"]) / "scan.json").exists()  # the recording is kept for the service engineer
+    assert not [p for p in (data / "results").glob("*.json") if not p.name.endswith(".refused.json")]

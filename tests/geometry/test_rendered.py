@@ -86,9 +86,11 @@ def test_bad_input_is_one_line_and_no_result(scan, tmp_path, capsys):
     assert len(err) == 1 and "scan.json not found" in err[0] and not out.exists()
     assert _run(["analyze", str(folder), "--sections", "1,abc", "--out", str(out)]) == 2
     assert "--sections" in capsys.readouterr().err and not out.exists()
-    # a reference of another tool (4 teeth measured as 4, this scan sees 1)
+    # a reference of another tool (4 teeth measured as 4, this scan sees 1, on 60 deg: no contradiction) whose
+    # helix this scan's one tooth contradicts: the trust gate refuses (exit 3), one line, nothing written
     ref = tmp_path / "ref.json"
     ref.write_text(json.dumps(truth(load_tool("endmill_4f_12"), [36.6])))
     code = _run(["analyze", str(folder), "--sections", "36.6", "--reference", str(ref), "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(err) == 1 and not out.exists()
+    assert code == 3 and len(err) == 1 and not out.exists()
+    assert "cannot back a result" in err[0] and "helix" in err[0] and "flutes" not in err[0]
