@@ -111,7 +111,7 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
         "open": t_open - t0,
         # vision's per-stage times are summed over its worker processes (CPU seconds)
         "read": vt.get("read"), "extract": vt.get("extract"), "triangulate": vt.get("triangulate"),
-        "fuse": vt.get("fuse"), "vision_wall": t_vision - t_open,
+        "stray": vt.get("stray"), "fuse": vt.get("fuse"), "vision_wall": t_vision - t_open,
         "section": gt.get("section"), "fit": gt.get("fit"), "geometry_wall": t_geometry - t_vision,
         "wear": t_wear - t_geometry, "total": time.perf_counter() - t0}
     doc["analysis"]["cloud"] = {k: cloud.stats.get(k) for k in ("frames", "missing_frames", "points", "stray",

@@ -25,3 +25,18 @@ def stall_process():
         assert stopper.wait(timeout=30 + seconds) == 0
         assert time.monotonic() - t0 >= seconds, "the process was not stopped"
     return stall
+
+
+@pytest.fixture
+def scanhead_analyze():
+    """``scanhead_analyze([SCAN, "--out", ...])``: the ``scanhead analyze`` command in this process; its exit code."""
+    import argparse
+
+    from scanner import analyze_cli
+
+    def run(argv: list[str]) -> int:
+        parser = argparse.ArgumentParser(prog="scanhead")
+        analyze_cli.add_commands(parser.add_subparsers(dest="command"))
+        args = parser.parse_args(["analyze", *argv])
+        return args.func(args)
+    return run

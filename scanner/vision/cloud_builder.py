@@ -184,7 +184,7 @@ class CloudAccumulator:
 
 
 def build_cloud(scan: Scan, params: VisionParams | None = None,
-                progress: Callable[[int, int], None] | None = None) -> OrganisedCloud:
+                progress: Callable[[int, int], None] | None = None, stray: StrayParams = StrayParams()) -> OrganisedCloud:
     """The organised cloud of ``scan``: per-camera lines, one fused line per step, and ``stats``.
 
     ``stats`` holds ``frames``, ``missing_frames``, ``empty_lines`` (reason ->

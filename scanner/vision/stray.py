@@ -39,6 +39,7 @@ __all__ = ["StrayCounts", "StrayParams", "reject_stray"]
 
 @dataclass(frozen=True)
 class StrayParams:
+    enabled: bool = True            # False: every point is kept (benchmarks compare with and without)
     tol_steps: float = 2.5          # confirming distance, in units of rho x (the neighbour's angular distance)
     min_tol_mm: float = 0.1         # ... but never below this (line noise, near the axis)
     cap_of_median: float = 2.0      # ... and rho taken at most this times the median radius of all points
@@ -92,7 +93,7 @@ def reject_stray(lines: list[LaserLine], params: StrayParams = StrayParams()) ->
     """
     counts = StrayCounts(points=sum(len(ln) for ln in lines))
     steps = sorted({ln.step for ln in lines})
-    if len(steps) < 2 or counts.points == 0:
+    if not params.enabled or len(steps) < 2 or counts.points == 0:
         return lines, counts
     slot = {s: i for i, s in enumerate(steps)}
     theta = np.zeros(len(steps))

@@ -8,25 +8,16 @@ test also exercises a scan of less than a full turn. The full-turn suite is
 """
 from __future__ import annotations
 
-import argparse
 import json
 
 import pytest
 
-from scanner import analyze_cli
 from scanner.result_format import load_result
 from scanner.tool_model import load_tool, truth
 from scanner.twin import load_rig
 from scanner.twin.scan import render_scan
 
 HEIGHTS = [35.0, 36.6, 38.0]
-
-
-def _run(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="scanhead")
-    analyze_cli.add_commands(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args)
 
 
 @pytest.fixture(scope="module")
@@ -37,10 +28,10 @@ def scan(tmp_path_factory):
     return tool, out
 
 
-def test_analyze_a_rendered_scan(scan, tmp_path, capsys):
+def test_analyze_a_rendered_scan(scan, tmp_path, capsys, scanhead_analyze):
     tool, folder = scan
     out, plots, ply = tmp_path / "result.json", tmp_path / "plots", tmp_path / "cloud.ply"
-    code = _run(["analyze", str(folder), "--sections", ",".join(map(str, HEIGHTS)), "--out", str(out),
+    code = scanhead_analyze([str(folder), "--sections", ",".join(map(str, HEIGHTS)), "--out", str(out),
                  "--plots", str(plots), "--ply", str(ply)])
     assert code == 0
     doc = load_result(out)
@@ -70,27 +61,27 @@ def test_analyze_a_rendered_scan(scan, tmp_path, capsys):
     assert doc["analysis"]["timing_s"]["total"] > 0
 
 
-def test_result_on_stdout_and_a_height_outside_the_scan(scan, capsys):
+def test_result_on_stdout_and_a_height_outside_the_scan(scan, capsys, scanhead_analyze):
     _, folder = scan
-    assert _run(["analyze", str(folder), "--sections", "36.6,500"]) == 0
+    assert scanhead_analyze([str(folder), "--sections", "36.6,500"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["format"] == "regrind-result/1"
     assert doc["sections"][1]["teeth"] == [] and any("z=500 mm is outside" in w for w in doc["warnings"])
 
 
-def test_bad_input_is_one_line_and_no_result(scan, tmp_path, capsys):
+def test_bad_input_is_one_line_and_no_result(scan, tmp_path, capsys, scanhead_analyze):
     _, folder = scan
     out = tmp_path / "r.json"
-    assert _run(["analyze", str(tmp_path / "nope"), "--out", str(out)]) == 2
+    assert scanhead_analyze([str(tmp_path / "nope"), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "scan.json not found" in err[0] and not out.exists()
-    assert _run(["analyze", str(folder), "--sections", "1,abc", "--out", str(out)]) == 2
+    assert scanhead_analyze([str(folder), "--sections", "1,abc", "--out", str(out)]) == 2
     assert "--sections" in capsys.readouterr().err and not out.exists()
     # a reference of another tool (4 teeth measured as 4, this scan sees 1, on 60 deg: no contradiction) whose
     # helix this scan's one tooth contradicts: the trust gate refuses (exit 3), one line, nothing written
     ref = tmp_path / "ref.json"
     ref.write_text(json.dumps(truth(load_tool("endmill_4f_12"), [36.6])))
-    code = _run(["analyze", str(folder), "--sections", "36.6", "--reference", str(ref), "--out", str(out)])
+    code = scanhead_analyze([str(folder), "--sections", "36.6", "--reference", str(ref), "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 3 and len(err) == 1 and not out.exists()
     assert "cannot back a result" in err[0] and "helix" in err[0] and "flutes" not in err[0]

@@ -8,25 +8,16 @@ too dense to reject must be refused with its reason and nothing written.
 """
 from __future__ import annotations
 
-import argparse
 import json
 
 import pytest
 
-from scanner import analyze_cli
 from scanner.paths import profiles_dir
 from scanner.tool_model import load_tool
 from scanner.twin import load_rig
 from scanner.twin.scan import render_scan
 
 FAMILY = str(profiles_dir() / "families" / "endmill-4f-d12.toml")
-
-
-def _run(argv: list[str]) -> int:
-    parser = argparse.ArgumentParser(prog="scanhead")
-    analyze_cli.add_commands(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    return args.func(args)
 
 
 @pytest.fixture(scope="module")
@@ -40,11 +31,11 @@ def shiny(tmp_path_factory):
 EDGE_MM, ANGLE_DEG, HELIX_DEG = 0.050, 1.0, 0.15
 
 
-def test_a_shiny_tool_with_stray_light_measures_correctly(shiny, tmp_path):
+def test_a_shiny_tool_with_stray_light_measures_correctly(shiny, tmp_path, scanhead_analyze):
     truth = json.loads((shiny / "truth.json").read_text())
     z = [s["z_mm"] for s in truth["sections"]]
     out = tmp_path / "r.json"
-    assert _run(["analyze", str(shiny), "--sections", ",".join(map(str, z)), "--reference", FAMILY,
+    assert scanhead_analyze([str(shiny), "--sections", ",".join(map(str, z)), "--reference", FAMILY,
                  "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
     cloud = doc["analysis"]["cloud"]
@@ -67,12 +58,12 @@ def test_a_shiny_tool_with_stray_light_measures_correctly(shiny, tmp_path):
     assert cloud["fusion"]["disagreed"] < 0.02 * cloud["fusion"]["averaged"]
 
 
-def test_stray_light_too_dense_to_reject_is_refused_and_nothing_is_written(tmp_path, capsys):
+def test_stray_light_too_dense_to_reject_is_refused_and_nothing_is_written(tmp_path, capsys, scanhead_analyze):
     rig = load_rig("head_1280_shiny").with_optics(stray_streaks_per_frame=40.0, stray_glints_per_frame=40.0)
     scan = render_scan(load_tool("endmill_4f_12"), rig, tmp_path / "dense", step_deg=4.0, seed=12,
                        turns=60.0 / 360.0, workers=2)
     out = tmp_path / "r.json"
-    assert _run(["analyze", str(scan), "--reference", FAMILY, "--out", str(out)]) == 3
+    assert scanhead_analyze([str(scan), "--reference", FAMILY, "--out", str(out)]) == 3
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "the scan cannot back a result" in err[0] and "contradict each other" in err[0]
     assert not out.exists() and not out.with_name("r.json.tmp").exists()
