@@ -43,6 +43,8 @@ CLASSES = [
     ("4f12 clean", "endmill_4f_12", "head_1280", {}),
     ("4f12 shiny", "endmill_4f_12", "head_1280_shiny", {}),
     ("3f8 shiny", "endmill_3f_8", "head_1280_shiny", {}),
+    ("5f16 clean", "endmill_5f_16", "head_1280", {}),
+    ("3f10 runout clean", "endmill_3f_10_runout", "head_1280", {}),
     ("5f16 shiny", "endmill_5f_16", "head_1280_shiny", {}),
     ("4f12 shiny dense", "endmill_4f_12", "head_1280_shiny", DENSE),
 ]
@@ -110,9 +112,10 @@ def run(folder: Path, before: bool) -> tuple[str, dict | None, float]:
         doc = analyse_scan(folder, heights, cloud=cloud, trust=NO_GATE if before else TrustLimits())
     except ScanNotTrusted as exc:
         return "refused: " + "; ".join(exc.reasons), None, time.perf_counter() - t0
-    return (f"published: {doc['tool']['flutes']} flutes, D {doc['tool']['diameter_mm']:.3f} mm, "
-            f"helix {doc['tool']['helix_deg'] if doc['tool']['helix_deg'] is None else round(doc['tool']['helix_deg'], 2)}"), \
-        compare(doc, truth), time.perf_counter() - t0
+    tool = doc["tool"]
+    d, h = tool["diameter_mm"], tool["helix_deg"]
+    return (f"published: {tool['flutes']} flutes, D {'null' if d is None else f'{d:.3f}'} mm, "
+            f"helix {'null' if h is None else f'{h:.2f}'}"), compare(doc, truth), time.perf_counter() - t0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -183,8 +183,8 @@ class CloudAccumulator:
         return OrganisedCloud(list(fused.values()), per_camera, stats)
 
 
-def build_cloud(scan: Scan, params: VisionParams | None = None,
-                progress: Callable[[int, int], None] | None = None, stray: StrayParams = StrayParams()) -> OrganisedCloud:
+def build_cloud(scan: Scan, params: VisionParams | None = None, progress: Callable[[int, int], None] | None = None,
+                stray: StrayParams = StrayParams()) -> OrganisedCloud:
     """The organised cloud of ``scan``: per-camera lines, one fused line per step, and ``stats``.
 
     ``stats`` holds ``frames``, ``missing_frames``, ``empty_lines`` (reason ->
@@ -194,10 +194,11 @@ def build_cloud(scan: Scan, params: VisionParams | None = None,
     counts) and ``timing_s``: seconds per stage summed over frames (``read`` =
     PNG decode, ``extract``, ``triangulate``; ``stray`` and ``fuse`` over the
     scan) and the ``wall`` time of the whole build. ``progress(done, total)`` is called per step.
+    ``stray``: the stray-light rejection's parameters.
     """
     params = params or VisionParams()
     n = len(scan.steps)
-    acc = CloudAccumulator(params)
+    acc = CloudAccumulator(params, stray)
 
     def consume(results) -> None:
         for done, (lines, t) in enumerate(results, 1):

@@ -45,8 +45,8 @@ class StrayParams:
     cap_of_median: float = 2.0      # ... and rho taken at most this times the median radius of all points
     max_neighbour_steps: float = 3.0  # a neighbour farther than this many median steps is no neighbour (a gap)
     envelope_percentile: float = 99.0  # of the confirmed points' radii: the envelope
-    envelope_margin_mm: float = 0.3   # points beyond the envelope by more than this ...
-    envelope_margin_rel: float = 0.1  # ... plus this fraction of it (runout, a larger shank) are stray light
+    envelope_margin_mm: float = 0.1   # points beyond the envelope by more than this ...
+    envelope_margin_rel: float = 0.02  # ... plus this fraction of it (runout) are stray light
 
 
 @dataclass

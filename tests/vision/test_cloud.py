@@ -79,7 +79,8 @@ def test_cloud_points_lie_on_the_true_surface(scan):
     s = cloud.stats
     assert s["frames"] == 11 and s["missing_frames"] == 1
     assert s["fusion"]["averaged"] > 0 and s["fusion"]["single"] > 0 and s["fusion"]["disagreed"] <= 10
-    assert set(s["timing_s"]) == {"read", "extract", "triangulate", "fuse", "wall"}
+    assert set(s["timing_s"]) == {"read", "extract", "triangulate", "stray", "fuse", "wall"}
+    assert s["stray"]["unconfirmed"] + s["stray"]["outside_envelope"] <= 0.002 * s["stray"]["points"]  # clean: kept
     missing = [ln for ln in cloud.per_camera if ln.step == 2 and ln.camera == "cam1"][0]
     assert len(missing) == 0 and missing.reason == "frame missing"
     # the sheet samples the tool along phi = theta (geometry.md)
