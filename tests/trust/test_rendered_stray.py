@@ -58,6 +58,33 @@ def test_a_shiny_tool_with_stray_light_measures_correctly(shiny, tmp_path, scanh
     assert cloud["fusion"]["disagreed"] < 0.02 * cloud["fusion"]["averaged"]
 
 
+def test_missed_triggers_do_not_make_the_neighbours_stray_light(shiny, tmp_path, scanhead_analyze):
+    # the same frames with every 7th step lacking cam1's frame and every 11th cam0's (missed triggers)
+    doc = json.loads((shiny / "scan.json").read_text())
+    for i, step in enumerate(doc["steps"]):
+        for cam, every in (("cam1", 7), ("cam0", 11)):
+            if i % every == 3:
+                del step["frames"][cam]
+    gappy = tmp_path / "gappy"
+    gappy.mkdir()
+    for cam in ("cam0", "cam1"):      # the rendered frames themselves, the recording's paths unchanged
+        (gappy / cam).symlink_to(shiny / cam)
+    (gappy / "scan.json").write_text(json.dumps(doc))
+    truth = json.loads((shiny / "truth.json").read_text())
+    out = tmp_path / "r.json"
+    assert scanhead_analyze([str(gappy), "--sections", ",".join(str(s["z_mm"]) for s in truth["sections"]),
+                             "--reference", FAMILY, "--out", str(out)]) == 0
+    got = json.loads(out.read_text())
+    assert any("frame(s) missing" in w for w in got["warnings"])
+    assert got["tool"]["flutes"] == 4
+    assert got["tool"]["diameter_mm"] == pytest.approx(truth["tool"]["diameter_mm"], abs=EDGE_MM)
+    stray = got["analysis"]["cloud"]["stray"]
+    for sec, tsec in zip(got["sections"], truth["sections"]):
+        for t, tt in zip(sec["teeth"], tsec["teeth"]):
+            assert t["edge_distance_mm"] == pytest.approx(tt["edge_distance_mm"], abs=EDGE_MM)
+    assert stray["unconfirmed"] < 0.6 * stray["points"]
+
+
 def test_stray_light_too_dense_to_reject_is_refused_and_nothing_is_written(tmp_path, capsys, scanhead_analyze):
     rig = load_rig("head_1280_shiny").with_optics(stray_streaks_per_frame=40.0, stray_glints_per_frame=40.0)
     scan = render_scan(load_tool("endmill_4f_12"), rig, tmp_path / "dense", step_deg=4.0, seed=12,
