@@ -31,6 +31,7 @@ class ScanNotTrusted(ValueError):
 class TrustLimits:
     max_contradicted: float = 0.10     # share of compared points the two cameras contradict each other on
     max_stray: float = 0.75            # share of extracted points rejected as stray light
+    max_outside_envelope: float = 0.02  # share of the confirmed points beyond the tool's envelope
     max_runout_rel: float = 0.05       # runout / diameter: beyond, the "teeth" are not one tool's edges
     max_helix_dev_deg: float = 3.0     # a tooth's helix from the teeth's median (variable-helix tools: ~2 deg)
     max_pitch_dev_deg: float = 15.0    # a tooth's angular pitch from 360/flutes (variable pitch: up to ~10 deg)
@@ -60,6 +61,13 @@ def distrust(doc: Mapping[str, Any], cloud_stats: Mapping[str, Any], family: Any
             reasons.append(f"{100 * dropped / stray['points']:.0f} % of the laser-line points were stray light "
                            f"(at most {100 * limits.max_stray:.0f} %): too much to tell the tool from its "
                            "reflections")
+        confirmed = stray["points"] - stray.get("unconfirmed", 0)
+        beyond = stray.get("outside_envelope", 0)
+        if confirmed > 0 and beyond > limits.max_outside_envelope * confirmed:
+            reasons.append(f"{100 * beyond / confirmed:.1f} % of the points the scan confirms lie beyond the tool's "
+                           f"envelope ({stray.get('envelope_radius_mm') or 0:.3f} mm radius; at most "
+                           f"{100 * limits.max_outside_envelope:g} %): something else is in the sheet (holder, "
+                           "chips) or the calibration does not fit")
     tool, teeth = doc.get("tool") or {}, doc.get("teeth") or []
     n = int(tool.get("flutes") or 0)
     d, runout = tool.get("diameter_mm"), tool.get("runout_mm")

@@ -46,6 +46,13 @@ def test_a_scan_that_is_mostly_stray_light_refuses():
     assert "86 % of the laser-line points were stray light" in reason
 
 
+def test_many_points_beyond_the_envelope_refuse():
+    stats = copy.deepcopy(CLEAN)
+    stats["stray"].update(outside_envelope=10000, envelope_radius_mm=6.0)
+    (reason,) = distrust(_doc(), stats)
+    assert "5.0 % of the points the scan confirms lie beyond the tool's envelope (6.000 mm radius" in reason
+
+
 def test_edges_far_apart_in_radius_refuse():
     doc = _doc()
     doc["tool"].update(diameter_mm=145.2, runout_mm=27.2)
