@@ -92,8 +92,16 @@ class Service:
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
 
-    def _on_command(self, cmd: Command) -> None:
-        """Short by contract (the NC's write waits for it): check, then queue the trigger."""
+    async def _on_command(self, cmd: Command) -> None:
+        """Short by contract (the NC's write waits for it): check, then fire the trigger.
+
+        start, reset and ack run their transition before the write is answered:
+        each only enters a state (the long work is a task), so when the NC reads
+        the status next it already shows the new state, the new scan_seq and,
+        after a start, no valid result. abort is only queued: stopping safely
+        (laser off, axis quick stop) may take longer than the NC's write may
+        wait; the state reaches ``aborted`` once that is done.
+        """
         ctl = self.controller
         if cmd.kind == "start":
             if not ctl.can_start():
@@ -101,15 +109,15 @@ class Service:
             family = self.station.config.family_for(cmd.profile_number)
             if family is None or not family.exists():
                 raise CommandRefused("unknown_profile")
-            self._later(ctl.start(ScanRequest(cmd.profile_number, self.strategy)))
+            await ctl.start(ScanRequest(cmd.profile_number, self.strategy))
         elif cmd.kind == "abort":
             self._later(ctl.abort())
         elif cmd.kind == "reset":
-            self._later(ctl.reset())
+            await ctl.reset()
         elif cmd.kind == "ack":
             if cmd.ack_seq != self.nc.result_seq:
                 raise CommandRefused("stale_ack")
-            self._later(ctl.acknowledge())
+            await ctl.acknowledge()
         elif cmd.kind == "select_strategy":
             self.strategy = cmd.strategy
 

@@ -134,3 +134,20 @@ def test_interlock_opening_mid_scan_is_a_fault_and_the_laser_stays_off(station):
         await asyncio.sleep(0.3)
         assert abs(world.drive.true_position_deg - angle) < 1e-3
     asyncio.run(_run(station, scenario))
+
+
+def test_the_state_has_moved_on_when_the_nc_write_is_answered(station):
+    # docs/nc_link.md, MEASURE: after the write of start the NC waits for done/fault/aborted; the state
+    # must already be the new scan's then, or the previous scan's done ends the wait at once
+    async def scenario(world, service, nc):
+        before = await nc.status()
+        await nc.command("start", profile_number=1)
+        st = await nc.status()                      # the very next read on the same connection
+        assert st.command_error == "ok"
+        assert st.state == "homing" and st.scan_seq == before.scan_seq + 1
+        assert (await nc.result()) is None          # nothing valid while the new scan runs
+        world.drive.inject("fault_now", code=0x2310)
+        await nc.wait_state("fault", timeout_s=30)
+        await nc.command("reset")
+        assert (await nc.status()).state == "idle"  # reset, too, has taken effect when answered
+    asyncio.run(_run(station, scenario))
