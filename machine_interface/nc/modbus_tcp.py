@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import ipaddress
 import logging
+import socket
 import struct
 from enum import IntEnum
 from typing import Awaitable, Callable
@@ -115,6 +116,7 @@ class ModbusTcpListener:
         self.max_connections = max_connections
         self._server: asyncio.base_events.Server | None = None
         self._connections: set[asyncio.Task] = set()
+        self._self_check_peers: set[tuple[str, int]] = set()
 
     async def start(self) -> None:
         """Listen; OSError (address in use, no such interface) as the OS says it."""
@@ -134,7 +136,42 @@ class ModbusTcpListener:
     def connections(self) -> int:
         return len(self._connections)
 
+    async def self_check(self, read: tuple[int, int, int], expect: list[int], timeout_s: float = 2.0) -> None:
+        """Read ``read`` = (unit, address, count) through the listening socket, as an NC would; raise
+        ConnectionError unless the answer is ``expect``. The check's own connection (loopback, a port
+        chosen here) is admitted whatever the allow list says, that connection only."""
+        unit, address, count = read
+        host = self.host if self.host not in ("", "0.0.0.0", "::") else "127.0.0.1"
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        sock = socket.socket(family, socket.SOCK_STREAM)
+        try:
+            sock.bind(("::1" if family == socket.AF_INET6 else "127.0.0.1", 0))
+            me = sock.getsockname()[:2]
+            self._self_check_peers.add(me)
+            sock.setblocking(False)
+            await asyncio.wait_for(asyncio.get_running_loop().sock_connect(sock, (host, self.port)), timeout_s)
+            reader, writer = await asyncio.open_connection(sock=sock)
+        except BaseException:
+            sock.close()
+            raise
+        try:
+            writer.write(_MBAP.pack(0x5C5C, 0, 6, unit) + struct.pack(">BHH", 3, address, count))
+            header = await asyncio.wait_for(reader.readexactly(_MBAP.size), timeout_s)
+            tid, _, length, _ = _MBAP.unpack(header)
+            pdu = await asyncio.wait_for(reader.readexactly(length - 1), timeout_s)
+        except (asyncio.TimeoutError, asyncio.IncompleteReadError) as exc:
+            raise ConnectionError(f"no answer to a read of {count} register(s) at {address} "
+                                  f"({type(exc).__name__})") from None
+        finally:
+            writer.close()
+            self._self_check_peers.discard(me)
+        if tid != 0x5C5C or pdu != struct.pack(f">BB{count}H", 3, 2 * count, *expect):
+            raise ConnectionError(f"a read of {count} register(s) at {address} answered {pdu.hex()}, "
+                                  f"expected {expect}")
+
     def _admit(self, peer) -> str | None:
+        if peer and tuple(peer[:2]) in self._self_check_peers:
+            return None
         if self.allow:
             try:
                 addr = ipaddress.ip_address(peer[0])
@@ -163,6 +200,8 @@ class ModbusTcpListener:
             pass  # the client went away, in a frame or between frames
         except asyncio.CancelledError:
             pass  # stop(): the top of this connection's own task, nothing above it to tell
+        except Exception:  # a fault of ours answering: this connection ends, the log says why, the rest go on
+            log.exception("NC link: connection from %s closed on an internal error", peer and peer[0])
         finally:
             self._connections.discard(task)
             writer.close()

@@ -113,6 +113,15 @@ class NcServer:
             except OSError as exc:
                 self._server = None
                 raise NcLinkError(f"NC link cannot open tcp {cfg.host}:{cfg.port}: {exc.strerror or exc}") from None
+            # A link that accepts connections but cannot answer (as a library release once made it) must
+            # fail the service at start, where a supervisor sees it, not sit there looking healthy.
+            version = self.map.by_name["status.map_version"]
+            try:
+                await self._server.self_check((cfg.unit_id, version.address, 1), [self.map.version])
+            except (OSError, asyncio.TimeoutError) as exc:
+                await self._server.stop()
+                self._server = None
+                raise NcLinkError(f"NC link self-check failed on tcp {cfg.host}:{cfg.port}: {exc}") from None
         else:
             # A request for another unit id (another slave on the RS-485 line, or a broadcast) is not
             # ours to answer: pymodbus' public ignore_missing_devices leaves it unanswered.

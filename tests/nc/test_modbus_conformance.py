@@ -10,7 +10,7 @@ import asyncio
 import dataclasses
 import struct
 
-from machine_interface.nc import NcServer
+from machine_interface.nc import NcLinkError, NcServer
 
 
 def run(coro):
@@ -168,5 +168,27 @@ def test_refused_peers_are_closed_at_accept(nc_config, register_map):
             kept[1][1].close()
         finally:
             await server.stop()
+
+    run(body())
+
+
+def test_a_link_that_cannot_answer_fails_at_start(nc_config, register_map):
+    class Broken(NcServer):                 # as the server was when a library release broke every request
+        async def execute(self, *request):
+            raise TypeError("handle_request() takes 1 positional argument but 3 were given")
+
+    async def body():
+        server = Broken(nc_config, register_map, lambda cmd: None)
+        try:
+            await server.start()
+        except NcLinkError as exc:
+            assert "self-check failed" in str(exc) and str(nc_config.port) in str(exc)
+        else:
+            await server.stop()
+            raise AssertionError("a link that answers nothing started")
+        # the port is free again: a working server starts there, its self-check passing through the allow list
+        ok = NcServer(dataclasses.replace(nc_config, allow=("127.0.0.2",)), register_map, lambda cmd: None)
+        await ok.start()
+        await ok.stop()
 
     run(body())
