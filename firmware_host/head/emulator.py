@@ -42,7 +42,7 @@ __all__ = ["HeadEmulator", "TriggerEvent"]
 log = logging.getLogger(__name__)
 
 #: Profile data carried by one PROFILE_WRITE / PROFILE_READ.
-MAX_CHUNK = 256
+DEFAULT_CHUNK = 256
 
 
 @dataclass(frozen=True)
@@ -72,12 +72,18 @@ class HeadEmulator:
                  protocol_versions: tuple[int, int] = (1, 1), watchdog_s: float = 0.5,
                  max_laser_on_s: float = 10.0, max_temperature_c: float = 60.0,
                  trusted_keys: TrustedKeys | None = None,
-                 corrupt_rate: float = 0.0, drop_rate: float = 0.0, duplicate_rate: float = 0.0):
+                 corrupt_rate: float = 0.0, drop_rate: float = 0.0, duplicate_rate: float = 0.0,
+                 answer_version: int | None = None, max_chunk: int = DEFAULT_CHUNK, status_extra: bytes = b""):
         self.flash = Flash(flash_path, seed=seed)
         self.model, self.serial, self.hardware_id = model, serial, hardware_id
         self.rom_version = firmware_version
         self.protocol_versions = protocol_versions
         self.watchdog_s = watchdog_s
+        # Variants a firmware written by others may show: answers in another protocol version than the
+        # request's, a chunk size beyond what a frame carries, STATUS with fields appended by a newer version.
+        self.answer_version = answer_version
+        self.max_chunk = max_chunk
+        self.status_extra = status_extra
         self.max_laser_on_s = max_laser_on_s
         self.max_temperature_c = max_temperature_c
         self.trusted_keys = load_public_keys(profiles_dir() / "keys") if trusted_keys is None else trusted_keys
@@ -385,6 +391,8 @@ class HeadEmulator:
         self._reply(item, version, None, payload)
 
     def _reply(self, req: Frame, version: int, code: ErrorCode | None, payload) -> None:
+        if self.answer_version is not None:
+            version = self.answer_version
         if code is None:
             frame = Frame(version, FrameType.ACK, req.seq, req.cmd, payload)
         else:
@@ -413,11 +421,16 @@ class HeadEmulator:
     def _identify(self, p: bytes) -> bytes:
         major, minor, patch = self.firmware_version
         return (struct.pack("<BBBBBHHI", *self.protocol_versions, major, minor, patch,
-                            int(self.watchdog_s * 1000), MAX_CHUNK, self._boot_id)
+                            int(self.watchdog_s * 1000), self.max_chunk, self._boot_id)
                 + pack_str(self.model) + pack_str(self.serial) + pack_str(self.hardware_id))
 
     def _heartbeat(self, p: bytes) -> bytes:
         return b""
+
+    def record_fault(self, code: int) -> None:
+        """Record ``code`` as the last fault STATUS reports (a code the host may not know)."""
+        with self._lock:
+            self._last_fault = code
 
     def _status(self, p: bytes) -> bytes:
         now = time.monotonic()
@@ -425,7 +438,7 @@ class HeadEmulator:
         seconds = self._laser_seconds + (now - self._laser_since if self._laser else 0.0)
         return struct.pack("<BhIBIIIH", flags, round(self._temperature_c * 100), int(seconds),
                            self._last_fault, self._boot_id, int((now - self._boot_t) * 1000),
-                           self._triggers, round(self._power_pct * 100))
+                           self._triggers, round(self._power_pct * 100)) + self.status_extra
 
     def _check_laser_allowed(self) -> None:
         if self._interlock_open:
@@ -494,7 +507,7 @@ class HeadEmulator:
         self._session.pop(kind, None)
         self._store_call(self.store.erase, kind, slot, 0, length)
         self._session[kind] = (slot, length, crc)
-        return struct.pack("<BH", slot, MAX_CHUNK)
+        return struct.pack("<BH", slot, self.max_chunk)
 
     def _session_of(self, kind: Kind, slot: int) -> tuple[int, int, int]:
         s = self._session.get(kind)
@@ -506,15 +519,15 @@ class HeadEmulator:
         kind_v, slot, offset = struct.unpack_from("<BBI", p)
         kind, data = self._kind(kind_v), p[6:]
         _, length, _ = self._session_of(kind, slot)
-        if len(data) > MAX_CHUNK or offset + len(data) > length:
+        if len(data) > self.max_chunk or offset + len(data) > length:
             raise _Nak(ErrorCode.BAD_ARG, f"chunk {offset}+{len(data)} outside the announced {length}")
         self._store_call(self.store.write, kind, slot, offset, data)
         return b""
 
     def _profile_read(self, p: bytes) -> bytes:
         kind_v, slot, offset, length = struct.unpack("<BBIH", p)
-        if length > MAX_CHUNK:
-            raise _Nak(ErrorCode.BAD_ARG, f"read of {length} > {MAX_CHUNK} bytes")
+        if length > self.max_chunk:
+            raise _Nak(ErrorCode.BAD_ARG, f"read of {length} > {self.max_chunk} bytes")
         return self._store_call(self.store.read, self._kind(kind_v), slot, offset, length)
 
     def _profile_commit(self, p: bytes) -> bytes:

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import serial
 
 from .protocol import (
-    PROTOCOL_VERSIONS, Cmd, Deframer, ErrorCode, Fault, Frame, FrameError, FrameType, encode_frame, unpack_str,
+    MAX_CHUNK, PROTOCOL_VERSIONS, Cmd, Deframer, ErrorCode, Fault, Frame, FrameError, FrameType, encode_frame,
+    unpack_str,
 )
 
 __all__ = [
@@ -82,7 +83,7 @@ class HeadStatus:
     host_alive: bool                  # firmware hears the heartbeat
     temperature_c: float
     laser_hours: float
-    last_fault: Fault
+    last_fault: Fault | int           # a code this host does not know stays its number
     boot_id: int
     uptime_s: float
     triggers: int
@@ -124,7 +125,8 @@ class HeadLink:
     # -- commands --------------------------------------------------------------
     def identify(self) -> HeadIdentity:
         """Ask who the head is and negotiate the protocol version."""
-        p = self.request(Cmd.IDENTIFY)
+        answer = self._exchange(Cmd.IDENTIFY)
+        p = answer.payload
         try:
             lo, hi, major, minor, patch, watchdog_ms, chunk, boot_id = struct.unpack_from("<BBBBBHHI", p)
             model, off = unpack_str(p, 13)
@@ -132,6 +134,11 @@ class HeadLink:
             hwid, _ = unpack_str(p, off)
         except (struct.error, FrameError, IndexError):
             raise HeadProtocolError("malformed IDENTIFY answer") from None
+        if not lo <= answer.version <= hi:
+            raise HeadProtocolError(f"head answered IDENTIFY in protocol version {answer.version}, outside the "
+                                    f"versions {lo}..{hi} it announces")
+        if not 1 <= chunk <= MAX_CHUNK:
+            raise HeadProtocolError(f"head announces max_chunk {chunk}: a PROFILE_WRITE frame carries 1..{MAX_CHUNK}")
         common = min(hi, PROTOCOL_VERSIONS[1])
         if common < max(lo, PROTOCOL_VERSIONS[0]):
             raise HeadProtocolError(f"head speaks protocol {lo}..{hi}, this host {PROTOCOL_VERSIONS[0]}.."
@@ -166,11 +173,11 @@ class HeadLink:
 
     def status(self) -> HeadStatus:
         p = self.request(Cmd.STATUS)
-        try:
-            flags, temp, seconds, fault, boot_id, uptime_ms, triggers, power = struct.unpack("<BhIBIIIH", p)
-            fault = Fault(fault)
-        except (struct.error, ValueError):
-            raise HeadProtocolError("malformed STATUS answer") from None
+        try:  # a newer firmware may append fields: the known prefix is read, the rest ignored
+            flags, temp, seconds, fault, boot_id, uptime_ms, triggers, power = struct.unpack_from("<BhIBIIIH", p)
+        except struct.error:
+            raise HeadProtocolError(f"malformed STATUS answer ({len(p)} bytes)") from None
+        fault = Fault(fault) if fault in Fault._value2member_map_ else fault
         return HeadStatus(bool(flags & 1), bool(flags & 2), bool(flags & 4), temp / 100, seconds / 3600,
                           fault, boot_id, uptime_ms / 1000, triggers, power / 100)
 
@@ -193,7 +200,15 @@ class HeadLink:
     # -- transport -------------------------------------------------------------
     def request(self, cmd: Cmd, payload: bytes = b"", extra_wait_s: float = 0.0) -> bytes:
         """Send one request and return the ACK payload (low level; raises
-        :class:`HeadRefused` on NAK, :class:`HeadTimeout` after the retries)."""
+        :class:`HeadRefused` on NAK, :class:`HeadTimeout` after the retries,
+        :class:`HeadProtocolError` on an answer in another protocol version)."""
+        answer = self._exchange(cmd, payload, extra_wait_s)
+        if answer.version != self._version:
+            raise HeadProtocolError(f"head answered {Cmd(cmd).name} in protocol version {answer.version}, "
+                                    f"this link speaks version {self._version}")
+        return answer.payload
+
+    def _exchange(self, cmd: Cmd, payload: bytes = b"", extra_wait_s: float = 0.0) -> Frame:
         with self._lock:
             if self._closed.is_set():
                 raise HeadDisconnected("link closed")
@@ -212,7 +227,7 @@ class HeadLink:
                     if item.type is FrameType.REQUEST or item.seq != seq or item.cmd != cmd:
                         continue  # a late answer to an earlier attempt
                     if item.type is FrameType.ACK:
-                        return item.payload
+                        return item
                     code, msg = (item.payload[0], item.payload[1:].decode("utf-8", "replace")) \
                         if item.payload else (0, "")
                     exc_type = InterlockOpen if code == ErrorCode.INTERLOCK else HeadRefused

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 __all__ = [
-    "PROTOCOL_VERSIONS", "MAX_PAYLOAD", "Cmd", "FrameType", "ErrorCode", "Fault",
+    "PROTOCOL_VERSIONS", "MAX_PAYLOAD", "MAX_CHUNK", "Cmd", "FrameType", "ErrorCode", "Fault",
     "Frame", "FrameError", "encode_frame", "decode_frame", "cobs_encode", "cobs_decode",
     "Deframer", "pack_str", "unpack_str",
 ]
@@ -27,6 +27,8 @@ __all__ = [
 PROTOCOL_VERSIONS = (1, 1)
 #: Largest payload either side sends; firmware buffers are sized for it.
 MAX_PAYLOAD = 512
+#: Profile bytes one PROFILE_WRITE can carry: its payload is kind u8, slot u8, offset u32le, then the bytes.
+MAX_CHUNK = MAX_PAYLOAD - 6
 _HEADER = struct.Struct("<BBHB")
 
 

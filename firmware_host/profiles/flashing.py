@@ -13,8 +13,8 @@ import struct
 import zlib
 from dataclasses import dataclass
 
-from ..head.link import HeadLink, HeadRefused
-from ..head.protocol import Cmd, ErrorCode
+from ..head.link import HeadLink, HeadProtocolError, HeadRefused
+from ..head.protocol import MAX_CHUNK, Cmd, ErrorCode
 from ..flash import Kind, SlotState
 from .schemas import parse_profile
 from .signing import TrustedKeys, verify_profile
@@ -79,6 +79,8 @@ def flash_profile(head: HeadLink, kind: str, data: bytes, trusted: TrustedKeys, 
 
 def _transfer(head: HeadLink, code: Kind, data: bytes, crc: int) -> int:
     slot, chunk = struct.unpack("<BH", head.request(Cmd.PROFILE_BEGIN, struct.pack("<BII", code, len(data), crc)))
+    if not 1 <= chunk <= MAX_CHUNK:
+        raise HeadProtocolError(f"head answered PROFILE_BEGIN with chunk {chunk}: a frame carries 1..{MAX_CHUNK}")
     for off in range(0, len(data), chunk):
         head.request(Cmd.PROFILE_WRITE, struct.pack("<BBI", code, slot, off) + data[off:off + chunk])
     back = _read(head, code, slot, len(data), chunk)

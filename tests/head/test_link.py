@@ -46,6 +46,39 @@ def test_unsupported_frame_version_is_refused(link):
     assert err.value.code is ErrorCode.VERSION
 
 
+@pytest.mark.parametrize("version", [0, 2, 255])
+def test_an_answer_in_another_protocol_version_is_refused(make_emulator, version):
+    emu = make_emulator(answer_version=version)
+    with pytest.raises(HeadProtocolError, match=f"protocol version {version}"):
+        HeadLink(emu.start(), heartbeat_period_s=0)
+
+
+def test_an_answer_in_another_version_after_identify_is_refused(link, emu):
+    emu.answer_version = 2                      # e.g. a firmware that switched after a reset
+    with pytest.raises(HeadProtocolError, match="STATUS in protocol version 2, this link speaks version 1"):
+        link.status()
+    emu.answer_version = None
+
+
+@pytest.mark.parametrize("chunk", [0, 507, 4096])
+def test_a_chunk_no_frame_can_carry_is_refused(make_emulator, chunk):
+    with pytest.raises(HeadProtocolError, match=f"max_chunk {chunk}: a PROFILE_WRITE frame carries 1..506"):
+        HeadLink(make_emulator(max_chunk=chunk).start(), heartbeat_period_s=0)
+    with HeadLink(make_emulator("ok.bin", max_chunk=506).start(), heartbeat_period_s=0) as head:
+        assert head.identity.max_chunk == 506
+
+
+def test_status_fields_a_newer_firmware_appends_and_unknown_fault_codes(make_emulator):
+    emu = make_emulator(status_extra=bytes(range(12)))
+    with HeadLink(emu.start(), heartbeat_period_s=0) as head:
+        assert head.status().last_fault is Fault.POWER_ON    # the known fields, the appended ones ignored
+        emu.record_fault(42)
+        assert head.status().last_fault == 42                # named by its number, not an error
+        emu.status_extra = b""
+        emu.record_fault(Fault.OVERTEMP)
+        assert head.status().last_fault is Fault.OVERTEMP
+
+
 def test_expose_lights_laser_only_during_exposure(link, emu):
     seen = []
     emu.add_trigger_listener(lambda ev: seen.append((ev, emu.laser_on)))
