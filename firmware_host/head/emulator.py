@@ -184,11 +184,14 @@ class HeadEmulator:
             self._bootloader = True
 
     def inject(self, direction: str, *, flip_byte: int | None = None, drop: bool = False,
-               duplicate: bool = False) -> None:
+               duplicate: bool = False, garbage_before: int = 0) -> None:
         """Fault for the next frame ``"rx"`` (host to head) or ``"tx"``: flip the
-        byte at ``flip_byte`` (the delimiter included), drop or duplicate it."""
+        byte at ``flip_byte`` (the delimiter included), drop or duplicate it, or
+        put ``garbage_before`` undecodable fragments (a few random bytes and a
+        delimiter each: line noise) right before it."""
         with self._lock:
-            self._injected[direction].append({"flip": flip_byte, "drop": drop, "duplicate": duplicate})
+            self._injected[direction].append({"flip": flip_byte, "drop": drop, "duplicate": duplicate,
+                                              "garbage": garbage_before})
 
     def cancel_injections(self) -> None:
         """Drop injected faults that no frame has consumed yet."""
@@ -345,10 +348,12 @@ class HeadEmulator:
         if flip is not None and flip < len(raw):
             self.line_faults["flip"] += 1
             raw = raw[:flip] + bytes([raw[flip] ^ (self._rng.randrange(255) + 1)]) + raw[flip + 1:]
+        noise = [bytes(self._rng.randrange(1, 256) for _ in range(self._rng.randrange(1, 9))) + b"\x00"
+                 for _ in range(fault.get("garbage", 0))]
         if fault.get("duplicate") or self._rng.random() < r["duplicate"]:
             self.line_faults["duplicate"] += 1
-            return [raw, raw]
-        return [raw]
+            return noise + [raw, raw]
+        return noise + [raw]
 
     def _on_frame(self, item: Frame | FrameError) -> None:
         if isinstance(item, FrameError):

@@ -29,6 +29,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+_DAMAGE_GRACE_S = 0.03  # after an undecodable fragment, how long a valid answer may still follow
+
 
 class HeadError(Exception):
     """Any failure talking to the head."""
@@ -221,9 +223,14 @@ class HeadLink:
                 self._write(wire)
                 deadline = time.monotonic() + self.timeout_s + extra_wait_s
                 while (item := self._next_frame(deadline)) is not None:
-                    if isinstance(item, FrameError) or (item.type is FrameType.NAK and item.seq == 0
-                                                        and item.payload[:1] == bytes([ErrorCode.FRAME])):
-                        break  # damage seen on either side: retransmit now
+                    if isinstance(item, FrameError):
+                        # Damage on the line: the answer may have been in it, or may still follow it
+                        # (noise before a good frame). Read on a little, then retransmit: one attempt
+                        # per grace period however many fragments arrive, not one per fragment.
+                        deadline = min(deadline, time.monotonic() + min(self.timeout_s, _DAMAGE_GRACE_S))
+                        continue
+                    if item.type is FrameType.NAK and item.seq == 0 and item.payload[:1] == bytes([ErrorCode.FRAME]):
+                        break  # the head saw our request damaged: retransmit now
                     if item.type is FrameType.REQUEST or item.seq != seq or item.cmd != cmd:
                         continue  # a late answer to an earlier attempt
                     if item.type is FrameType.ACK:

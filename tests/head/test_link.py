@@ -79,6 +79,15 @@ def test_status_fields_a_newer_firmware_appends_and_unknown_fault_codes(make_emu
         assert head.status().last_fault is Fault.OVERTEMP
 
 
+def test_a_burst_of_line_noise_before_a_good_answer_does_not_use_up_the_retries(link, emu):
+    # 20 undecodable fragments, then the valid ACK, all in the buffer at once: the old host retransmitted
+    # per fragment and gave up (5 attempts) with the answer waiting behind the noise
+    emu.inject("tx", garbage_before=20)
+    assert link.status().boot_id == link.identity.boot_id
+    emu.inject("tx", garbage_before=200, drop=True)     # noise and no answer: retried after the grace, works
+    assert link.status().boot_id == link.identity.boot_id
+
+
 def test_expose_lights_laser_only_during_exposure(link, emu):
     seen = []
     emu.add_trigger_listener(lambda ev: seen.append((ev, emu.laser_on)))
