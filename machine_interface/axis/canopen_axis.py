@@ -66,6 +66,10 @@ class Axis(Protocol):
     def close(self) -> None: ...
 
 
+# canopen 2.4's SDO failures: an abort by the drive (with its CiA 301 code, named in str()) and no answer.
+_SDO_ERRORS = (canopen.SdoAbortedError, canopen.SdoCommunicationError)
+
+
 class AxisStatus(NamedTuple):
     """One status TPDO: receive sequence number, statusword, mode display, position (counts)."""
 
@@ -370,7 +374,7 @@ class CanopenAxis:
         try:
             node.rpdo.save()
             node.tpdo.save()
-        except canopen.SdoError as exc:
+        except _SDO_ERRORS as exc:
             raise ConfigurationError(f"drive refused the PDO mapping: {exc}") from None
         except can.CanError as exc:
             raise BusError(f"CAN send failed: {exc}") from None
@@ -509,7 +513,7 @@ class CanopenAxis:
         """The drive's 0x603F error code by SDO (worker thread only: the reply comes via the notifier)."""
         try:
             return self.node.sdo[0x603F].raw or None
-        except (canopen.SdoError, can.CanError):
+        except (*_SDO_ERRORS, can.CanError):
             return None
 
     def _wait(self, pred, timeout_s: float, moving: bool = False,
@@ -572,7 +576,7 @@ class CanopenAxis:
             raise error(f"{exc} (drive in {self._state_name(self._status)})") from None
         except TypeError as exc:
             raise ConfigurationError(str(exc)) from None
-        except canopen.SdoError as exc:
+        except _SDO_ERRORS as exc:
             raise BusError(f"SDO failed: {exc}") from None
         except can.CanError as exc:
             raise BusError(f"CAN send failed: {exc}") from None
@@ -598,14 +602,14 @@ class CanopenAxis:
         obj = self.node.sdo[index]
         try:
             return (obj[sub] if sub else obj).raw
-        except canopen.SdoError as exc:
+        except _SDO_ERRORS as exc:
             raise ConfigurationError(f"reading 0x{index:04X}:{sub:02X} failed: {exc}") from None
 
     def _sdo_write(self, index: int, sub: int, value: int) -> None:
         obj = self.node.sdo[index]
         try:
             (obj[sub] if sub else obj).raw = value
-        except canopen.SdoError as exc:
+        except _SDO_ERRORS as exc:
             raise ConfigurationError(f"drive refused 0x{index:04X}:{sub:02X} = {value}: {exc}") from None
 
     def _shutdown(self) -> None:

@@ -58,7 +58,7 @@ EMCY_HEARTBEAT = 0x8130  # heartbeat of the consumed node (the controller) lost
 _ERROR_REGISTER = {0x2: 0x03, 0x4: 0x09, 0x8: 0x21}  # by the code's first digit
 
 FAULTS = ("fault_mid_move", "fault_now", "heartbeat_lost", "refuse_enable",
-          "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle")
+          "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle", "sdo_abort")
 
 
 @dataclass
@@ -197,6 +197,9 @@ class SimulatedDrive:
         - ``stall(short_deg=0.5)``: the next move's shaft blocks ``short_deg`` before the target.
         - ``encoder_jump(deg=5.0, after_s=None)``: the reading jumps by ``deg`` in the next move.
         - ``slow_settle(factor=20.0)``: the position loop is ``factor`` times slower from now on.
+        - ``sdo_abort(index, code=0x06090030, access="write")``: every SDO ``access`` ("read" or
+          "write") of object ``index`` is aborted with the CiA 301 abort ``code`` (a drive that
+          does not have, or does not accept, that object or value).
         """
         if fault not in FAULTS:
             raise ValueError(f"unknown fault {fault!r}; known: {', '.join(FAULTS)}")
@@ -253,7 +256,13 @@ class SimulatedDrive:
                 self._controlword(cw)
         self._wake.set()
 
+    def _sdo_refused(self, index: int, access: str) -> None:
+        abort = self._faults.get("sdo_abort")
+        if abort and abort.get("index") == index and abort.get("access", "write") == access:
+            raise canopen.SdoAbortedError(abort.get("code", 0x06090030))
+
     def _on_write(self, index, subindex, od, data) -> None:
+        self._sdo_refused(index, "write")
         with self._lock:
             if index == 0x6040:
                 value = od.decode_raw(data)
@@ -287,6 +296,7 @@ class SimulatedDrive:
                 self._consumer_live = True
 
     def _on_read(self, index, subindex, od):
+        self._sdo_refused(index, "read")
         with self._lock:
             return self._live_value(index)
 

@@ -8,9 +8,9 @@ import time
 import can
 import pytest
 
-from machine_interface.axis import (AxisFaulted, BusError, DriveFault, EnableFailed,
+from machine_interface.axis import (AxisFaulted, BusError, ConfigurationError, DriveFault, EnableFailed,
                                     FollowingError, HeartbeatLost, HomingTimeout,
-                                    ModeNotConfirmed, TargetNotReached)
+                                    ModeNotConfirmed, SimulatedDrive, TargetNotReached, open_axis)
 from machine_interface.axis.sim import (EMCY_FOLLOWING_ERROR, EMCY_HEARTBEAT, EMCY_OVERCURRENT,
                                         EMCY_TEMPERATURE)
 
@@ -193,3 +193,30 @@ def test_moves_on_a_twin_whose_control_cycle_runs_late(make_rig, profile):
         with sim._lock:
             sim._t_last -= 0.3  # the last cycle ran 0.3 s ago
         assert axis.move_to(target) == pytest.approx(target, abs=2 * profile.in_position_window_deg)
+
+
+@pytest.mark.parametrize("index, access, words", [
+    (0x1000, "read", "reading 0x1000:00 failed: Code 0x06020000, Object does not exist"),
+    (0x605A, "write", "drive refused 0x605A:00 = 2: Code 0x06090030, Value range of parameter exceeded"),
+    (0x1A00, "write", "drive refused the PDO mapping: Code 0x06040041"),
+])
+def test_an_sdo_abort_on_the_way_up_is_a_configuration_error_naming_the_code(channel, profile, index, access,
+                                                                             words):
+    # canopen 2.4 has no SdoError: every SDO failure path raised AttributeError instead
+    code = 0x06020000 if access == "read" else 0x06040041 if index == 0x1A00 else 0x06090030
+    sim = SimulatedDrive(channel, profile, seed=1, sdo_abort={"index": index, "code": code, "access": access}).start()
+    try:
+        with pytest.raises(ConfigurationError) as info:
+            open_axis(profile, "virtual", channel)
+        assert words in str(info.value)
+    finally:
+        sim.stop()
+
+
+def test_an_sdo_abort_reading_the_error_code_still_reports_the_fault(make_rig):
+    sim, axis = make_rig(seed=1, sdo_abort={"index": 0x603F, "code": 0x06020000, "access": "read"})
+    axis.home()
+    sim.inject("fault_mid_move", code=0x2310)
+    with pytest.raises(DriveFault):
+        axis.move_to(90.0)
+    assert axis.state == "fault"
