@@ -177,10 +177,23 @@ class CanopenAxis:
             self._set_mode("HOMING")
             self._enable()
             seq = self._latest_seq()
+            attained = _SW_TARGET_REACHED | _SW_BIT12
+            # A drive may still report its last homing as attained when this one starts (CiA 402 does
+            # not say when the bits clear): then "attained" counts only after it was seen to drop.
+            stale = self._status is not None and self._status.statusword & attained == attained
             self._controlword(_CW_ENABLE | _CW_NEW_SETPOINT)
+            if stale:
+                began = self._wait(lambda s: s.seq > seq and (s.statusword & attained != attained
+                                                              or s.statusword & _SW_BIT13),
+                                   self.profile.state_timeout_s, moving=True)
+                if began is None:
+                    raise HomingTimeout(f"homing (method {self.profile.homing_method}) did not start within "
+                                        f"{self.profile.state_timeout_s} s: the drive still reports the last "
+                                        "homing as attained")
+                seq = began.seq - 1
             st = self._wait(lambda s: s.seq > seq and (
-                s.statusword & (_SW_TARGET_REACHED | _SW_BIT12) == (_SW_TARGET_REACHED | _SW_BIT12)
-                or s.statusword & _SW_BIT13), self.profile.homing_timeout_s, moving=True)
+                s.statusword & attained == attained or s.statusword & _SW_BIT13),
+                self.profile.homing_timeout_s, moving=True)
             if st is None:
                 raise HomingTimeout(f"homing (method {self.profile.homing_method}) not done "
                                     f"after {self.profile.homing_timeout_s} s")

@@ -58,7 +58,8 @@ EMCY_HEARTBEAT = 0x8130  # heartbeat of the consumed node (the controller) lost
 _ERROR_REGISTER = {0x2: 0x03, 0x4: 0x09, 0x8: 0x21}  # by the code's first digit
 
 FAULTS = ("fault_mid_move", "fault_now", "heartbeat_lost", "refuse_enable",
-          "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle", "sdo_abort")
+          "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle", "sdo_abort",
+          "stale_homing_attained")
 
 
 @dataclass
@@ -197,6 +198,9 @@ class SimulatedDrive:
         - ``stall(short_deg=0.5)``: the next move's shaft blocks ``short_deg`` before the target.
         - ``encoder_jump(deg=5.0, after_s=None)``: the reading jumps by ``deg`` in the next move.
         - ``slow_settle(factor=20.0)``: the position loop is ``factor`` times slower from now on.
+        - ``stale_homing_attained(delay_s=0.05)``: bits 10 and 12 keep reporting the last homing
+          as attained in homing mode, and a new homing starts (and clears them) only ``delay_s``
+          after the start edge (CiA 402 leaves open when the bits clear).
         - ``sdo_abort(index, code=0x06090030, access="write")``: every SDO ``access`` ("read" or
           "write") of object ``index`` is aborted with the CiA 301 abort ``code`` (a drive that
           does not have, or does not accept, that object or value).
@@ -277,6 +281,8 @@ class SimulatedDrive:
                 if mode != self._mode:
                     self._mode = mode
                     self._bits &= ~(_SW_BIT12 | _SW_BIT13)  # their meaning is the mode's
+                    if mode == _MODE_HOMING and self._homed_before and "stale_homing_attained" in self._faults:
+                        self._bits |= _SW_TARGET_REACHED | _SW_BIT12  # the last homing's "attained"
                     self._transmit(force=True)
 
     def _consume_heartbeat(self, entry: int) -> None:
@@ -360,6 +366,8 @@ class SimulatedDrive:
         self._in_window_since: float | None = None
         self._fe_since: float | None = None
         self._homing: str | None = None  # "search", "stopping", "approach" while homing
+        self._homing_due: float | None = None  # a start edge taken, the homing not begun yet (a variant)
+        self._homed_before = False
         self._block: tuple[float, float] | None = None  # (physical counts, direction) of a stall
         self._fault_at: tuple[float, str, dict] | None = None
 
@@ -434,7 +442,11 @@ class SimulatedDrive:
                 self._bits &= ~_SW_BIT12
                 self._transmit(force=True)
         elif self._mode == _MODE_HOMING and rising:
-            self._start_homing()
+            stale = self._faults.get("stale_homing_attained")
+            if stale is not None and self._homed_before:
+                self._homing_due = time.monotonic() + stale.get("delay_s", 0.05)
+            else:
+                self._start_homing()
 
     def _quick_stop(self) -> None:
         self._set_state("QUICK STOP ACTIVE")
@@ -516,6 +528,7 @@ class SimulatedDrive:
         self._wake.set()
 
     def _set_home(self, x_home: float) -> None:
+        self._homed_before = True
         """Re-reference the encoder: the home position reads -home offset (CiA 402)."""
         new_offset = -self._param(0x607C) - x_home
         shift = new_offset - self._enc_offset
@@ -577,6 +590,9 @@ class SimulatedDrive:
                     self._bits |= _SW_BIT13
                 self._fault(EMCY_FOLLOWING_ERROR)
                 return
+        if self._homing_due is not None and now >= self._homing_due:
+            self._homing_due = None
+            self._start_homing()
         if self._homing == "search" and "no_index" not in self._faults:
             self._check_index(x_prev, now)
         self._end_of_trajectory(now)

@@ -220,3 +220,16 @@ def test_an_sdo_abort_reading_the_error_code_still_reports_the_fault(make_rig):
     with pytest.raises(DriveFault):
         axis.move_to(90.0)
     assert axis.state == "fault"
+
+
+def test_a_drive_reporting_the_last_homing_as_attained_is_homed_again(make_rig, profile):
+    # bits 10 and 12 still say "attained" from the first homing when the second starts; the old axis took
+    # that for the new homing and returned at once, the shaft never searched the index again
+    sim, axis = make_rig(seed=3, stale_homing_attained={"delay_s": 0.08})
+    axis.home()
+    axis.move_to(0.0)
+    zero = sim.true_position_deg
+    axis.move_to(137.0)
+    axis.home()
+    assert axis.move_to(0.0) == pytest.approx(0.0, abs=0.01)
+    assert (sim.true_position_deg - zero + 180.0) % 360.0 - 180.0 == pytest.approx(0.0, abs=0.05)  # same index
