@@ -235,9 +235,20 @@ class CanopenAxis:
             if ack is None:
                 raise TargetNotReached(f"drive did not acknowledge the set-point {theta_deg:.4f} deg")
             self._controlword(_CW_ENABLE)
-            # The drive clears "target reached" when it accepts the set-point,
-            # so from the acknowledging status on, bit 10 is this move's.
-            done = self._wait(lambda s: s.seq >= ack.seq and
+            # CiA 402 profile position: "target reached" falls for the new set-point, then rises when it
+            # is reached. Some drives clear it a cycle after the acknowledge: a bit 10 still set in the
+            # acknowledging status is the last move's, unless this move goes nowhere (no fall to see).
+            start = ack.seq
+            window = p.to_counts(p.in_position_window_deg)
+            if ack.statusword & _SW_TARGET_REACHED and abs(ack.position_counts - target) > window:
+                fell = self._wait(lambda s: s.seq > ack.seq and (not s.statusword & _SW_TARGET_REACHED
+                                                                 or s.statusword & _SW_BIT13),
+                                  p.state_timeout_s, moving=True)
+                if fell is None:
+                    raise TargetNotReached(f"drive still reports the last target reached after acknowledging "
+                                           f"{theta_deg:.4f} deg")
+                start = fell.seq
+            done = self._wait(lambda s: s.seq >= start and
                               s.statusword & (_SW_TARGET_REACHED | _SW_BIT13),
                               planned + p.settle_timeout_s, moving=True)
             if done is None:

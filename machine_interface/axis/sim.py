@@ -59,7 +59,7 @@ _ERROR_REGISTER = {0x2: 0x03, 0x4: 0x09, 0x8: 0x21}  # by the code's first digit
 
 FAULTS = ("fault_mid_move", "fault_now", "heartbeat_lost", "refuse_enable",
           "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle", "sdo_abort",
-          "stale_homing_attained")
+          "stale_homing_attained", "late_target_reached_clear")
 
 
 @dataclass
@@ -201,6 +201,8 @@ class SimulatedDrive:
         - ``stale_homing_attained(delay_s=0.05)``: bits 10 and 12 keep reporting the last homing
           as attained in homing mode, and a new homing starts (and clears them) only ``delay_s``
           after the start edge (CiA 402 leaves open when the bits clear).
+        - ``late_target_reached_clear(delay_s=0.003)``: the status that acknowledges a set-point
+          (bit 12) still has "target reached" (bit 10) from the last move; it drops ``delay_s`` later.
         - ``sdo_abort(index, code=0x06090030, access="write")``: every SDO ``access`` ("read" or
           "write") of object ``index`` is aborted with the CiA 301 abort ``code`` (a drive that
           does not have, or does not accept, that object or value).
@@ -368,6 +370,7 @@ class SimulatedDrive:
         self._homing: str | None = None  # "search", "stopping", "approach" while homing
         self._homing_due: float | None = None  # a start edge taken, the homing not begun yet (a variant)
         self._homed_before = False
+        self._tr_clear_due: float | None = None
         self._block: tuple[float, float] | None = None  # (physical counts, direction) of a stall
         self._fault_at: tuple[float, str, dict] | None = None
 
@@ -490,7 +493,12 @@ class SimulatedDrive:
         now = time.monotonic()
         traj = trapezoid(self._pd, target, self._param(0x6081) or 1.0,
                          self._param(0x6083) or 1.0, self._param(0x6084) or 1.0)
-        self._bits = (self._bits | _SW_BIT12) & ~_SW_TARGET_REACHED
+        late = self._faults.get("late_target_reached_clear")
+        if late is not None:
+            self._bits |= _SW_BIT12    # bit 10 of the last move stays in the acknowledging status
+            self._tr_clear_due = now + late.get("delay_s", 0.003)
+        else:
+            self._bits = (self._bits | _SW_BIT12) & ~_SW_TARGET_REACHED
         self._target = target
         self._move = MoveRecord(target, now, traj.duration_s)
         self.moves.append(self._move)
@@ -590,6 +598,10 @@ class SimulatedDrive:
                     self._bits |= _SW_BIT13
                 self._fault(EMCY_FOLLOWING_ERROR)
                 return
+        if self._tr_clear_due is not None and now >= self._tr_clear_due:
+            self._tr_clear_due = None
+            self._bits &= ~_SW_TARGET_REACHED
+            self._transmit(now, force=True)
         if self._homing_due is not None and now >= self._homing_due:
             self._homing_due = None
             self._start_homing()

@@ -233,3 +233,12 @@ def test_a_drive_reporting_the_last_homing_as_attained_is_homed_again(make_rig, 
     axis.home()
     assert axis.move_to(0.0) == pytest.approx(0.0, abs=0.01)
     assert (sim.true_position_deg - zero + 180.0) % 360.0 - 180.0 == pytest.approx(0.0, abs=0.05)  # same index
+
+
+def test_a_drive_clearing_target_reached_after_the_acknowledge_is_followed(make_rig):
+    # the acknowledging status still carries bit 10 of the last move: the old axis took it for this move's
+    sim, axis = make_rig(seed=4, late_target_reached_clear={"delay_s": 0.004})
+    axis.home()
+    for theta in (30.0, 31.0, 200.0):
+        assert axis.move_to(theta) == pytest.approx(theta, abs=0.01)
+    assert len(sim.moves) >= 3 and all(m.reached_s is not None for m in sim.moves[-3:])
