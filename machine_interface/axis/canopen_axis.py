@@ -121,6 +121,7 @@ class CanopenAxis:
         self._fault: AxisError | None = None
         self._fault_reported = False
         self._last_emcy: int | None = None
+        self.warnings: list[str] = []  # EMCY messages the drive sent (warnings, and the cause of a fault)
         self._activity = "idle"
         self._homed = False
         self._abort = False
@@ -426,11 +427,17 @@ class CanopenAxis:
             self._trip(cls(f"drive in {name} (statusword 0x{st.statusword:04X})", code))
 
     def _on_emcy(self, entry) -> None:
+        # An EMCY reports an error condition, not whether the drive stopped for it: many drives send
+        # warnings (temperature, supply) and go on. The CiA 402 state machine says which it is: a fault
+        # takes the drive to FAULT REACTION ACTIVE / FAULT, which the next status shows (_on_status trips
+        # with this code then); anything else is a warning, logged and kept in ``warnings``.
         if entry.code & 0xFF00 == 0:
             return  # error reset
         self._last_emcy = entry.code
-        cls = FollowingError if entry.code == _EMCY_FOLLOWING_ERROR else DriveFault
-        self._trip(cls(f"drive EMCY: {entry}", entry.code))
+        text = f"drive EMCY 0x{entry.code:04X} ({entry.get_desc() or 'no description'}), error register " \
+               f"0x{entry.register:02X}"
+        self.warnings.append(text)
+        log.warning("%s", text)
 
     def _on_heartbeat(self, nmt_state: int) -> None:
         if nmt_state == _NMT_BOOTUP:

@@ -59,7 +59,7 @@ _ERROR_REGISTER = {0x2: 0x03, 0x4: 0x09, 0x8: 0x21}  # by the code's first digit
 
 FAULTS = ("fault_mid_move", "fault_now", "heartbeat_lost", "refuse_enable",
           "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle", "sdo_abort",
-          "stale_homing_attained", "late_target_reached_clear")
+          "stale_homing_attained", "late_target_reached_clear", "emcy_warning")
 
 
 @dataclass
@@ -201,6 +201,8 @@ class SimulatedDrive:
         - ``stale_homing_attained(delay_s=0.05)``: bits 10 and 12 keep reporting the last homing
           as attained in homing mode, and a new homing starts (and clears them) only ``delay_s``
           after the start edge (CiA 402 leaves open when the bits clear).
+        - ``emcy_warning(code=0x4210)``: an EMCY now that reports a warning (the drive goes on:
+          no fault reaction, the state machine stays where it is).
         - ``late_target_reached_clear(delay_s=0.003)``: the status that acknowledges a set-point
           (bit 12) still has "target reached" (bit 10) from the last move; it drops ``delay_s`` later.
         - ``sdo_abort(index, code=0x06090030, access="write")``: every SDO ``access`` ("read" or
@@ -212,6 +214,9 @@ class SimulatedDrive:
         with self._lock:
             if fault == "fault_now":
                 self._fault(kw.get("code", EMCY_TEMPERATURE))
+            elif fault == "emcy_warning":
+                if self.network.bus is not None:
+                    self.node.emcy.send(kw.get("code", 0x4210), 0x09)  # generic + temperature bits
             elif fault == "heartbeat_lost" and kw.get("now"):
                 self.node.nmt.stop_heartbeat()
             elif fault == "slow_settle":

@@ -242,3 +242,13 @@ def test_a_drive_clearing_target_reached_after_the_acknowledge_is_followed(make_
     for theta in (30.0, 31.0, 200.0):
         assert axis.move_to(theta) == pytest.approx(theta, abs=0.01)
     assert len(sim.moves) >= 3 and all(m.reached_s is not None for m in sim.moves[-3:])
+
+
+def test_an_emcy_warning_is_logged_and_the_axis_goes_on(homed_rig):
+    # the old axis stopped on every EMCY, warnings included
+    sim, axis = homed_rig
+    axis.move_to(10.0)
+    sim.inject("emcy_warning", code=0x4210)
+    assert wait_until(lambda: any("0x4210" in w for w in axis.warnings))
+    assert axis.move_to(20.0) == pytest.approx(20.0, abs=0.01)
+    assert axis.state == "ready" and sim.power_on
