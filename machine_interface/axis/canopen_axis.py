@@ -320,7 +320,10 @@ class CanopenAxis:
             self._send(setattr, self.node.nmt, "state", "PRE-OPERATIONAL")
         except AxisError as exc:
             log.warning("axis close: drive not disabled cleanly: %s", exc)
-        self._shutdown()
+        except Exception:  # whatever the drive or a library did: the bus and the threads are released anyway
+            log.exception("axis close: drive not disabled cleanly")
+        finally:
+            self._shutdown()
 
     def __enter__(self) -> "CanopenAxis":
         return self

@@ -252,3 +252,18 @@ def test_an_emcy_warning_is_logged_and_the_axis_goes_on(homed_rig):
     assert wait_until(lambda: any("0x4210" in w for w in axis.warnings))
     assert axis.move_to(20.0) == pytest.approx(20.0, abs=0.01)
     assert axis.state == "ready" and sim.power_on
+
+
+def test_close_after_the_drive_went_silent_releases_everything(channel, profile):
+    sim = SimulatedDrive(channel, profile, seed=1).start()
+    axis = open_axis(profile, "virtual", channel)
+    axis.home()
+    sim.stop()                                    # the drive is gone: no heartbeat, no SDO answer
+    axis.close()                                  # no exception; the no_leaked_threads fixture checks the rest
+    assert axis.state == "closed"
+    axis.close()                                  # twice is harmless
+
+
+def test_close_after_a_failed_open_releases_everything(channel, profile):
+    with pytest.raises(Exception):
+        open_axis(profile, "virtual", channel)    # nobody on the bus: no boot-up
