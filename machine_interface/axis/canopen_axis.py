@@ -66,6 +66,10 @@ class Axis(Protocol):
     def close(self) -> None: ...
 
 
+# canopen 2.4's SDO failures: an abort by the drive (with its CiA 301 code, named in str()) and no answer.
+_SDO_ERRORS = (canopen.SdoAbortedError, canopen.SdoCommunicationError)
+
+
 class AxisStatus(NamedTuple):
     """One status TPDO: receive sequence number, statusword, mode display, position (counts)."""
 
@@ -117,6 +121,7 @@ class CanopenAxis:
         self._fault: AxisError | None = None
         self._fault_reported = False
         self._last_emcy: int | None = None
+        self.warnings: list[str] = []  # EMCY messages the drive sent (warnings, and the cause of a fault)
         self._activity = "idle"
         self._homed = False
         self._abort = False
@@ -173,10 +178,23 @@ class CanopenAxis:
             self._set_mode("HOMING")
             self._enable()
             seq = self._latest_seq()
+            attained = _SW_TARGET_REACHED | _SW_BIT12
+            # A drive may still report its last homing as attained when this one starts (CiA 402 does
+            # not say when the bits clear): then "attained" counts only after it was seen to drop.
+            stale = self._status is not None and self._status.statusword & attained == attained
             self._controlword(_CW_ENABLE | _CW_NEW_SETPOINT)
+            if stale:
+                began = self._wait(lambda s: s.seq > seq and (s.statusword & attained != attained
+                                                              or s.statusword & _SW_BIT13),
+                                   self.profile.state_timeout_s, moving=True)
+                if began is None:
+                    raise HomingTimeout(f"homing (method {self.profile.homing_method}) did not start within "
+                                        f"{self.profile.state_timeout_s} s: the drive still reports the last "
+                                        "homing as attained")
+                seq = began.seq - 1
             st = self._wait(lambda s: s.seq > seq and (
-                s.statusword & (_SW_TARGET_REACHED | _SW_BIT12) == (_SW_TARGET_REACHED | _SW_BIT12)
-                or s.statusword & _SW_BIT13), self.profile.homing_timeout_s, moving=True)
+                s.statusword & attained == attained or s.statusword & _SW_BIT13),
+                self.profile.homing_timeout_s, moving=True)
             if st is None:
                 raise HomingTimeout(f"homing (method {self.profile.homing_method}) not done "
                                     f"after {self.profile.homing_timeout_s} s")
@@ -218,9 +236,20 @@ class CanopenAxis:
             if ack is None:
                 raise TargetNotReached(f"drive did not acknowledge the set-point {theta_deg:.4f} deg")
             self._controlword(_CW_ENABLE)
-            # The drive clears "target reached" when it accepts the set-point,
-            # so from the acknowledging status on, bit 10 is this move's.
-            done = self._wait(lambda s: s.seq >= ack.seq and
+            # CiA 402 profile position: "target reached" falls for the new set-point, then rises when it
+            # is reached. Some drives clear it a cycle after the acknowledge: a bit 10 still set in the
+            # acknowledging status is the last move's, unless this move goes nowhere (no fall to see).
+            start = ack.seq
+            window = p.to_counts(p.in_position_window_deg)
+            if ack.statusword & _SW_TARGET_REACHED and abs(ack.position_counts - target) > window:
+                fell = self._wait(lambda s: s.seq > ack.seq and (not s.statusword & _SW_TARGET_REACHED
+                                                                 or s.statusword & _SW_BIT13),
+                                  p.state_timeout_s, moving=True)
+                if fell is None:
+                    raise TargetNotReached(f"drive still reports the last target reached after acknowledging "
+                                           f"{theta_deg:.4f} deg")
+                start = fell.seq
+            done = self._wait(lambda s: s.seq >= start and
                               s.statusword & (_SW_TARGET_REACHED | _SW_BIT13),
                               planned + p.settle_timeout_s, moving=True)
             if done is None:
@@ -291,7 +320,10 @@ class CanopenAxis:
             self._send(setattr, self.node.nmt, "state", "PRE-OPERATIONAL")
         except AxisError as exc:
             log.warning("axis close: drive not disabled cleanly: %s", exc)
-        self._shutdown()
+        except Exception:  # whatever the drive or a library did: the bus and the threads are released anyway
+            log.exception("axis close: drive not disabled cleanly")
+        finally:
+            self._shutdown()
 
     def __enter__(self) -> "CanopenAxis":
         return self
@@ -370,7 +402,7 @@ class CanopenAxis:
         try:
             node.rpdo.save()
             node.tpdo.save()
-        except canopen.SdoError as exc:
+        except _SDO_ERRORS as exc:
             raise ConfigurationError(f"drive refused the PDO mapping: {exc}") from None
         except can.CanError as exc:
             raise BusError(f"CAN send failed: {exc}") from None
@@ -398,11 +430,17 @@ class CanopenAxis:
             self._trip(cls(f"drive in {name} (statusword 0x{st.statusword:04X})", code))
 
     def _on_emcy(self, entry) -> None:
+        # An EMCY reports an error condition, not whether the drive stopped for it: many drives send
+        # warnings (temperature, supply) and go on. The CiA 402 state machine says which it is: a fault
+        # takes the drive to FAULT REACTION ACTIVE / FAULT, which the next status shows (_on_status trips
+        # with this code then); anything else is a warning, logged and kept in ``warnings``.
         if entry.code & 0xFF00 == 0:
             return  # error reset
         self._last_emcy = entry.code
-        cls = FollowingError if entry.code == _EMCY_FOLLOWING_ERROR else DriveFault
-        self._trip(cls(f"drive EMCY: {entry}", entry.code))
+        text = f"drive EMCY 0x{entry.code:04X} ({entry.get_desc() or 'no description'}), error register " \
+               f"0x{entry.register:02X}"
+        self.warnings.append(text)
+        log.warning("%s", text)
 
     def _on_heartbeat(self, nmt_state: int) -> None:
         if nmt_state == _NMT_BOOTUP:
@@ -509,7 +547,7 @@ class CanopenAxis:
         """The drive's 0x603F error code by SDO (worker thread only: the reply comes via the notifier)."""
         try:
             return self.node.sdo[0x603F].raw or None
-        except (canopen.SdoError, can.CanError):
+        except (*_SDO_ERRORS, can.CanError):
             return None
 
     def _wait(self, pred, timeout_s: float, moving: bool = False,
@@ -572,7 +610,7 @@ class CanopenAxis:
             raise error(f"{exc} (drive in {self._state_name(self._status)})") from None
         except TypeError as exc:
             raise ConfigurationError(str(exc)) from None
-        except canopen.SdoError as exc:
+        except _SDO_ERRORS as exc:
             raise BusError(f"SDO failed: {exc}") from None
         except can.CanError as exc:
             raise BusError(f"CAN send failed: {exc}") from None
@@ -598,14 +636,14 @@ class CanopenAxis:
         obj = self.node.sdo[index]
         try:
             return (obj[sub] if sub else obj).raw
-        except canopen.SdoError as exc:
+        except _SDO_ERRORS as exc:
             raise ConfigurationError(f"reading 0x{index:04X}:{sub:02X} failed: {exc}") from None
 
     def _sdo_write(self, index: int, sub: int, value: int) -> None:
         obj = self.node.sdo[index]
         try:
             (obj[sub] if sub else obj).raw = value
-        except canopen.SdoError as exc:
+        except _SDO_ERRORS as exc:
             raise ConfigurationError(f"drive refused 0x{index:04X}:{sub:02X} = {value}: {exc}") from None
 
     def _shutdown(self) -> None:

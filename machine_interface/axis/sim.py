@@ -58,7 +58,8 @@ EMCY_HEARTBEAT = 0x8130  # heartbeat of the consumed node (the controller) lost
 _ERROR_REGISTER = {0x2: 0x03, 0x4: 0x09, 0x8: 0x21}  # by the code's first digit
 
 FAULTS = ("fault_mid_move", "fault_now", "heartbeat_lost", "refuse_enable",
-          "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle")
+          "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle", "sdo_abort",
+          "stale_homing_attained", "late_target_reached_clear", "emcy_warning")
 
 
 @dataclass
@@ -197,12 +198,25 @@ class SimulatedDrive:
         - ``stall(short_deg=0.5)``: the next move's shaft blocks ``short_deg`` before the target.
         - ``encoder_jump(deg=5.0, after_s=None)``: the reading jumps by ``deg`` in the next move.
         - ``slow_settle(factor=20.0)``: the position loop is ``factor`` times slower from now on.
+        - ``stale_homing_attained(delay_s=0.05)``: bits 10 and 12 keep reporting the last homing
+          as attained in homing mode, and a new homing starts (and clears them) only ``delay_s``
+          after the start edge (CiA 402 leaves open when the bits clear).
+        - ``emcy_warning(code=0x4210)``: an EMCY now that reports a warning (the drive goes on:
+          no fault reaction, the state machine stays where it is).
+        - ``late_target_reached_clear(delay_s=0.003)``: the status that acknowledges a set-point
+          (bit 12) still has "target reached" (bit 10) from the last move; it drops ``delay_s`` later.
+        - ``sdo_abort(index, code=0x06090030, access="write")``: every SDO ``access`` ("read" or
+          "write") of object ``index`` is aborted with the CiA 301 abort ``code`` (a drive that
+          does not have, or does not accept, that object or value).
         """
         if fault not in FAULTS:
             raise ValueError(f"unknown fault {fault!r}; known: {', '.join(FAULTS)}")
         with self._lock:
             if fault == "fault_now":
                 self._fault(kw.get("code", EMCY_TEMPERATURE))
+            elif fault == "emcy_warning":
+                if self.network.bus is not None:
+                    self.node.emcy.send(kw.get("code", 0x4210), 0x09)  # generic + temperature bits
             elif fault == "heartbeat_lost" and kw.get("now"):
                 self.node.nmt.stop_heartbeat()
             elif fault == "slow_settle":
@@ -253,7 +267,13 @@ class SimulatedDrive:
                 self._controlword(cw)
         self._wake.set()
 
+    def _sdo_refused(self, index: int, access: str) -> None:
+        abort = self._faults.get("sdo_abort")
+        if abort and abort.get("index") == index and abort.get("access", "write") == access:
+            raise canopen.SdoAbortedError(abort.get("code", 0x06090030))
+
     def _on_write(self, index, subindex, od, data) -> None:
+        self._sdo_refused(index, "write")
         with self._lock:
             if index == 0x6040:
                 value = od.decode_raw(data)
@@ -268,6 +288,8 @@ class SimulatedDrive:
                 if mode != self._mode:
                     self._mode = mode
                     self._bits &= ~(_SW_BIT12 | _SW_BIT13)  # their meaning is the mode's
+                    if mode == _MODE_HOMING and self._homed_before and "stale_homing_attained" in self._faults:
+                        self._bits |= _SW_TARGET_REACHED | _SW_BIT12  # the last homing's "attained"
                     self._transmit(force=True)
 
     def _consume_heartbeat(self, entry: int) -> None:
@@ -287,6 +309,7 @@ class SimulatedDrive:
                 self._consumer_live = True
 
     def _on_read(self, index, subindex, od):
+        self._sdo_refused(index, "read")
         with self._lock:
             return self._live_value(index)
 
@@ -350,6 +373,9 @@ class SimulatedDrive:
         self._in_window_since: float | None = None
         self._fe_since: float | None = None
         self._homing: str | None = None  # "search", "stopping", "approach" while homing
+        self._homing_due: float | None = None  # a start edge taken, the homing not begun yet (a variant)
+        self._homed_before = False
+        self._tr_clear_due: float | None = None
         self._block: tuple[float, float] | None = None  # (physical counts, direction) of a stall
         self._fault_at: tuple[float, str, dict] | None = None
 
@@ -424,7 +450,11 @@ class SimulatedDrive:
                 self._bits &= ~_SW_BIT12
                 self._transmit(force=True)
         elif self._mode == _MODE_HOMING and rising:
-            self._start_homing()
+            stale = self._faults.get("stale_homing_attained")
+            if stale is not None and self._homed_before:
+                self._homing_due = time.monotonic() + stale.get("delay_s", 0.05)
+            else:
+                self._start_homing()
 
     def _quick_stop(self) -> None:
         self._set_state("QUICK STOP ACTIVE")
@@ -468,7 +498,12 @@ class SimulatedDrive:
         now = time.monotonic()
         traj = trapezoid(self._pd, target, self._param(0x6081) or 1.0,
                          self._param(0x6083) or 1.0, self._param(0x6084) or 1.0)
-        self._bits = (self._bits | _SW_BIT12) & ~_SW_TARGET_REACHED
+        late = self._faults.get("late_target_reached_clear")
+        if late is not None:
+            self._bits |= _SW_BIT12    # bit 10 of the last move stays in the acknowledging status
+            self._tr_clear_due = now + late.get("delay_s", 0.003)
+        else:
+            self._bits = (self._bits | _SW_BIT12) & ~_SW_TARGET_REACHED
         self._target = target
         self._move = MoveRecord(target, now, traj.duration_s)
         self.moves.append(self._move)
@@ -506,6 +541,7 @@ class SimulatedDrive:
         self._wake.set()
 
     def _set_home(self, x_home: float) -> None:
+        self._homed_before = True
         """Re-reference the encoder: the home position reads -home offset (CiA 402)."""
         new_offset = -self._param(0x607C) - x_home
         shift = new_offset - self._enc_offset
@@ -567,6 +603,13 @@ class SimulatedDrive:
                     self._bits |= _SW_BIT13
                 self._fault(EMCY_FOLLOWING_ERROR)
                 return
+        if self._tr_clear_due is not None and now >= self._tr_clear_due:
+            self._tr_clear_due = None
+            self._bits &= ~_SW_TARGET_REACHED
+            self._transmit(now, force=True)
+        if self._homing_due is not None and now >= self._homing_due:
+            self._homing_due = None
+            self._start_homing()
         if self._homing == "search" and "no_index" not in self._faults:
             self._check_index(x_prev, now)
         self._end_of_trajectory(now)
