@@ -8,9 +8,9 @@ import time
 import can
 import pytest
 
-from machine_interface.axis import (AxisFaulted, BusError, DriveFault, EnableFailed,
+from machine_interface.axis import (AxisFaulted, BusError, ConfigurationError, DriveFault, EnableFailed,
                                     FollowingError, HeartbeatLost, HomingTimeout,
-                                    ModeNotConfirmed, TargetNotReached)
+                                    ModeNotConfirmed, SimulatedDrive, TargetNotReached, open_axis)
 from machine_interface.axis.sim import (EMCY_FOLLOWING_ERROR, EMCY_HEARTBEAT, EMCY_OVERCURRENT,
                                         EMCY_TEMPERATURE)
 
@@ -193,3 +193,77 @@ def test_moves_on_a_twin_whose_control_cycle_runs_late(make_rig, profile):
         with sim._lock:
             sim._t_last -= 0.3  # the last cycle ran 0.3 s ago
         assert axis.move_to(target) == pytest.approx(target, abs=2 * profile.in_position_window_deg)
+
+
+@pytest.mark.parametrize("index, access, words", [
+    (0x1000, "read", "reading 0x1000:00 failed: Code 0x06020000, Object does not exist"),
+    (0x605A, "write", "drive refused 0x605A:00 = 2: Code 0x06090030, Value range of parameter exceeded"),
+    (0x1A00, "write", "drive refused the PDO mapping: Code 0x06040041"),
+])
+def test_an_sdo_abort_on_the_way_up_is_a_configuration_error_naming_the_code(channel, profile, index, access,
+                                                                             words):
+    # canopen 2.4 has no SdoError: every SDO failure path raised AttributeError instead
+    code = 0x06020000 if access == "read" else 0x06040041 if index == 0x1A00 else 0x06090030
+    sim = SimulatedDrive(channel, profile, seed=1, sdo_abort={"index": index, "code": code, "access": access}).start()
+    try:
+        with pytest.raises(ConfigurationError) as info:
+            open_axis(profile, "virtual", channel)
+        assert words in str(info.value)
+    finally:
+        sim.stop()
+
+
+def test_an_sdo_abort_reading_the_error_code_still_reports_the_fault(make_rig):
+    sim, axis = make_rig(seed=1, sdo_abort={"index": 0x603F, "code": 0x06020000, "access": "read"})
+    axis.home()
+    sim.inject("fault_mid_move", code=0x2310)
+    with pytest.raises(DriveFault):
+        axis.move_to(90.0)
+    assert axis.state == "fault"
+
+
+def test_a_drive_reporting_the_last_homing_as_attained_is_homed_again(make_rig, profile):
+    # bits 10 and 12 still say "attained" from the first homing when the second starts; the old axis took
+    # that for the new homing and returned at once, the shaft never searched the index again
+    sim, axis = make_rig(seed=3, stale_homing_attained={"delay_s": 0.08})
+    axis.home()
+    axis.move_to(0.0)
+    zero = sim.true_position_deg
+    axis.move_to(137.0)
+    axis.home()
+    assert axis.move_to(0.0) == pytest.approx(0.0, abs=0.01)
+    assert (sim.true_position_deg - zero + 180.0) % 360.0 - 180.0 == pytest.approx(0.0, abs=0.05)  # same index
+
+
+def test_a_drive_clearing_target_reached_after_the_acknowledge_is_followed(make_rig):
+    # the acknowledging status still carries bit 10 of the last move: the old axis took it for this move's
+    sim, axis = make_rig(seed=4, late_target_reached_clear={"delay_s": 0.004})
+    axis.home()
+    for theta in (30.0, 31.0, 200.0):
+        assert axis.move_to(theta) == pytest.approx(theta, abs=0.01)
+    assert len(sim.moves) >= 3 and all(m.reached_s is not None for m in sim.moves[-3:])
+
+
+def test_an_emcy_warning_is_logged_and_the_axis_goes_on(homed_rig):
+    # the old axis stopped on every EMCY, warnings included
+    sim, axis = homed_rig
+    axis.move_to(10.0)
+    sim.inject("emcy_warning", code=0x4210)
+    assert wait_until(lambda: any("0x4210" in w for w in axis.warnings))
+    assert axis.move_to(20.0) == pytest.approx(20.0, abs=0.01)
+    assert axis.state == "ready" and sim.power_on
+
+
+def test_close_after_the_drive_went_silent_releases_everything(channel, profile):
+    sim = SimulatedDrive(channel, profile, seed=1).start()
+    axis = open_axis(profile, "virtual", channel)
+    axis.home()
+    sim.stop()                                    # the drive is gone: no heartbeat, no SDO answer
+    axis.close()                                  # no exception; the no_leaked_threads fixture checks the rest
+    assert axis.state == "closed"
+    axis.close()                                  # twice is harmless
+
+
+def test_close_after_a_failed_open_releases_everything(channel, profile):
+    with pytest.raises(Exception):
+        open_axis(profile, "virtual", channel)    # nobody on the bus: no boot-up
