@@ -18,7 +18,7 @@ from scanner.geometry import GeometryParams, analyse_geometry
 from scanner.cloud import OrganisedCloud
 from scanner.result_format import json_safe
 from scanner.scan_format import open_scan
-from scanner.trust import ScanNotTrusted, TrustLimits, distrust
+from scanner.trust import QualityLimits, ScanNotTrusted, TrustLimits, distrust, tooth_quality
 from scanner.vision import VisionParams, build_cloud, write_ply
 
 __all__ = ["AnalysisError", "analyse_scan"]
@@ -34,7 +34,8 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
                  plots_dir: str | Path | None = None, progress: Progress | None = None,
                  ply_path: str | Path | None = None, vision_params: VisionParams | None = None,
                  geometry_params: GeometryParams = GeometryParams(), cloud: OrganisedCloud | None = None,
-                 corner_response: str | Path | None = None, trust: TrustLimits = TrustLimits()) -> dict:
+                 corner_response: str | Path | None = None, trust: TrustLimits = TrustLimits(),
+                 quality: QualityLimits = QualityLimits()) -> dict:
     """Analyse the ``regrind-scan/1`` folder ``scan_folder``; returns the result document.
 
     ``sections``: heights (mm, tool frame) in the order wanted, None to let
@@ -50,7 +51,8 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
     ``scanhead calibrate-corners``) for the stock removal; applied when the scan's step
     and edge blur are the calibration's, else a warning says why not. ``trust``: the
     bounds of the trust gate (:mod:`scanner.trust`); the reference, when given, is
-    also the family the gate checks flutes, diameter and helix against.
+    also the family the gate checks flutes, diameter and helix against. ``quality``: the
+    bounds of each tooth's quality word (``teeth[i].quality``, :func:`scanner.trust.tooth_quality`).
     """
     say = progress or (lambda stage, frac: None)
     t0 = time.perf_counter()
@@ -73,6 +75,8 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
     reasons = distrust(doc, cloud.stats, ref, trust)
     if reasons:
         raise ScanNotTrusted(reasons)
+    for tooth in doc["teeth"]:
+        tooth["quality"] = tooth_quality(tooth, quality)
     warnings = doc["warnings"]
     missing = cloud.stats.get("missing_frames", 0)
     if missing:

@@ -44,15 +44,29 @@ def json_safe(x: Any) -> Any:
 
 
 def section_summary(z_mm: float, teeth: list[dict], envelope_diameter_mm: float | None,
-                    **extra: Any) -> dict:
-    """One entry of ``sections``: diameter and runout from the teeth's edge distances."""
-    dists = [t["edge_distance_mm"] for t in teeth if t.get("edge_distance_mm") is not None]
-    return {"z_mm": float(z_mm),
-            "diameter_mm": 2.0 * max(dists) if dists else None,
-            "envelope_diameter_mm": envelope_diameter_mm,
-            "runout_mm": (max(dists) - min(dists)) if len(dists) >= 2 else None,
-            "teeth": sorted(teeth, key=lambda t: t["index"]),
-            **extra}
+                    envelope_diameter_mm_u: float | None = None, **extra: Any) -> dict:
+    """One entry of ``sections``: diameter and runout from the teeth's edge distances.
+
+    Where the teeth carry ``edge_distance_mm_u`` (a measurement, not the
+    twin's truth), the diameter's and runout's uncertainties follow from the
+    teeth that set them; ``envelope_diameter_mm_u`` is the caller's.
+    """
+    have = [t for t in teeth if t.get("edge_distance_mm") is not None]
+    hi = max(have, key=lambda t: t["edge_distance_mm"]) if have else None
+    lo = min(have, key=lambda t: t["edge_distance_mm"]) if have else None
+    out = {"z_mm": float(z_mm),
+           "diameter_mm": 2.0 * hi["edge_distance_mm"] if hi else None,
+           "envelope_diameter_mm": envelope_diameter_mm,
+           "runout_mm": (hi["edge_distance_mm"] - lo["edge_distance_mm"]) if len(have) >= 2 else None,
+           "teeth": sorted(teeth, key=lambda t: t["index"]),
+           **extra}
+    if any("edge_distance_mm_u" in t for t in teeth) or envelope_diameter_mm_u is not None:
+        u_hi, u_lo = (None if t is None else t.get("edge_distance_mm_u") for t in (hi, lo))
+        out["diameter_mm_u"] = 2.0 * u_hi if u_hi is not None else None
+        out["envelope_diameter_mm_u"] = envelope_diameter_mm_u if envelope_diameter_mm is not None else None
+        out["runout_mm_u"] = (math.hypot(u_hi, u_lo) if out["runout_mm"] is not None and None not in (u_hi, u_lo)
+                              else None)
+    return out
 
 
 def _median(values: Iterable[Any]) -> float | None:
@@ -62,12 +76,17 @@ def _median(values: Iterable[Any]) -> float | None:
 
 def build_result(sections: list[dict], helix_deg: Mapping[int, float | None],
                  warnings: list[str] | None = None, stock_removal: dict | None = None,
-                 **extra: Any) -> dict:
+                 helix_u_deg: Mapping[int, float | None] | None = None, **extra: Any) -> dict:
     """Assemble a ``regrind-result/1`` document.
 
     ``sections`` are :func:`section_summary` entries in the order asked;
     ``helix_deg`` maps tooth index to its helix (None when not measurable).
+    ``helix_u_deg``: the helices' standard uncertainties, for a measurement:
+    then every value gets its ``NAME_u`` (:mod:`scanner.geometry.uncertainty`:
+    an aggregate keeps the median of its parts'), null where the value is.
     """
+    from scanner.geometry.uncertainty import median_u
+    measured = helix_u_deg is not None
     indices = sorted({t["index"] for s in sections for t in s["teeth"]})
     teeth = []
     for i in indices:
@@ -78,14 +97,24 @@ def build_result(sections: list[dict], helix_deg: Mapping[int, float | None],
         for k in TOOTH_KEYS[1:]:
             tooth[k] = _median(t.get(k) for t in per)
         tooth["helix_deg"] = helix_deg.get(i)
+        if measured:
+            tooth["edge_angle_deg_u"] = first.get("edge_angle_deg_u") if first else None
+            for k in (*TOOTH_KEYS[1:], "helix_deg"):
+                u = median_u(t.get(f"{k}_u") for t in per) if k != "helix_deg" else helix_u_deg.get(i)
+                tooth[f"{k}_u"] = u if tooth[k] is not None else None
         teeth.append(tooth)
     helices = [t["helix_deg"] for t in teeth if t["helix_deg"] is not None]
     first_sec = sections[0] if sections else {}
+    tool = {"flutes": len(indices),
+            "diameter_mm": first_sec.get("diameter_mm"),
+            "runout_mm": first_sec.get("runout_mm"),
+            "helix_deg": float(np.mean(helices)) if helices else None}
+    if measured:
+        tool["diameter_mm_u"] = first_sec.get("diameter_mm_u")
+        tool["runout_mm_u"] = first_sec.get("runout_mm_u")
+        tool["helix_deg_u"] = median_u(t.get("helix_deg_u") for t in teeth) if helices else None
     doc = {"format": FORMAT,
-           "tool": {"flutes": len(indices),
-                    "diameter_mm": first_sec.get("diameter_mm"),
-                    "runout_mm": first_sec.get("runout_mm"),
-                    "helix_deg": float(np.mean(helices)) if helices else None},
+           "tool": tool,
            "teeth": teeth,
            "sections": list(sections),
            "stock_removal": stock_removal,

@@ -16,7 +16,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["ScanNotTrusted", "TrustLimits", "distrust"]
+__all__ = ["QUALITY_VALUES", "QualityLimits", "ScanNotTrusted", "TrustLimits", "distrust", "tooth_quality"]
 
 
 class ScanNotTrusted(ValueError):
@@ -37,6 +37,35 @@ class TrustLimits:
     max_pitch_dev_deg: float = 15.0    # a tooth's angular pitch from 360/flutes (variable pitch: up to ~10 deg)
     family_helix_deg: float = 5.0      # measured mean helix from the family's nominal
     family_diameter_rel: float = 0.15  # below the nominal by more than this fraction (regrinds take < 10 %)
+
+
+# A tooth's quality word (teeth[i].quality in the result, toothN.quality on the NC): bit k says the value
+# QUALITY_VALUES[k] was measured, bit 8 + k that its expanded uncertainty (2 u, about 95 %) is within
+# its QualityLimits bound. An NC grinds from a tooth only with the bits of every value it uses set.
+QUALITY_VALUES = ("edge_distance_mm", "rake_deg", "clearance_deg", "wedge_deg", "helix_deg")
+
+
+@dataclass(frozen=True)
+class QualityLimits:
+    """Expanded uncertainty (2 u) a value may have and still set its bit (the product's targets)."""
+
+    length_mm: float = 0.010           # edge distance
+    angle_deg: float = 0.25            # rake, clearance, wedge
+    helix_deg: float = 0.15
+
+
+def tooth_quality(tooth: Mapping[str, Any], limits: QualityLimits = QualityLimits()) -> int:
+    """The quality word (uint16) of one ``teeth`` entry of a result (see ``QUALITY_VALUES``)."""
+    bound = {"edge_distance_mm": limits.length_mm, "helix_deg": limits.helix_deg}
+    word = 0
+    for k, name in enumerate(QUALITY_VALUES):
+        if tooth.get(name) is None:
+            continue
+        word |= 1 << k
+        u = tooth.get(f"{name}_u")
+        if u is not None and 2.0 * u <= bound.get(name, limits.angle_deg):
+            word |= 1 << (8 + k)
+    return word
 
 
 def distrust(doc: Mapping[str, Any], cloud_stats: Mapping[str, Any], family: Any | None = None,

@@ -19,6 +19,7 @@ _SECTIONS = (
     ("Result header", lambda r: r.name.startswith("result.")),
     ("Results, float32", lambda r: r.type == "float32"),
     ("Results, scaled int32 copies", lambda r: r.type == "int32"),
+    ("Results, quality words", lambda r: r.type == "uint16" and r.access == "r" and r.source is not None),
 )
 
 
@@ -54,7 +55,8 @@ def render_markdown(m: RegisterMap) -> str:
         f"- Every float32 result has a scaled int32 copy at address + {m.scaled_offset}: "
         "value = int32 x scale.",
         f"- **null** (not measured): float32 NaN (`0x7FC0 0x0000`), int32 copy {NULL_INT32} "
-        f"(`0x8000 0x0000`), uint16 result {NULL_UINT16}. Tooth slots beyond `result.teeth_count` "
+        f"(`0x8000 0x0000`), uint16 result {NULL_UINT16} (unless its row says otherwise: a quality word "
+        "reads 0). Tooth slots beyond `result.teeth_count` "
         f"and strategies absent from `result.strategy_mask` are null. At most {m.max_teeth} teeth.",
         "- Writes outside the command registers answer *illegal data address*; values outside the "
         "listed range answer *illegal data value*; neither changes anything. Unlisted addresses "

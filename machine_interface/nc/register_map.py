@@ -56,6 +56,7 @@ _REGISTER = Table({
     "source": Field(str, required=False),
     "per_tooth": Field(bool, default=False),
     "stride": Field(int, required=False, min=1),
+    "null": Field(int, required=False, min=0, max=65535),
 })
 
 _MAP = Table({
@@ -91,6 +92,8 @@ class Register:
     enum: str | None = None
     source: str | None = None
     scaled_copy_of: str | None = None
+    null: int | None = None       # a uint16 result's encoding of null, where not NULL_UINT16 (a bit set
+    #                               whose every bit means "measured" must read 0 when nothing is)
 
     @property
     def words(self) -> int:
@@ -161,7 +164,7 @@ class RegisterMap:
             raw = struct.pack(">i", iv)
         else:
             if value is None:
-                iv = NULL_UINT16 if reg.type == "uint16" else -32768
+                iv = (NULL_UINT16 if reg.null is None else reg.null) if reg.type == "uint16" else -32768
             else:
                 iv = round(float(value) / reg.scale) if reg.scale else int(value)
             lo, hi = (0, 0xFFFF) if reg.type == "uint16" else (-32768, 32767)
@@ -308,6 +311,8 @@ def _expand(entry: dict, doc: dict, enums: Mapping, src: str, key: str) -> list[
         raise SchemaError(src, f"{key}.scale", "float32 results need the scale of their int32 copy")
     if entry["access"] == "rw" and entry["type"] != "uint16":
         raise SchemaError(src, f"{key}.type", "command registers are uint16")
+    if entry.get("null") is not None and (entry["type"] != "uint16" or entry["access"] != "r"):
+        raise SchemaError(src, f"{key}.null", "only uint16 result registers take their own null encoding")
     if entry["access"] == "rw" and entry.get("enum") is None and (entry.get("min") is None or entry.get("max") is None):
         raise SchemaError(src, key, "a command register needs an enum or min and max")
     count = doc["max_teeth"] if entry["per_tooth"] else 1
@@ -326,7 +331,7 @@ def _expand(entry: dict, doc: dict, enums: Mapping, src: str, key: str) -> list[
                         description=fmt(entry["description"]), unit=entry["unit"],
                         scale=None if entry["type"] == "float32" else entry.get("scale"),
                         min=entry.get("min"), max=entry.get("max"), enum=entry.get("enum"),
-                        source=fmt(entry["source"]) if entry.get("source") else None)
+                        source=fmt(entry["source"]) if entry.get("source") else None, null=entry.get("null"))
         out.append(base)
         if entry["type"] == "float32":
             out.append(Register(address=address + doc["scaled_offset"], name=base.name + ".int",

@@ -20,9 +20,10 @@ import numpy as np
 
 from scanner.cloud import OrganisedCloud
 from scanner.geometry.edges import EdgeParams, ToothFit, fit_tooth
-from scanner.geometry.helix import edge_rate, helix_deg, unwrap_to
+from scanner.geometry.helix import edge_rate, helix_fit, unwrap_to
 from scanner.geometry.sections import CloudIndex, Section
 from scanner.geometry.teeth import CoarseEdge, Tracks, find_coarse_edges, track_teeth
+from scanner.geometry.uncertainty import UncertaintyParams, helix_u_deg, tooth_u
 from scanner.result_format import TOOTH_KEYS, build_result, section_summary
 
 __all__ = ["GeometryError", "GeometryParams", "SectionFit", "analyse_geometry", "fit_section"]
@@ -37,6 +38,7 @@ class GeometryError(ValueError):
 @dataclass(frozen=True)
 class GeometryParams:
     edge: EdgeParams = EdgeParams()
+    uncertainty: UncertaintyParams = UncertaintyParams()
     n_sections: int = 5            # heights chosen over the fluted zone when none are asked
     scan_dz_mm: float = 0.5        # coarse heights: fluted zone, flute count, tracking
     helix_heights: int = 8         # recovered edges used per tooth for the helix (at most)
@@ -160,13 +162,10 @@ class _Analyser:
         return fits, (2 * max(env) if env else None)
 
 
-def _tooth_entry(tf: ToothFit) -> dict:
+def _tooth_entry(tf: ToothFit, params: GeometryParams) -> dict:
     d = {"index": tf.index, **{k: tf.values.get(k) for k in TOOTH_KEYS}}
+    d.update(tooth_u(tf, d, params.edge.bin_mm, params.uncertainty))
     d["n_rake_points"], d["n_clearance_points"] = tf.n_rake_points, tf.n_clearance_points
-    # the faces' direction uncertainty (1 sigma, from their bin scatter) where an angle is reported
-    d["rake_se_deg"] = tf.rake.angle_se_deg if tf.rake is not None and d["rake_deg"] is not None else None
-    d["clearance_se_deg"] = (tf.clearance.angle_se_deg if tf.clearance is not None and d["clearance_deg"] is not None
-                             else None)
     return d
 
 
@@ -241,6 +240,7 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
     fits_out: list[SectionFit] = []
     sections_doc: list[dict] = []
     helix_by_tooth: dict[int, float | None] = {}
+    helix_u: dict[int, float | None] = {}
     if tracks is not None:
         rhos = [[e.rho_mm for (zz, i), e in tracks.edges.items() if i == k] for k in range(n)]
         mean_rho = np.array([np.median(r) for r in rhos])
@@ -279,7 +279,8 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
                 continue
             z_, phi_, r_ = (np.array(a) for a in zip(*s))
             pred = np.array([tracks.phi0_rad[old] + tracks.rate_rad_per_mm[old] * (zz - tracks.z_ref_mm) for zz in z_])
-            helix_by_tooth[i] = helix_deg(z_, unwrap_to(phi_, pred), r_)
+            lam, rate, rate_se, radius = helix_fit(z_, unwrap_to(phi_, pred), r_)
+            helix_by_tooth[i], helix_u[i] = lam, helix_u_deg(rate, rate_se, radius, params.uncertainty)
         for fl in per_z.values():
             for tf in fl:
                 tf.index = perm[tf.index]
@@ -292,20 +293,21 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
     for z in z_list:
         if tracks is not None and z in inside:
             tfs = per_z[z]
-            teeth = [_tooth_entry(tf) for tf in tfs]
+            teeth = [_tooth_entry(tf, params) for tf in tfs]
             sec = an.section(z)
-            sections_doc.append(section_summary(z, teeth, env[z]))
+            sections_doc.append(section_summary(z, teeth, env[z], _envelope_u(tfs, env[z], params)))
             fits_out.append(SectionFit(z, sec.xy_mm, tfs, env[z], sec.closed))
         else:
             sec = an.section(z) if z in inside else None
             e = 2 * float(np.median(np.sort(sec.rho_mm)[-5:])) if sec is not None and len(sec) else None
-            sections_doc.append(section_summary(z, [], e))
+            sections_doc.append(section_summary(z, [], e, None if e is None else
+                                                2 * params.uncertainty.one_face_edge_mm))
             fits_out.append(SectionFit(z, sec.xy_mm if sec is not None else np.zeros((0, 2)), [], e,
                                        sec.closed if sec is not None else False))
     warnings += _consistency(sections_doc, params)
     if len(inside) < 1:
         warnings.append("no requested section lies in the scanned length: nothing measured")
-    doc = build_result(sections_doc, helix_by_tooth, warnings, None,
+    doc = build_result(sections_doc, helix_by_tooth, warnings, None, helix_u_deg=helix_u,
                        analysis={"noise_mm": an.noise, "step_deg": ix.step_deg, "turn_deg": ix.turn_deg,
                                  "scanned_z_mm": [z0, z1], "fluted_zone_mm": list(run) if run else None,
                                  "timing_s": {"section": t_sections - t_start,
@@ -317,6 +319,20 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
 def fit_section(cloud: OrganisedCloud, z_mm: float, params: GeometryParams = GeometryParams()) -> SectionFit:
     """The one section at ``z_mm``, teeth recovered (the teeth's helix rates still come from the whole cloud)."""
     return analyse_geometry(cloud, [z_mm], params)[1][0]
+
+
+def _envelope_u(fits: list[ToothFit], envelope_mm: float | None, params: GeometryParams) -> float | None:
+    """1 sigma of the envelope diameter: twice its outermost edge's radial uncertainty when a sharp
+    edge set it, else twice the outermost points' (pulled in by up to ``envelope_blur_mm``)."""
+    if envelope_mm is None:
+        return None
+    for tf in fits:
+        d = tf.values["edge_distance_mm"]
+        if d is not None and abs(2 * d - envelope_mm) < 1e-9:
+            u = tooth_u(tf, tf.values, params.edge.bin_mm, params.uncertainty)["edge_distance_mm_u"]
+            if u is not None:
+                return 2 * u
+    return 2 * params.uncertainty.one_face_edge_mm
 
 
 def _edge_samples(fits_by_z: dict[float, list[ToothFit]]) -> dict[int, list[tuple[float, float, float]]]:
@@ -361,6 +377,7 @@ def _extend_one_face_edges(fits: list[ToothFit], params: GeometryParams) -> list
         tf.values["edge_angle_deg"] = float(np.degrees(np.arctan2(e[1], e[0])) % 360.0)
         tf.values["edge_distance_mm"] = float(np.hypot(*e))
         tf.reasons = [r for r in tf.reasons if not r.startswith("edge taken where")]
+        tf.edge_spread_mm = 0.5 * spread
         tf.reasons.append(f"edge placed {1000 * cut:.0f} um beyond the outermost point along the clearance face "
                           f"(the stripe's cut-off, median of {len(sharp)} sharp edges; +-{500 * spread:.0f} um)")
     return []

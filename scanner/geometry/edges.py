@@ -112,6 +112,7 @@ class ToothFit:
     corner_mm: float = 0.0             # points this close to the edge were left out (blurred stripe)
     outermost_xy_mm: np.ndarray | None = None  # the outermost measured point near the edge (where the fit began)
     profile_xy_mm: np.ndarray | None = None  # the tooth's dense profile, in order along its boundary
+    edge_spread_mm: float | None = None  # 1 sigma of a one-face edge extended by the measured cut-off
     rake: FaceFit | None = None
     clearance: FaceFit | None = None
 

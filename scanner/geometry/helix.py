@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-__all__ = ["edge_rate", "helix_deg", "unwrap_to"]
+__all__ = ["edge_rate", "helix_deg", "helix_fit", "unwrap_to"]
 
 
 def unwrap_to(phi_rad: np.ndarray, reference_rad: np.ndarray) -> np.ndarray:
@@ -46,8 +46,10 @@ def edge_rate(z_mm: np.ndarray, phi_rad: np.ndarray) -> tuple[float, float, np.n
     return float(coef[1]), se, keep
 
 
-def helix_deg(z_mm: np.ndarray, phi_rad: np.ndarray, edge_distance_mm: np.ndarray) -> float | None:
-    """``tan(lambda) = R dphi/dz`` (``geometry.md``), ``R`` the mean edge distance of the heights used.
+def helix_fit(z_mm: np.ndarray, phi_rad: np.ndarray, edge_distance_mm: np.ndarray
+              ) -> tuple[float, float, float, float] | None:
+    """``tan(lambda) = R dphi/dz`` (``geometry.md``), ``R`` the mean edge distance of the heights used:
+    (helix deg, rate rad/mm, the rate's standard error, R mm).
 
     ``phi_rad`` must already be unwrapped (continuous in z). None when fewer
     than two distinct heights are given.
@@ -55,6 +57,12 @@ def helix_deg(z_mm: np.ndarray, phi_rad: np.ndarray, edge_distance_mm: np.ndarra
     line = edge_rate(z_mm, phi_rad)
     if line is None:
         return None
-    rate, _, keep = line
+    rate, se, keep = line
     R = float(np.mean(np.asarray(edge_distance_mm, float)[keep]))
-    return math.degrees(math.atan(R * rate))
+    return math.degrees(math.atan(R * rate)), rate, se, R
+
+
+def helix_deg(z_mm: np.ndarray, phi_rad: np.ndarray, edge_distance_mm: np.ndarray) -> float | None:
+    """The helix of :func:`helix_fit` alone."""
+    fit = helix_fit(z_mm, phi_rad, edge_distance_mm)
+    return None if fit is None else fit[0]

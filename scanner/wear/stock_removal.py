@@ -62,6 +62,8 @@ class WearParams:
     #                              the neighbouring sections, is sharp (tooth_sections)
     max_corner_rms_mm: float = 0.015  # a corner fit this far off its points: glare or a hidden face, not
     #                              a worn corner (5f16's glare: 40-180 um; a rendered chip: 10 um, others 1-5)
+    depth_floor_mm: float = 0.003  # Type B 1-sigma of a depth (the measured profile's position against the
+    #                              reference faces), set from bench_wear's errors; with the corner fit's own
     corner_response: CornerResponse | None = None  # the head's calibrated bias on a chamfer's legs
     #                              (scanner.wear.corner_response); None: the legs as fitted
 
@@ -463,15 +465,18 @@ def stock_removal_of(measured: MeasuredTeeth, reference: Reference | None, param
                 why = sol if isinstance(sol, str) else (
                     f"tooth {i}: no {name} offsets inside the window clear the wear in every section")
                 teeth.append({"index": i, "rake_depth_mm": None, "clearance_depth_mm": None,
-                              "area_mm2": None, "reason": why})
+                              "area_mm2": None, "rake_depth_mm_u": None, "clearance_depth_mm_u": None,
+                              "area_mm2_u": None, "reason": why})
                 missing.append(why)
                 continue
             d_r, d_c = pair
             secs = [{"z_mm": t.z_mm, "area_mm2": t.removed_area(d_r, d_c),
                      "new_edge_distance_mm": float(np.linalg.norm(t.new_edge(d_r, d_c)))} for t in ts]
-            teeth.append({"index": i, "rake_depth_mm": d_r, "clearance_depth_mm": d_c,
-                          "area_mm2": float(np.mean([s["area_mm2"] for s in secs])), "sections": secs,
-                          "corners": [_corner_entry(t) for t in ts]} | _depth_se(ts, name, params))
+            se = _depth_se(ts, name, params)
+            area = float(np.mean([s["area_mm2"] for s in secs]))
+            teeth.append({"index": i, "rake_depth_mm": d_r, "clearance_depth_mm": d_c, "area_mm2": area,
+                          "sections": secs, "corners": [_corner_entry(t) for t in ts]} | se
+                         | _depths_u(ts, name, d_r, d_c, area, se, params))
             first_edges.append(secs[0]["new_edge_distance_mm"])
         entry = {"new_diameter_mm": None, "equalised_diameter_mm": None, "teeth": teeth}
         if missing:
@@ -503,6 +508,25 @@ def _depth_se(ts: Sequence[ToothSection], strategy: str, params: WearParams) -> 
     c: CornerFit | None = ts[k].corner
     leg_se = None if c is None else (c.a_se_mm if vary == "clearance" else c.b_se_mm)
     return {f"{vary}_depth_se_mm": None if leg_se is None else leg_se * ts[k].sin_beta}
+
+
+def _depths_u(ts: Sequence[ToothSection], strategy: str, d_r: float, d_c: float, area_mm2: float, se: dict,
+              params: WearParams) -> dict:
+    """``NAME_u`` of a tooth's pair of depths and its mean removed area (formats.md).
+
+    A depth a strategy fixes at 0 is exact; a solved one carries the corner
+    fit's 1-sigma (where :func:`_depth_se` has it) and the method's floor
+    ``depth_floor_mm``. The area's is what those depths' uncertainties change
+    it by, each moved by its own.
+    """
+    fixed = {"keep_length": "rake", "keep_diameter": "clearance"}.get(strategy)
+    u = {}
+    for face in ("rake", "clearance"):
+        leg = se.get(f"{face}_depth_se_mm") or 0.0
+        u[face] = 0.0 if face == fixed else math.hypot(leg, params.depth_floor_mm)
+    da = [_mean_area(ts, d_r + u["rake"], d_c) - area_mm2, _mean_area(ts, d_r, d_c + u["clearance"]) - area_mm2]
+    return {"rake_depth_mm_u": u["rake"], "clearance_depth_mm_u": u["clearance"],
+            "area_mm2_u": float(math.hypot(*da))}
 
 
 def _corner_entry(t: ToothSection) -> dict:

@@ -31,7 +31,7 @@ def check_link(path, target, server, register_map, sample_result, seen):
             await server.set_status("idle", scan_seq=4)
             await server.publish_result(sample_result)
             rc, got, _ = await mbpoll(path, target, "-t", "4", "-r", str(a["status.state"]), "-c", "10")
-            assert rc == 0 and got[a["status.scan_seq"]] == "4" and got[a["status.map_version"]] == "1"
+            assert rc == 0 and got[a["status.scan_seq"]] == "4" and got[a["status.map_version"]] == "2"
 
             rc, got, _ = await mbpoll(path, target, "-t", "4:float", "-B", "-r", str(a["tool.diameter_mm"]), "-c", "3")
             assert rc == 0 and float(got[a["tool.diameter_mm"]]) == pytest.approx(19.29)

@@ -64,7 +64,18 @@ def test_encode_result_reads_teeth_by_index(register_map, sample_result):
     assert values["result.flutes"] == 3
     empty = m.decode_words(m.encode_result({}), m.result_registers())
     assert empty["result.flutes"] == 0xFFFF and empty["result.teeth_count"] == 0
-    assert all(v is None for k, v in empty.items() if not k.startswith("result."))
+    assert all(v is None for k, v in empty.items() if not k.startswith("result.") and not k.endswith(".quality"))
+    # a quality word reads 0 when nothing is measured, never 65535 (every bit "measured and within target")
+    assert all(v == 0 for k, v in empty.items() if k.endswith(".quality"))
+
+
+def test_quality_words_carry_each_tooth_s_bits(register_map, sample_result):
+    m = register_map
+    for t in sample_result["teeth"]:
+        t["quality"] = 0x0100 * t["index"] + 0x1F
+    values = m.decode_words(m.encode_result(sample_result), m.result_registers())
+    assert [values[f"tooth{i}.quality"] for i in range(m.max_teeth)] == \
+        [0x1F, 0x11F, 0x21F] + [0] * (m.max_teeth - 3)
 
 
 @pytest.mark.parametrize("edit, message", [

@@ -33,7 +33,7 @@ def test_status_and_commands(tcp_link, register_map):
     async def body():
         async with tcp_link(seen.append) as (server, client):
             st = await status(client, m)
-            assert st["state"] == m.code("state", "idle") and st["map_version"] == 1
+            assert st["state"] == m.code("state", "idle") and st["map_version"] == m.version
 
             await client.write_registers(addr(m, "cmd.profile_number"), [42])
             rr = await client.write_register(addr(m, "cmd.command"), m.code("command", "start"))

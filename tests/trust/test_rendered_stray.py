@@ -27,7 +27,7 @@ def shiny(tmp_path_factory):
     return out
 
 
-# The paper's floor, on every value (the targets, 10 um and 0.25 deg, are bench_trust.py's to report)
+# The paper's floor, on every value (the targets, 10 um and 0.25 deg, are bench_classes.py's to report)
 EDGE_MM, ANGLE_DEG, HELIX_DEG = 0.050, 1.0, 0.15
 
 
