@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from scanner.cloud import OrganisedCloud
-from scanner.geometry.edges import EdgeParams, ToothFit, fit_tooth
+from scanner.geometry.edges import EdgeParams, ToothFit, fit_tooth, psi_deg
 from scanner.geometry.helix import edge_rate, helix_fit, unwrap_to
 from scanner.geometry.sections import CloudIndex, Section
 from scanner.geometry.teeth import CoarseEdge, Tracks, find_coarse_edges, track_teeth
@@ -264,7 +264,10 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
         for j, z in enumerate(todo):
             per_z[z], env[z] = an.fit_height(z, tracks, mean_rho, depth)
             say("fit", 0.4 + 0.5 * (j + 1) / len(todo))
-        warnings += _extend_one_face_edges([tf for fl in per_z.values() for tf in fl], params)
+        trim_px = cloud.stats.get("line_end_trim_px")
+        warnings += _extend_one_face_edges([tf for fl in per_z.values() for tf in fl], params, tracks.rate_rad_per_mm,
+                                           None if trim_px is None or not np.isfinite(ix.spacing_mm)
+                                           else trim_px * ix.spacing_mm)
         # Indices by increasing recovered edge angle at the first section (the contract).
         key = [(tf.values["edge_angle_deg"] if tf.values["edge_angle_deg"] is not None
                 else math.degrees(tracks.predict_rad(tf.index, ref))) for tf in per_z[ref]]
@@ -346,14 +349,20 @@ def _edge_samples(fits_by_z: dict[float, list[ToothFit]]) -> dict[int, list[tupl
     return out
 
 
-def _extend_one_face_edges(fits: list[ToothFit], params: GeometryParams) -> list[str]:
+def _extend_one_face_edges(fits: list[ToothFit], params: GeometryParams, rates: np.ndarray | None = None,
+                           line_trim_mm: float | None = None) -> list[str]:
     """Edges whose rake face is not seen moved from the outermost point onto the sharp edge (in place).
 
     The stripe is cut off and blurred next to an edge, so the outermost
-    measured point falls short of it along the clearance face -- by about two
-    line point spacings, not a constant of ours: it is measured on this scan's
-    sharp teeth whose faces are both seen (outermost point to recovered edge,
-    median). Without such teeth the edge stays at the outermost point.
+    measured point falls short of it along the clearance face. Measured, where
+    the scan has sharp teeth whose faces are both seen: outermost point to
+    recovered edge, median. Else from how the line method trims a line's end
+    (``line_trim_mm``: its trim times the point spacing along the line): where a
+    line ends at a helical edge, the edge's phase turns ``rate`` per mm of
+    height, so the trimmed end leaves the last ``R |rate| trim`` of the face
+    unlit (docs/geometry.md, "One-face edges"); on straight flutes nothing is
+    trimmed that way, and the edge stays at the outermost point. ``rates``:
+    the helix rate per tooth index (rad/mm).
     """
     sharp = [float((tf.outermost_xy_mm - tf.edge_xy_mm) @ tf.clearance_dir) for tf in fits
              if tf.values["rake_deg"] is not None and tf.values["clearance_deg"] is not None
@@ -361,26 +370,41 @@ def _extend_one_face_edges(fits: list[ToothFit], params: GeometryParams) -> list
     one_face = [tf for tf in fits if tf.rake is None and tf.clearance is not None and tf.outermost_xy_mm is not None]
     if not one_face:
         return []
-    if len(sharp) < params.min_cutoff_teeth:
+    if len(sharp) >= params.min_cutoff_teeth:
+        cut = float(np.median(sharp))
+        spread = float(np.percentile(sharp, 90) - np.percentile(sharp, 10))
+        if cut < 0 or spread > max(cut, 2 * params.envelope_blur_mm):
+            return [f"{len(one_face)} edge(s) whose rake face is not seen are taken at the outermost measured point: "
+                    f"the stripe's cut-off at the edge is not consistent over the {len(sharp)} sharp edges "
+                    f"(median {1000 * cut:.0f} um, 10-90 % spread {1000 * spread:.0f} um)"]
+        for tf in one_face:
+            _move_edge(tf, cut, 0.5 * spread, f"the stripe's cut-off, median of {len(sharp)} sharp edges")
+        return []
+    if line_trim_mm is None or rates is None:
         return [f"{len(one_face)} edge(s) whose rake face is not seen are taken at the outermost measured point, "
                 f"short of the edge by the stripe's cut-off there (not measurable on this scan: {len(sharp)} sharp "
                 f"two-face edge(s), at least {params.min_cutoff_teeth} needed)"]
-    cut = float(np.median(sharp))
-    spread = float(np.percentile(sharp, 90) - np.percentile(sharp, 10))
-    if cut < 0 or spread > max(cut, 2 * params.envelope_blur_mm):
-        return [f"{len(one_face)} edge(s) whose rake face is not seen are taken at the outermost measured point: "
-                f"the stripe's cut-off at the edge is not consistent over the {len(sharp)} sharp edges "
-                f"(median {1000 * cut:.0f} um, 10-90 % spread {1000 * spread:.0f} um)"]
     for tf in one_face:
-        e = tf.outermost_xy_mm - cut * tf.clearance_dir
-        tf.edge_xy_mm = e
-        tf.values["edge_angle_deg"] = float(np.degrees(np.arctan2(e[1], e[0])) % 360.0)
-        tf.values["edge_distance_mm"] = float(np.hypot(*e))
-        tf.reasons = [r for r in tf.reasons if not r.startswith("edge taken where")]
-        tf.edge_spread_mm = 0.5 * spread
-        tf.reasons.append(f"edge placed {1000 * cut:.0f} um beyond the outermost point along the clearance face "
-                          f"(the stripe's cut-off, median of {len(sharp)} sharp edges; +-{500 * spread:.0f} um)")
+        cut = float(np.linalg.norm(tf.outermost_xy_mm)) * abs(float(rates[tf.index])) * line_trim_mm
+        if cut > 0:
+            # a quarter of the trim either way: where a centre falls between pixels
+            _move_edge(tf, cut, 0.25 * cut + params.envelope_blur_mm,
+                       f"the line ends' trim, {1000 * line_trim_mm:.0f} um in height along the helix")
     return []
+
+
+def _move_edge(tf: ToothFit, cut_mm: float, spread_mm: float, why: str) -> None:
+    e = tf.outermost_xy_mm - cut_mm * tf.clearance_dir
+    tf.edge_xy_mm = e
+    tf.values["edge_angle_deg"] = float(np.degrees(np.arctan2(e[1], e[0])) % 360.0)
+    tf.values["edge_distance_mm"] = float(np.hypot(*e))
+    if tf.values.get("clearance_deg") is not None:
+        # the clearance angle is the face's direction at the edge: measured now where the edge is
+        tf.values["clearance_deg"] = psi_deg(tf.clearance_dir, e)
+    tf.edge_spread_mm = spread_mm
+    tf.reasons = [r for r in tf.reasons if not r.startswith("edge taken where")]
+    tf.reasons.append(f"edge placed {1000 * cut_mm:.0f} um beyond the outermost point along the clearance face "
+                      f"({why}; +-{1000 * spread_mm:.0f} um)")
 
 
 def _refine_rates(tracks: Tracks, fits_by_z: dict[float, list[ToothFit]]) -> None:

@@ -25,7 +25,7 @@ import numpy as np
 from scanner.calibration import HeadCalibration
 from scanner.cloud import LaserLine, OrganisedCloud
 from scanner.scan_format import Scan
-from scanner.vision.extract import extract_line
+from scanner.vision.extract import LINE_END_TRIM_PX, extract_line
 from scanner.vision.fusion import FusionCounts, fuse_lines, order_along_sheet
 from scanner.vision.params import VisionParams
 from scanner.vision.stray import StrayParams, reject_stray
@@ -179,7 +179,8 @@ class CloudAccumulator:
         stats = {"frames": self.frames, "missing_frames": self.missing,
                  "empty_lines": dict(self.empty), "points": dict(self.points), "stray": stray.as_dict(),
                  "fusion": {"averaged": counts.averaged, "single": counts.single, "disagreed": counts.disagreed},
-                 "method": self.params.method, "timing_s": timing}
+                 "method": self.params.method, "line_end_trim_px": LINE_END_TRIM_PX[self.params.method],
+                 "timing_s": timing}
         return OrganisedCloud(list(fused.values()), per_camera, stats)
 
 
@@ -191,7 +192,7 @@ def build_cloud(scan: Scan, params: VisionParams | None = None, progress: Callab
     count), ``points`` per camera (as extracted), ``stray`` (points dropped as
     stray light: ``unconfirmed``, ``outside_envelope``, and the
     ``envelope_radius_mm``), ``fusion`` (averaged / single / disagreed point
-    counts) and ``timing_s``: seconds per stage summed over frames (``read`` =
+    counts), ``line_end_trim_px`` (what the line method loses at a line's end) and ``timing_s``: seconds per stage summed over frames (``read`` =
     PNG decode, ``extract``, ``triangulate``; ``stray`` and ``fuse`` over the
     scan) and the ``wall`` time of the whole build. ``progress(done, total)`` is called per step.
     ``stray``: the stray-light rejection's parameters.

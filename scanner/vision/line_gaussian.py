@@ -37,14 +37,14 @@ from scanner.vision.line import LineCentres, order_along_line
 from scanner.vision.params import VisionParams
 from scanner.vision.preprocess import Frame
 
-__all__ = ["extract_gaussian"]
+__all__ = ["END_TRIM_PX", "extract_gaussian"]
 
 _SCALE = 4        # two pyrDown levels
 _FINE = np.arange(-_SCALE // 2, _SCALE // 2)  # full-res rows/cols one coarse pixel stands for
 _PYR2_NOISE_GAIN = 0.1236
 _CHAIN_REACH = 3  # coarse pixels along the scan direction that still link two hits of a chain
 _DIAGONAL_MARGIN = np.tan(np.radians(40.0))
-_END_PX = 2.0     # a centre needs lit line this far on both sides along the line
+END_TRIM_PX = 2.0  # a centre needs lit line this far on both sides along the line: a line's ends lose it
 _SAME_LINE_PX = 3.0   # centres closer than this across the scan direction are the same line
 _CONFLICT_RATIO = 1.3
 _DOUBLE_PEAK_KEEP = 0.5   # fraction of the peak above which the side towards a second peak is fitted
@@ -342,8 +342,8 @@ def _line_continues(frame: Frame, uv, tangent, peak) -> np.ndarray:
     p = np.where(ok[:, None], uv, 0.0)
     lit = np.ones(len(uv), bool)
     for sign in (-1.0, 1.0):
-        val, _, inside = _bilinear(frame.image, p[:, 0] + sign * _END_PX * tangent[:, 0],
-                                   p[:, 1] + sign * _END_PX * tangent[:, 1])
+        val, _, inside = _bilinear(frame.image, p[:, 0] + sign * END_TRIM_PX * tangent[:, 0],
+                                   p[:, 1] + sign * END_TRIM_PX * tangent[:, 1])
         lit &= inside & (val - frame.level_dn >= 0.5 * peak)
     return ok & lit
 
