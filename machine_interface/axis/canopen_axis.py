@@ -70,6 +70,14 @@ class Axis(Protocol):
 _SDO_ERRORS = (canopen.SdoAbortedError, canopen.SdoCommunicationError)
 
 
+def _sdo_text(exc: Exception) -> str:
+    """An SDO failure for a message: the abort code with its CiA 301 name (canopen's table holds all
+    of CiA 301's), or said to be the drive maker's own."""
+    if isinstance(exc, canopen.SdoAbortedError) and exc.code not in canopen.SdoAbortedError.CODES:
+        return f"{exc} (not a CiA 301 abort code: see the drive's manual)"
+    return str(exc)
+
+
 class AxisStatus(NamedTuple):
     """One status TPDO: receive sequence number, statusword, mode display, position (counts)."""
 
@@ -114,6 +122,7 @@ class CanopenAxis:
         self.node.TIMEOUT_CHECK_TPDO = max(0.2, 5 * profile.status_event_timer_ms / 1000.0)
         network.add_node(self.node)
         self.node.sdo.RESPONSE_TIMEOUT = profile.sdo_timeout_s
+        self.node.sdo.MAX_RETRIES = 1  # one try per call: _sdo_transfer retries, after a quiet time
 
         self._cond = threading.Condition()
         self._op_lock = threading.Lock()
@@ -400,10 +409,10 @@ class CanopenAxis:
         status = node.tpdo[1]
         status.event_timer = p.status_event_timer_ms
         try:
-            node.rpdo.save()
-            node.tpdo.save()
+            self._sdo_transfer(node.rpdo.save)
+            self._sdo_transfer(node.tpdo.save)
         except _SDO_ERRORS as exc:
-            raise ConfigurationError(f"drive refused the PDO mapping: {exc}") from None
+            raise ConfigurationError(f"drive refused the PDO mapping: {_sdo_text(exc)}") from None
         except can.CanError as exc:
             raise BusError(f"CAN send failed: {exc}") from None
         # The library sees a periodic TPDO from the event timer: its helpers then
@@ -413,6 +422,12 @@ class CanopenAxis:
         node.tpdo_pointers.clear()
         node.rpdo_pointers.clear()
         node.setup_402_state_machine(read_pdos=False)
+        try:
+            # The library reads the supported modes (0x6502) once, inside its mode switch, where an SDO
+            # failure is only logged: read them here, with our retries and errors.
+            self._sdo_transfer(node.is_op_mode_supported, "PROFILED POSITION")
+        except _SDO_ERRORS as exc:
+            raise ConfigurationError(f"reading 0x6502:00 failed: {_sdo_text(exc)}") from None
         status.add_callback(self._on_status)
 
     # ------------------------------------------------------------------ callbacks (notifier thread)
@@ -546,7 +561,7 @@ class CanopenAxis:
     def _error_code(self) -> int | None:
         """The drive's 0x603F error code by SDO (worker thread only: the reply comes via the notifier)."""
         try:
-            return self.node.sdo[0x603F].raw or None
+            return self._sdo_transfer(getattr, self.node.sdo[0x603F], "raw") or None
         except (*_SDO_ERRORS, can.CanError):
             return None
 
@@ -611,7 +626,7 @@ class CanopenAxis:
         except TypeError as exc:
             raise ConfigurationError(str(exc)) from None
         except _SDO_ERRORS as exc:
-            raise BusError(f"SDO failed: {exc}") from None
+            raise BusError(f"SDO failed: {_sdo_text(exc)}") from None
         except can.CanError as exc:
             raise BusError(f"CAN send failed: {exc}") from None
 
@@ -632,19 +647,39 @@ class CanopenAxis:
         except RuntimeError as exc:  # "Not connected to CAN bus"
             raise BusError(str(exc)) from None
 
+    def _sdo_transfer(self, fn, *args):
+        """One SDO transfer (or a library call made of them), tried 1 + ``sdo_retries`` times.
+
+        A try that got no answer, or an answer that does not fit the request, is repeated after
+        a quiet ``sdo_timeout_s``: a late answer to it arrives meanwhile and is discarded when the
+        next request starts (canopen's own retry sends at once, and a late answer to the first try
+        may then be taken for the answer to a later request). An abort is the drive's answer: no retry.
+        """
+        p = self.profile
+        for attempt in range(p.sdo_retries + 1):
+            try:
+                return fn(*args)
+            except canopen.SdoCommunicationError as exc:
+                if attempt == p.sdo_retries:
+                    raise canopen.SdoCommunicationError(
+                        f"{exc} ({p.sdo_retries + 1} tries of {p.sdo_timeout_s} s)") from None
+                log.warning("SDO try %d of %d: %s", attempt + 1, p.sdo_retries + 1, exc)
+                time.sleep(p.sdo_timeout_s)
+
     def _sdo_read(self, index: int, sub: int = 0):
         obj = self.node.sdo[index]
         try:
-            return (obj[sub] if sub else obj).raw
+            return self._sdo_transfer(getattr, obj[sub] if sub else obj, "raw")
         except _SDO_ERRORS as exc:
-            raise ConfigurationError(f"reading 0x{index:04X}:{sub:02X} failed: {exc}") from None
+            raise ConfigurationError(f"reading 0x{index:04X}:{sub:02X} failed: {_sdo_text(exc)}") from None
 
     def _sdo_write(self, index: int, sub: int, value: int) -> None:
         obj = self.node.sdo[index]
         try:
-            (obj[sub] if sub else obj).raw = value
+            self._sdo_transfer(setattr, obj[sub] if sub else obj, "raw", value)
         except _SDO_ERRORS as exc:
-            raise ConfigurationError(f"drive refused 0x{index:04X}:{sub:02X} = {value}: {exc}") from None
+            raise ConfigurationError(f"drive refused 0x{index:04X}:{sub:02X} = {value}: "
+                                     f"{_sdo_text(exc)}") from None
 
     def _shutdown(self) -> None:
         self._closed = True

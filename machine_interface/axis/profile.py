@@ -58,7 +58,10 @@ DRIVE_PROFILE_SCHEMA = Table({
         "boot_timeout_s": Field(float, gt=0, unit="s"),
         "state_timeout_s": Field(float, gt=0, unit="s"),
         "mode_timeout_s": Field(float, gt=0, unit="s"),
-        "sdo_timeout_s": Field(float, gt=0, default=0.3, unit="s"),
+        "sdo_timeout_s": Field(float, gt=0, max=10.0, default=0.3, unit="s",
+                               doc="wait for each SDO answer; also the quiet time before a retry"),
+        "sdo_retries": Field(int, min=0, max=10, default=2,
+                             doc="further tries of an SDO transfer that got no (or a stray) answer"),
     }),
 })
 
@@ -95,6 +98,7 @@ class DriveProfile:
     state_timeout_s: float
     mode_timeout_s: float
     sdo_timeout_s: float
+    sdo_retries: int
 
     @property
     def counts_per_deg(self) -> float:

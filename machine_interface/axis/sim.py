@@ -59,7 +59,7 @@ _ERROR_REGISTER = {0x2: 0x03, 0x4: 0x09, 0x8: 0x21}  # by the code's first digit
 
 FAULTS = ("fault_mid_move", "fault_now", "heartbeat_lost", "refuse_enable",
           "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle", "sdo_abort",
-          "stale_homing_attained", "late_target_reached_clear", "emcy_warning")
+          "stale_homing_attained", "late_target_reached_clear", "emcy_warning", "sdo_drop", "sdo_late")
 
 
 @dataclass
@@ -123,6 +123,11 @@ class SimulatedDrive:
         for rpdo in self.node.rpdo.map.values():
             rpdo.add_callback(self._on_rpdo)
         self.network.subscribe(0, self._on_nmt)  # after NmtSlave's own handler
+        # SDO requests pass through here first (the variants that answer late or not at all).
+        self.network.unsubscribe(self.node.sdo.rx_cobid, self.node.sdo.on_request)
+        self.network.subscribe(self.node.sdo.rx_cobid, self._on_sdo_request)
+        self._sdo_requests = 0  # upload/download requests received
+        self._sdo_timers: list[threading.Timer] = []
         self._tpdo_sent: dict[int, float] = {}
         # (COB-ID, silence clock) per 0x1016:1. The twin runs in the controller's
         # process, so it counts silence as the controller does (SilenceClock): a
@@ -152,6 +157,9 @@ class SimulatedDrive:
         """Stop the control loop, the heartbeat and the notifier; release the bus."""
         self._stop.set()
         self._wake.set()
+        for timer in self._sdo_timers:
+            timer.cancel()
+            timer.join(1.0)
         if self._thread is not None:
             self._thread.join(5.0)
             self._thread = None
@@ -205,6 +213,10 @@ class SimulatedDrive:
           no fault reaction, the state machine stays where it is).
         - ``late_target_reached_clear(delay_s=0.003)``: the status that acknowledges a set-point
           (bit 12) still has "target reached" (bit 10) from the last move; it drops ``delay_s`` later.
+        - ``sdo_drop(count=1)``: the first ``count`` SDO requests (upload or download initiations,
+          counted from the twin's start) get no answer, as if lost on a loaded bus.
+        - ``sdo_late(delay_s=0.4, count=inf)``: the first ``count`` SDO requests are answered
+          ``delay_s`` late (a drive busy with something else).
         - ``sdo_abort(index, code=0x06090030, access="write")``: every SDO ``access`` ("read" or
           "write") of object ``index`` is aborted with the CiA 301 abort ``code`` (a drive that
           does not have, or does not accept, that object or value).
@@ -266,6 +278,21 @@ class SimulatedDrive:
                 cw, self._cw_pending = self._cw_pending, None
                 self._controlword(cw)
         self._wake.set()
+
+    def _on_sdo_request(self, can_id, data, timestamp) -> None:
+        if data[0] >> 5 in (1, 2):  # initiate download / upload: a new transfer (not a segment, not an abort)
+            self._sdo_requests += 1
+        n = self._sdo_requests
+        drop, late = self._faults.get("sdo_drop"), self._faults.get("sdo_late")
+        if drop is not None and n <= drop.get("count", 1):
+            return
+        if late is not None and n <= late.get("count", math.inf):
+            timer = threading.Timer(late.get("delay_s", 0.4), self.node.sdo.on_request, (can_id, data, timestamp))
+            timer.daemon = True
+            self._sdo_timers.append(timer)
+            timer.start()
+            return
+        self.node.sdo.on_request(can_id, data, timestamp)
 
     def _sdo_refused(self, index: int, access: str) -> None:
         abort = self._faults.get("sdo_abort")

@@ -1,0 +1,49 @@
+"""The drive link against drives that differ where CiA 301/402 leave room (issue 17 part 2):
+SDO answers lost or late, TPDO transmission, PDO order, a reboot, the factor group."""
+from __future__ import annotations
+
+import canopen
+import pytest
+
+from machine_interface.axis import ConfigurationError
+
+# CiA 301 v4.2 table 22, the SDO abort codes (the standard's list, not canopen's).
+CIA301_ABORT_CODES = (
+    0x05030000, 0x05040000, 0x05040001, 0x05040002, 0x05040003, 0x05040004, 0x05040005,
+    0x06010000, 0x06010001, 0x06010002, 0x06020000, 0x06040041, 0x06040042, 0x06040043,
+    0x06040047, 0x06060000, 0x06070010, 0x06070012, 0x06070013, 0x06090011, 0x06090030,
+    0x06090031, 0x06090032, 0x06090036, 0x060A0023, 0x08000000, 0x08000020, 0x08000021,
+    0x08000022, 0x08000023, 0x08000024,
+)
+
+
+def test_a_lost_first_sdo_request_is_retried(make_rig):
+    # the old axis made one 0.3 s try: ConfigurationError "reading 0x1000:00 failed: No SDO response received"
+    sim, axis = make_rig(sdo_drop={"count": 1})
+    axis.home()
+    assert axis.move_to(10.0) == pytest.approx(10.0, abs=0.01)
+
+
+def test_late_sdo_answers_are_retried_after_a_quiet_time(make_rig):
+    # the first two requests are answered 0.45 s late, beyond the 0.3 s timeout (the old axis: one try, failed)
+    sim, axis = make_rig(sdo_late={"delay_s": 0.45, "count": 2})
+    axis.home()
+    assert axis.move_to(10.0) == pytest.approx(10.0, abs=0.01)
+
+
+def test_an_sdo_timeout_names_the_object_and_the_tries(make_rig):
+    with pytest.raises(ConfigurationError, match=r"reading 0x1000:00 failed: No SDO response received "
+                                                 r"\(2 tries of 0.3 s\)"):
+        make_rig(profile_changes={"sdo_retries": 1}, sdo_drop={"count": 2})
+
+
+@pytest.mark.parametrize("code", CIA301_ABORT_CODES)
+def test_every_cia301_abort_code_is_named(code):
+    from machine_interface.axis.canopen_axis import _sdo_text
+    text = _sdo_text(canopen.SdoAbortedError(code))
+    assert text.startswith(f"Code 0x{code:08X}, ") and "not a CiA 301" not in text
+
+
+def test_a_makers_own_abort_code_is_named_by_number(make_rig):
+    with pytest.raises(ConfigurationError, match=r"0x6083:00 = .*Code 0x0BAD0001 \(not a CiA 301 abort code"):
+        make_rig(sdo_abort={"index": 0x6083, "code": 0x0BAD0001})
