@@ -234,11 +234,11 @@ class CanopenAxis:
             if self._wait(lambda s: not s.statusword & _SW_BIT12, p.state_timeout_s,
                           moving=True) is None:
                 raise TargetNotReached("drive still acknowledges the previous set-point")
-            node = self.node
-            node.rpdo_pointers[0x607A].raw = target
-            node.rpdo_pointers[0x6081].raw = p.to_counts(p.velocity_deg_s)
+            # The target travels in the frame of the new set-point edge (RPDO1): sent in a frame of its
+            # own it may reach the drive after the edge (CAN sends the lower COB-ID first, drives apply
+            # their RPDOs in number order) and the drive takes the last target.
+            self.node.rpdo_pointers[0x607A].raw = target
             seq = self._latest_seq()
-            self._send(node.rpdo_pointers[0x607A].pdo_parent.transmit)
             self._controlword(_CW_ENABLE | _CW_NEW_SETPOINT)
             ack = self._wait(lambda s: s.seq > seq and s.statusword & _SW_BIT12,
                              p.state_timeout_s, moving=True)
@@ -391,7 +391,7 @@ class CanopenAxis:
             raise ConfigurationError(f"no status PDO from node {p.node_id} after NMT start")
 
     def _map_pdos(self) -> None:
-        """Our mapping: RPDO1 controlword+mode, RPDO2 target+velocity, TPDO1 status+position."""
+        """Our mapping: RPDO1 controlword+mode+target, TPDO1 status+mode+position (velocity by SDO)."""
         node, p = self.node, self.profile
         for maps in (node.rpdo.map, node.tpdo.map):
             for pdo_map in maps.values():
@@ -400,8 +400,7 @@ class CanopenAxis:
                 pdo_map.cob_id = pdo_map.predefined_cob_id
                 pdo_map.trans_type = 255
                 pdo_map.callbacks.clear()  # re-mapping after reset() must not stack callbacks
-        layout = ((node.rpdo[1], (0x6040, 0x6060)), (node.rpdo[2], (0x607A, 0x6081)),
-                  (node.tpdo[1], (0x6041, 0x6061, 0x6064)))
+        layout = ((node.rpdo[1], (0x6040, 0x6060, 0x607A)), (node.tpdo[1], (0x6041, 0x6061, 0x6064)))
         for pdo_map, objects in layout:
             for index in objects:
                 pdo_map.add_variable(index)

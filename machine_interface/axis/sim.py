@@ -59,7 +59,8 @@ _ERROR_REGISTER = {0x2: 0x03, 0x4: 0x09, 0x8: 0x21}  # by the code's first digit
 
 FAULTS = ("fault_mid_move", "fault_now", "heartbeat_lost", "refuse_enable",
           "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle", "sdo_abort",
-          "stale_homing_attained", "late_target_reached_clear", "emcy_warning", "sdo_drop", "sdo_late")
+          "stale_homing_attained", "late_target_reached_clear", "emcy_warning", "sdo_drop", "sdo_late",
+          "rpdo_in_cycle")
 
 
 @dataclass
@@ -137,6 +138,7 @@ class SimulatedDrive:
         self._consumer_live = False  # monitoring starts with the first heartbeat
         self._in_pdo = False
         self._cw_pending: int | None = None
+        self._rpdo_inbox: list[tuple[int, list]] = []  # (COB-ID, entries) not applied yet (a variant)
 
         for name, options in fault_options.items():
             self.inject(name, **(options if isinstance(options, dict) else {}))
@@ -213,6 +215,9 @@ class SimulatedDrive:
           no fault reaction, the state machine stays where it is).
         - ``late_target_reached_clear(delay_s=0.003)``: the status that acknowledges a set-point
           (bit 12) still has "target reached" (bit 10) from the last move; it drops ``delay_s`` later.
+        - ``rpdo_in_cycle()``: received RPDOs are applied by the next control cycle, those received
+          since the last one in PDO number order (RPDO1 before RPDO2, whatever came first), as drives
+          that process their PDOs in a cyclic task do.
         - ``sdo_drop(count=1)``: the first ``count`` SDO requests (upload or download initiations,
           counted from the twin's start) get no answer, as if lost on a loaded bus.
         - ``sdo_late(delay_s=0.4, count=inf)``: the first ``count`` SDO requests are answered
@@ -266,18 +271,31 @@ class SimulatedDrive:
     def _on_rpdo(self, pdo_map) -> None:
         if self.node.nmt.state != "OPERATIONAL":
             return
+        entries = [(var.index, var.subindex, bytes(var.get_data())) for var in pdo_map]
         with self._lock:
-            # The library does not copy RPDOs into the dictionary; the device must.
-            self._in_pdo = True
-            try:
-                for var in pdo_map:
-                    self.node.set_data(var.index, var.subindex, bytes(var.get_data()))
-            finally:
-                self._in_pdo = False
-            if self._cw_pending is not None:
-                cw, self._cw_pending = self._cw_pending, None
-                self._controlword(cw)
+            if "rpdo_in_cycle" in self._faults:
+                self._rpdo_inbox.append((pdo_map.cob_id, entries))  # applied by the control cycle
+            else:
+                self._apply_rpdo(entries)
         self._wake.set()
+
+    def _apply_rpdo(self, entries) -> None:
+        # The library does not copy RPDOs into the dictionary; the device must.
+        self._in_pdo = True
+        try:
+            for index, subindex, data in entries:
+                self.node.set_data(index, subindex, data)
+        finally:
+            self._in_pdo = False
+        if self._cw_pending is not None:
+            cw, self._cw_pending = self._cw_pending, None
+            self._controlword(cw)
+
+    def _apply_rpdo_inbox(self) -> None:
+        """The variant's cycle: the RPDOs received since the last one, in PDO number order."""
+        inbox, self._rpdo_inbox = sorted(self._rpdo_inbox, key=lambda item: item[0]), []
+        for _, entries in inbox:
+            self._apply_rpdo(entries)
 
     def _on_sdo_request(self, can_id, data, timestamp) -> None:
         if data[0] >> 5 in (1, 2):  # initiate download / upload: a new transfer (not a segment, not an abort)
@@ -584,6 +602,7 @@ class SimulatedDrive:
     def _run(self) -> None:
         while not self._stop.is_set():
             with self._lock:
+                self._apply_rpdo_inbox()
                 now = time.monotonic()
                 if self._consumer_live and self._consumer[1].check(now):
                     self._consumer_live = False

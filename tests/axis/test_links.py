@@ -47,3 +47,13 @@ def test_every_cia301_abort_code_is_named(code):
 def test_a_makers_own_abort_code_is_named_by_number(make_rig):
     with pytest.raises(ConfigurationError, match=r"0x6083:00 = .*Code 0x0BAD0001 \(not a CiA 301 abort code"):
         make_rig(sdo_abort={"index": 0x6083, "code": 0x0BAD0001})
+
+
+def test_a_drive_applying_its_rpdos_in_number_order_moves_to_the_new_target(make_rig):
+    # the old axis sent the target (RPDO2) and then the new set-point edge (RPDO1) in two frames: a drive that
+    # applies RPDO1 first (or a CAN controller that sends the lower COB-ID first) took the edge with the last
+    # target: the first move went nowhere, the next ones to the previous target (TargetNotReached)
+    sim, axis = make_rig(seed=2, rpdo_in_cycle=True)
+    axis.home()
+    for theta in (30.0, 75.0, 10.0):
+        assert axis.move_to(theta) == pytest.approx(theta, abs=0.01)
