@@ -137,6 +137,7 @@ class CanopenAxis:
         self._closed = False
         self._resetting = False
         self._booted = threading.Event()
+        self._rebooted = False  # a boot-up seen since the bring-up: the status is from before it
         self._hb_clock = SilenceClock(profile.heartbeat_timeout_ms / 1000.0,
                                       min(0.05, profile.heartbeat_timeout_ms / 4000.0))
         self._hb_armed = False
@@ -288,8 +289,8 @@ class CanopenAxis:
             self._abort = self._activity in ("homing", "moving")
             self._cond.notify_all()
         self._quick_stop()
-        if self._status is None:
-            return  # the drive never reported a state: nothing to wait for
+        if self._status is None or self._rebooted:
+            return  # no state reported since the drive (re)started: its power stage is off
         if self._wait(lambda s: self._state_name(s) not in _POWERED, self.profile.state_timeout_s,
                       supervised=False) is None:
             log.error("quick stop: the drive still reports %s after %g s", self._state_name(self._status),
@@ -345,6 +346,7 @@ class CanopenAxis:
         p, node = self.profile, self.node
         self._hb_armed = self._hb_operational = False
         self._booted.clear()
+        self._rebooted = False
         self._send(setattr, node.nmt, "state", "RESET COMMUNICATION")
         if not self._booted.wait(p.boot_timeout_s):
             raise BootTimeout(f"drive node {p.node_id} sent no boot-up within {p.boot_timeout_s} s")
@@ -464,7 +466,14 @@ class CanopenAxis:
             armed, was_op = self._hb_armed, self._hb_operational
             if armed and nmt_state == _NMT_OPERATIONAL:
                 self._hb_operational = True
-        if armed and was_op and nmt_state != _NMT_OPERATIONAL:
+            if armed and nmt_state == _NMT_BOOTUP:
+                # A boot-up we did not ask for: the drive restarted, its power stage is off (CiA 402
+                # starts in SWITCH ON DISABLED) and the last status we have is from before.
+                self._rebooted = True
+        if armed and nmt_state == _NMT_BOOTUP:
+            self._trip(DriveFault(f"drive node {self.profile.node_id} rebooted (boot-up message): "
+                                  "reset() re-initialises it, then home()"))
+        elif armed and was_op and nmt_state != _NMT_OPERATIONAL:
             self._trip(DriveFault(f"drive left NMT OPERATIONAL (heartbeat state {nmt_state})"))
 
     def _on_error_frame(self, msg: can.Message) -> None:

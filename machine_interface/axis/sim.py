@@ -254,19 +254,29 @@ class SimulatedDrive:
             if self._state == "OPERATION ENABLED" and self.node.nmt.state != "OPERATIONAL":
                 self._quick_stop()  # PDO communication ends: stop safely (0x6007 reaction)
             if cmd in (0x81, 0x82):  # reset node / reset communication
-                self.node.nmt.stop_heartbeat()
-                self._consume_heartbeat(0)
-                keep = (lambda i: i >= 0x2000) if cmd == 0x82 else (lambda i: False)
-                self.node.data_store = {i: v for i, v in self.node.data_store.items() if keep(i)}
-                if cmd == 0x81:
-                    self._enc_offset = -self._x
-                    self._power_up_state()
-                self._boot()
+                self._reset(application=cmd == 0x81)
             elif self.node.nmt.state == "OPERATIONAL":
                 # PDO configuration is read when the node starts, as a device does.
                 self.node.tpdo.read()
                 self.node.rpdo.read()
                 self._tpdo_sent.clear()
+
+    def _reset(self, application: bool) -> None:
+        """NMT reset: communication only, or the application too (as at power-up); then boot-up."""
+        self.node.nmt.stop_heartbeat()
+        self._consume_heartbeat(0)
+        keep = (lambda i: False) if application else (lambda i: i >= 0x2000)
+        self.node.data_store = {i: v for i, v in self.node.data_store.items() if keep(i)}
+        if application:
+            self._enc_offset = -self._x
+            self._power_up_state()
+        self._boot()
+
+    def reboot(self) -> None:
+        """The drive restarts by itself (supply dip, watchdog, firmware): power stage off, state
+        and dictionary as at power-up, boot-up message, PRE-OPERATIONAL."""
+        with self._lock:
+            self._reset(application=True)  # no last status: the power-up state holds the shaft still
 
     def _on_rpdo(self, pdo_map) -> None:
         if self.node.nmt.state != "OPERATIONAL":

@@ -168,7 +168,7 @@ def test_drive_reboot_during_a_move_is_a_fault(homed_rig, channel, profile):
             other.send(can.Message(arbitration_id=0, is_extended_id=False, data=[0x81, profile.node_id]))
 
     threading.Timer(0.1, reset_node).start()
-    with pytest.raises(DriveFault, match="left NMT OPERATIONAL"):
+    with pytest.raises(DriveFault, match="rebooted \\(boot-up message\\)"):
         axis.move_to(150.0)
     assert_no_further_motion(sim)
 

@@ -2,10 +2,14 @@
 SDO answers lost or late, TPDO transmission, PDO order, a reboot, the factor group."""
 from __future__ import annotations
 
+import logging
+
 import canopen
 import pytest
 
-from machine_interface.axis import ConfigurationError
+from machine_interface.axis import ConfigurationError, DriveFault
+
+from .conftest import wait_until
 
 # CiA 301 v4.2 table 22, the SDO abort codes (the standard's list, not canopen's).
 CIA301_ABORT_CODES = (
@@ -57,3 +61,19 @@ def test_a_drive_applying_its_rpdos_in_number_order_moves_to_the_new_target(make
     axis.home()
     for theta in (30.0, 75.0, 10.0):
         assert axis.move_to(theta) == pytest.approx(theta, abs=0.01)
+
+
+def test_a_drive_that_rebooted_is_a_fault_and_stop_does_not_wait_on_its_old_status(homed_rig, caplog, profile):
+    # the old axis took the boot-up for "left NMT OPERATIONAL", and stop() waited state_timeout_s on the
+    # OPERATION ENABLED of before the reboot ("quick stop: the drive still reports ...")
+    sim, axis = homed_rig
+    axis.move_to(20.0)
+    sim.reboot()
+    assert wait_until(lambda: axis.state == "fault")
+    assert isinstance(axis.fault, DriveFault) and "rebooted" in str(axis.fault)
+    with caplog.at_level(logging.ERROR, logger="machine_interface.axis.canopen_axis"):
+        axis.stop()
+    assert not [r for r in caplog.records if "quick stop" in r.getMessage()]
+    axis.reset()                                  # re-initialises the drive
+    axis.home()
+    assert axis.move_to(40.0) == pytest.approx(40.0, abs=2 * profile.in_position_window_deg)
