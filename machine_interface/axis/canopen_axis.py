@@ -18,7 +18,9 @@ library's. What it lacks is written here, on top of it:
 The status TPDO (statusword, mode display, position actual) is sent by the
 drive on change and on an event timer: on change so that a move ends within a
 frame of the drive's "target reached", on the timer so that the library's
-blocking helpers (which wait for the *next* TPDO) work.
+blocking helpers (which wait for the *next* TPDO) work. A drive without an
+event timer gets our SYNC instead, one that sends neither way is polled by SDO
+(``_start_status``).
 """
 from __future__ import annotations
 
@@ -137,6 +139,10 @@ class CanopenAxis:
         self._closed = False
         self._resetting = False
         self._booted = threading.Event()
+        self.status_transmission: str | None = None  # "event", "sync" or "poll" once the drive is up
+        self._sdo_lock = threading.Lock()  # SDO transfers: the status poll and the worker thread share one client
+        self._poll_stop = threading.Event()
+        self._poller: threading.Thread | None = None
         self._rebooted = False  # a boot-up seen since the bring-up: the status is from before it
         self._hb_clock = SilenceClock(profile.heartbeat_timeout_ms / 1000.0,
                                       min(0.05, profile.heartbeat_timeout_ms / 4000.0))
@@ -345,6 +351,7 @@ class CanopenAxis:
     def _bring_up(self) -> None:
         p, node = self.profile, self.node
         self._hb_armed = self._hb_operational = False
+        self._stop_status()
         self._booted.clear()
         self._rebooted = False
         self._send(setattr, node.nmt, "state", "RESET COMMUNICATION")
@@ -384,13 +391,112 @@ class CanopenAxis:
                 p.master_heartbeat_period_ms / 1000.0)
         # The drive's own safe state if this controller dies: FAULT without our heartbeat.
         self._sdo_write(0x1016, 1, p.master_node_id << 16 | p.master_heartbeat_timeout_ms)
-        self._send(setattr, node.nmt, "state", "OPERATIONAL")
+        self._start_status()
         with self._cond:
             self._hb_clock.heard(time.monotonic())
             self._hb_armed = True
-        if self._wait(lambda s: True, max(p.state_timeout_s, 5 * p.status_event_timer_ms / 1000.0),
-                      supervised=False) is None:
-            raise ConfigurationError(f"no status PDO from node {p.node_id} after NMT start")
+
+    def _start_status(self) -> None:
+        """Configure how the status reaches us, start the drive (NMT OPERATIONAL), see it arrive.
+
+        In the profile's order ("auto": event, sync, poll): a way the drive refuses (an SDO
+        abort), stores otherwise than written (read back), or does not keep to (the status stops
+        after NMT start) is left for the next, in PRE-OPERATIONAL again."""
+        p, node = self.profile, self.node
+        modes = ("event", "sync", "poll") if p.status_transmission == "auto" else (p.status_transmission,)
+        failures = []
+        for mode in modes:
+            try:
+                self._configure_status(mode)
+            except ConfigurationError as exc:
+                failures.append(f"{mode}: {exc}")
+                continue
+            with self._cond:
+                self._status = None
+            self._send(setattr, node.nmt, "state", "OPERATIONAL")
+            if mode == "sync":
+                self._send(node.network.sync.start, p.status_event_timer_ms / 1000.0)
+            elif mode == "poll":
+                self._start_poller()
+            if self._status_flows():
+                self.status_transmission = mode
+                log.info("node %d: status %s every %d ms", p.node_id, mode, p.status_event_timer_ms)
+                return
+            failures.append(f"{mode}: no status every {p.status_event_timer_ms} ms after NMT start")
+            self._stop_status()
+            self._send(setattr, node.nmt, "state", "PRE-OPERATIONAL")
+        raise ConfigurationError(f"no status from node {p.node_id}: " + "; ".join(failures))
+
+    def _configure_status(self, mode: str) -> None:
+        """TPDO1's transmission for ``mode``, written and read back (poll: TPDO1 off, one trial poll)."""
+        p, status = self.profile, self.node.tpdo[1]
+        event = mode == "event"
+        # 255: event-driven, the device profile's events (CiA 402: on change) and the timer; 1: every SYNC
+        status.trans_type = {"event": 255, "sync": 1}.get(mode)
+        status.event_timer = p.status_event_timer_ms if event else None
+        status.inhibit_time = round(p.status_inhibit_time_ms * 10) if event else None
+        status.enabled = mode != "poll"
+        try:
+            self._sdo_transfer(status.save)
+        except _SDO_ERRORS as exc:
+            raise ConfigurationError(f"drive refused TPDO1's transmission: {_sdo_text(exc)}") from None
+        except can.CanError as exc:
+            raise BusError(f"CAN send failed: {exc}") from None
+        finally:
+            status.enabled = True  # our side: the library's helpers find the status in TPDO1 in every mode
+        if mode == "poll":
+            try:
+                self._poll_once()
+            except _SDO_ERRORS as exc:
+                raise ConfigurationError(f"reading the status by SDO failed: {_sdo_text(exc)}") from None
+            return
+        expected = [(2, status.trans_type)] + ([(3, status.inhibit_time), (5, status.event_timer)] if event else [])
+        for sub, value in expected:
+            stored = self._sdo_read(0x1800, sub)
+            if stored != value:
+                raise ConfigurationError(f"drive stores 0x1800:{sub:02X} = {stored} after {value} was written")
+
+    def _status_flows(self) -> bool:
+        """Three statuses after NMT start, each within five periods (or the state timeout): with the drive
+        standing nothing changes, so they come from the timer, the SYNC or the poll."""
+        p = self.profile
+        gap_s = max(p.state_timeout_s, 5 * p.status_event_timer_ms / 1000.0)
+        return all(self._wait(lambda s, n=n: s.seq >= n, gap_s, supervised=False) is not None for n in range(3))
+
+    def _poll_once(self) -> None:
+        """Read the status objects by SDO and hand them to TPDO1 as if the drive had sent it."""
+        status = self.node.tpdo[1]
+        with self._sdo_lock:
+            values = [self.node.sdo[var.index].raw for var in status]
+        for var, value in zip(status, values):
+            var.raw = value
+        status.on_message(status.cob_id, bytearray(status.data), time.monotonic())
+
+    def _start_poller(self) -> None:
+        self._poll_stop.clear()
+        self._poller = threading.Thread(target=self._poll, name="axis-status-poll", daemon=True)
+        self._poller.start()
+
+    def _poll(self) -> None:
+        """SDO polling of the status (a drive that sends its status neither on a timer nor at SYNC)."""
+        p, failed = self.profile, 0
+        while not self._poll_stop.wait(p.status_event_timer_ms / 1000.0):
+            try:
+                self._poll_once()
+                failed = 0
+            except (*_SDO_ERRORS, can.CanError) as exc:
+                failed += 1
+                if failed > p.sdo_retries:
+                    self._trip(BusError(f"status poll failed {failed} times: {_sdo_text(exc)}"))
+                    return
+
+    def _stop_status(self) -> None:
+        """End our SYNC and our poll (whichever runs)."""
+        self.network.sync.stop()
+        self._poll_stop.set()
+        if self._poller is not None and self._poller is not threading.current_thread():
+            self._poller.join(2.0)
+        self._poller = None
 
     def _map_pdos(self) -> None:
         """Our mapping: RPDO1 controlword+mode+target, TPDO1 status+mode+position (velocity by SDO)."""
@@ -400,15 +506,14 @@ class CanopenAxis:
                 pdo_map.clear()
                 pdo_map.enabled = False
                 pdo_map.cob_id = pdo_map.predefined_cob_id
-                pdo_map.trans_type = 255
+                pdo_map.trans_type = None  # the drive's own for the PDOs we leave off
                 pdo_map.callbacks.clear()  # re-mapping after reset() must not stack callbacks
         layout = ((node.rpdo[1], (0x6040, 0x6060, 0x607A)), (node.tpdo[1], (0x6041, 0x6061, 0x6064)))
         for pdo_map, objects in layout:
             for index in objects:
                 pdo_map.add_variable(index)
-            pdo_map.enabled = True
-        status = node.tpdo[1]
-        status.event_timer = p.status_event_timer_ms
+        node.rpdo[1].enabled, node.rpdo[1].trans_type = True, 255  # acted on at once (no SYNC)
+        status = node.tpdo[1]  # mapped while off; its transmission is _start_status's
         try:
             self._sdo_transfer(node.rpdo.save)
             self._sdo_transfer(node.tpdo.save)
@@ -416,9 +521,10 @@ class CanopenAxis:
             raise ConfigurationError(f"drive refused the PDO mapping: {_sdo_text(exc)}") from None
         except can.CanError as exc:
             raise BusError(f"CAN send failed: {exc}") from None
-        # The library sees a periodic TPDO from the event timer: its helpers then
+        # The library sees a periodic TPDO (timer, SYNC or our poll): its helpers then
         # wait for the next status instead of reading by SDO.
         status.period = p.status_event_timer_ms / 1000.0
+        status.enabled = True  # our side, for the library's helpers; the drive's TPDO1 is still off
         node.tpdo_values.clear()
         node.tpdo_pointers.clear()
         node.rpdo_pointers.clear()
@@ -666,7 +772,8 @@ class CanopenAxis:
         p = self.profile
         for attempt in range(p.sdo_retries + 1):
             try:
-                return fn(*args)
+                with self._sdo_lock:
+                    return fn(*args)
             except canopen.SdoCommunicationError as exc:
                 if attempt == p.sdo_retries:
                     raise canopen.SdoCommunicationError(
@@ -691,6 +798,7 @@ class CanopenAxis:
 
     def _shutdown(self) -> None:
         self._closed = True
+        self._stop_status()
         self._watchdog_stop.set()
         if self._watchdog.is_alive():
             self._watchdog.join(2.0)

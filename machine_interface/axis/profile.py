@@ -19,6 +19,9 @@ __all__ = ["DriveProfile", "load_drive_profile", "default_profile_path", "DRIVE_
 # either direction, and "current position" (35 in old, 37 in new numbering).
 HOMING_METHODS = (33, 34, 35, 37)
 
+# How the status reaches the axis, in the order "auto" tries them (docs/axis.md).
+STATUS_TRANSMISSIONS = ("auto", "event", "sync", "poll")
+
 DRIVE_PROFILE_SCHEMA = Table({
     "drive": Table({
         "node_id": Field(int, min=1, max=127),
@@ -49,7 +52,12 @@ DRIVE_PROFILE_SCHEMA = Table({
     "supervision": Table({
         "heartbeat_period_ms": Field(int, min=1, max=65535, unit="ms"),
         "heartbeat_timeout_ms": Field(int, min=1, unit="ms"),
-        "status_event_timer_ms": Field(int, min=1, max=65535, unit="ms"),
+        "status_event_timer_ms": Field(int, min=1, max=65535, unit="ms",
+                                       doc="status period: TPDO1 event timer, SYNC period or SDO poll period"),
+        "status_transmission": Field(str, default="auto", choices=STATUS_TRANSMISSIONS,
+                                     doc="how the drive sends its status; auto tries event, sync, poll"),
+        "status_inhibit_time_ms": Field(float, min=0.0, max=6553.5, default=0.0, unit="ms",
+                                        doc="TPDO1 inhibit time (0x1800:03, in 100 us) when event-driven"),
         "master_node_id": Field(int, min=1, max=127, default=127,
                                 doc="heartbeat id of this controller"),
         "master_heartbeat_period_ms": Field(int, min=1, max=65535, unit="ms"),
@@ -91,6 +99,8 @@ class DriveProfile:
     heartbeat_period_ms: int
     heartbeat_timeout_ms: int
     status_event_timer_ms: int
+    status_transmission: str
+    status_inhibit_time_ms: float
     master_node_id: int
     master_heartbeat_period_ms: int
     master_heartbeat_timeout_ms: int

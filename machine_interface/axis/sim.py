@@ -3,7 +3,8 @@
 A ``canopen.LocalNode`` serves the drive's object dictionary (the same EDS the
 driver uses) over SDO and NMT. What the library leaves to the device is done
 here: received RPDOs are copied into the dictionary, TPDOs are filled from the
-live model and sent on change of the statusword and on their event timer, the
+live model and sent on change of the statusword and on their event timer (or at
+SYNC, for the synchronous transmission types 1..240), the
 heartbeat follows the NMT state, and RESET COMMUNICATION answers with a
 boot-up message.
 
@@ -60,7 +61,7 @@ _ERROR_REGISTER = {0x2: 0x03, 0x4: 0x09, 0x8: 0x21}  # by the code's first digit
 FAULTS = ("fault_mid_move", "fault_now", "heartbeat_lost", "refuse_enable",
           "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle", "sdo_abort",
           "stale_homing_attained", "late_target_reached_clear", "emcy_warning", "sdo_drop", "sdo_late",
-          "rpdo_in_cycle")
+          "rpdo_in_cycle", "tpdo_event_timer", "tpdo_types")
 
 
 @dataclass
@@ -128,6 +129,8 @@ class SimulatedDrive:
         self.network.unsubscribe(self.node.sdo.rx_cobid, self.node.sdo.on_request)
         self.network.subscribe(self.node.sdo.rx_cobid, self._on_sdo_request)
         self._sdo_requests = 0  # upload/download requests received
+        self._sync_count = 0
+        self.network.subscribe(0x80, self._on_sync)
         self._sdo_timers: list[threading.Timer] = []
         self._tpdo_sent: dict[int, float] = {}
         # (COB-ID, silence clock) per 0x1016:1. The twin runs in the controller's
@@ -218,6 +221,13 @@ class SimulatedDrive:
         - ``rpdo_in_cycle()``: received RPDOs are applied by the next control cycle, those received
           since the last one in PDO number order (RPDO1 before RPDO2, whatever came first), as drives
           that process their PDOs in a cyclic task do.
+        - ``tpdo_event_timer(mode="abort", code=0x06090030)``: a drive without an event timer:
+          a write of a TPDO's event timer (0x18xx:05) is aborted with ``code``; or, with
+          ``mode="ignore"``, accepted (it reads back) but the TPDO is sent only on change (and once
+          when the drive starts).
+        - ``tpdo_types(allowed=range(1, 241), code=0x06090030)``: a TPDO transmission type
+          (0x18xx:02) outside ``allowed`` is aborted with ``code`` (the default: synchronous only,
+          the drive needs SYNC; ``(252, 253)``: RTR only).
         - ``sdo_drop(count=1)``: the first ``count`` SDO requests (upload or download initiations,
           counted from the twin's start) get no answer, as if lost on a loaded bus.
         - ``sdo_late(delay_s=0.4, count=inf)``: the first ``count`` SDO requests are answered
@@ -322,6 +332,30 @@ class SimulatedDrive:
             return
         self.node.sdo.on_request(can_id, data, timestamp)
 
+    def _tpdo_parameter_refused(self, subindex: int, value: int) -> None:
+        """The TPDO variants: an event timer (sub 5) or a transmission type (sub 2) this drive lacks."""
+        timer, types = self._faults.get("tpdo_event_timer"), self._faults.get("tpdo_types")
+        if subindex == 5 and value and timer is not None and timer.get("mode", "abort") == "abort":
+            raise canopen.SdoAbortedError(timer.get("code", 0x06090030))
+        if subindex == 2 and types is not None and value not in types.get("allowed", range(1, 241)):
+            raise canopen.SdoAbortedError(types.get("code", 0x06090030))
+
+    def _on_sync(self, can_id, data, timestamp) -> None:
+        """SYNC: each synchronous TPDO (transmission type n in 1..240) goes out at every n-th SYNC."""
+        with self._lock:
+            if self.network.bus is None or self.node.nmt.state != "OPERATIONAL":
+                return
+            self._sync_count += 1
+            for tpdo in self.node.tpdo.map.values():
+                if tpdo.enabled and 1 <= (tpdo.trans_type or 0) <= 240 and self._sync_count % tpdo.trans_type == 0:
+                    self._send_tpdo(tpdo)
+
+    def _send_tpdo(self, tpdo) -> None:
+        for var in tpdo:
+            value = self._live_value(var.index)
+            var.raw = value if value is not None else self.node.sdo[var.index].raw
+        tpdo.transmit()
+
     def _sdo_refused(self, index: int, access: str) -> None:
         abort = self._faults.get("sdo_abort")
         if abort and abort.get("index") == index and abort.get("access", "write") == access:
@@ -329,6 +363,8 @@ class SimulatedDrive:
 
     def _on_write(self, index, subindex, od, data) -> None:
         self._sdo_refused(index, "write")
+        if 0x1800 <= index <= 0x1803:
+            self._tpdo_parameter_refused(subindex, od.decode_raw(data))
         with self._lock:
             if index == 0x6040:
                 value = od.decode_raw(data)
@@ -393,21 +429,23 @@ class SimulatedDrive:
         for no, tpdo in self.node.tpdo.map.items():
             if not tpdo.enabled or tpdo.trans_type not in (254, 255):
                 continue
-            timer_s = (tpdo.event_timer or 0) / 1000.0
+            timer_s = self._event_timer_s(no, tpdo)
             due = timer_s > 0 and now - self._tpdo_sent.get(no, -math.inf) >= timer_s
             if not (force or due):
                 continue
-            for var in tpdo:
-                value = self._live_value(var.index)
-                var.raw = value if value is not None else self.node.sdo[var.index].raw
-            tpdo.transmit()
+            self._send_tpdo(tpdo)
             self._tpdo_sent[no] = now
+
+    def _event_timer_s(self, no: int, tpdo) -> float:
+        if "tpdo_event_timer" in self._faults and no in self._tpdo_sent:
+            return 0.0  # the variant that accepts a timer and ignores it: on change only (once at start)
+        return (tpdo.event_timer or 0) / 1000.0
 
     def _next_tpdo_due(self, now: float) -> float:
         due = math.inf
         for no, tpdo in self.node.tpdo.map.items():
-            if tpdo.enabled and tpdo.event_timer:
-                due = min(due, self._tpdo_sent.get(no, now) + tpdo.event_timer / 1000.0)
+            if tpdo.enabled and tpdo.trans_type in (254, 255) and self._event_timer_s(no, tpdo):
+                due = min(due, self._tpdo_sent.get(no, now) + self._event_timer_s(no, tpdo))
         return due
 
     # ------------------------------------------------------------------ CiA 402 state machine

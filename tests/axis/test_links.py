@@ -77,3 +77,34 @@ def test_a_drive_that_rebooted_is_a_fault_and_stop_does_not_wait_on_its_old_stat
     axis.reset()                                  # re-initialises the drive
     axis.home()
     assert axis.move_to(40.0) == pytest.approx(40.0, abs=2 * profile.in_position_window_deg)
+
+
+@pytest.mark.parametrize("variant, mode", [
+    ({"tpdo_event_timer": {"mode": "abort"}}, "sync"),      # old axis: ConfigurationError, PDO mapping refused
+    ({"tpdo_event_timer": {"mode": "ignore"}}, "sync"),     # old axis: a status only on change: ModeNotConfirmed
+    ({"tpdo_types": {"allowed": range(1, 241)}}, "sync"),   # synchronous only; old axis: ConfigurationError
+    ({"tpdo_types": {"allowed": (252, 253)}}, "poll"),      # RTR only; old axis: ConfigurationError
+    ({}, "event"),
+])
+def test_the_status_reaches_the_axis_however_the_drive_sends_it(make_rig, profile, variant, mode):
+    sim, axis = make_rig(seed=3, **variant)
+    assert axis.status_transmission == mode
+    axis.home()
+    for theta in (15.0, 200.0, 201.0):
+        assert axis.move_to(theta) == pytest.approx(theta, abs=2 * profile.in_position_window_deg)
+    axis.stop()
+    assert wait_until(lambda: not sim.power_on)
+
+
+def test_a_drive_whose_status_cannot_be_had_any_way_is_a_configuration_error(make_rig):
+    with pytest.raises(ConfigurationError) as info:
+        make_rig(tpdo_types={"allowed": (253,)}, sdo_abort={"index": 0x6041, "code": 0x06010001, "access": "read"})
+    text = str(info.value)
+    assert text.startswith("no status from node 5: event: drive refused TPDO1's transmission: Code 0x06090030")
+    assert "; sync: drive refused TPDO1's transmission" in text
+    assert "; poll: " in text and "0x06010001" in text
+
+
+def test_a_status_transmission_forced_by_the_profile_is_not_left(make_rig):
+    with pytest.raises(ConfigurationError, match=r"^no status from node 5: event: drive refused .*0x06090030[^;]*$"):
+        make_rig(profile_changes={"status_transmission": "event"}, tpdo_event_timer={"mode": "abort"})
