@@ -40,6 +40,7 @@ from .errors import (AxisError, AxisFaulted, BootTimeout, BusError, Configuratio
                      HomingTimeout, ModeNotConfirmed, MoveAborted, NotHomed, TargetNotReached)
 from .motion import move_time_s
 from .profile import DriveProfile
+from .units import DriveUnits, UnitsError, resolve_units
 from ..silence import SilenceClock
 
 __all__ = ["Axis", "CanopenAxis", "open_axis", "AxisStatus"]
@@ -54,6 +55,7 @@ _EMCY_FOLLOWING_ERROR = 0x8611
 # SocketCAN error classes (linux/can/error.h) after which frames may be lost.
 _CAN_ERR_BUSOFF, _CAN_ERR_RESTARTED = 0x0040, 0x0100
 _NMT_OPERATIONAL, _NMT_BOOTUP = 5, 0
+_SDO_NO_OBJECT, _SDO_NO_SUBINDEX = 0x06020000, 0x06090011  # CiA 301 abort codes: the drive lacks it
 
 
 @runtime_checkable
@@ -139,6 +141,7 @@ class CanopenAxis:
         self._closed = False
         self._resetting = False
         self._booted = threading.Event()
+        self.units: DriveUnits | None = None  # the drive's units, known after the bring-up
         self.status_transmission: str | None = None  # "event", "sync" or "poll" once the drive is up
         self._sdo_lock = threading.Lock()  # SDO transfers: the status poll and the worker thread share one client
         self._poll_stop = threading.Event()
@@ -180,7 +183,7 @@ class CanopenAxis:
     def position_deg(self) -> float | None:
         """The last reported position actual, deg (None before the first status)."""
         st = self._status
-        return None if st is None else self.profile.to_deg(st.position_counts)
+        return None if st is None or self.units is None else self.units.to_deg(st.position_counts)
 
     @property
     def fault(self) -> AxisError | None:
@@ -231,10 +234,11 @@ class CanopenAxis:
             st = self._status
             if st is None or self._state_name(st) != "OPERATION ENABLED":
                 self._enable()
-            target = p.to_counts(theta_deg)
+            u = self.units
+            target = u.position(theta_deg)
             if not -2**31 <= target < 2**31:
                 raise ValueError(f"theta_deg {theta_deg} is beyond the drive's 32-bit position range")
-            planned = move_time_s(theta_deg - p.to_deg(self._status.position_counts),
+            planned = move_time_s(theta_deg - u.to_deg(self._status.position_counts),
                                   p.velocity_deg_s, p.acceleration_deg_s2, p.deceleration_deg_s2)
             # Handshake: the previous set-point's acknowledge must be low, else a
             # late status still carrying it would pass for this move's.
@@ -256,7 +260,7 @@ class CanopenAxis:
             # is reached. Some drives clear it a cycle after the acknowledge: a bit 10 still set in the
             # acknowledging status is the last move's, unless this move goes nowhere (no fall to see).
             start = ack.seq
-            window = p.to_counts(p.in_position_window_deg)
+            window = u.position(p.in_position_window_deg)
             if ack.statusword & _SW_TARGET_REACHED and abs(ack.position_counts - target) > window:
                 fell = self._wait(lambda s: s.seq > ack.seq and (not s.statusword & _SW_TARGET_REACHED
                                                                  or s.statusword & _SW_BIT13),
@@ -269,17 +273,17 @@ class CanopenAxis:
                               s.statusword & (_SW_TARGET_REACHED | _SW_BIT13),
                               planned + p.settle_timeout_s, moving=True)
             if done is None:
-                where = p.to_deg(self._status.position_counts)
+                where = u.to_deg(self._status.position_counts)
                 raise TargetNotReached(f"target {theta_deg:.4f} deg not reached within "
                                        f"{planned + p.settle_timeout_s:.3f} s (at {where:.4f} deg)")
             if done.statusword & _SW_BIT13:
                 raise FollowingError(f"following error on the way to {theta_deg:.4f} deg",
                                      self._last_emcy or _EMCY_FOLLOWING_ERROR)
-            measured = p.to_deg(done.position_counts)
+            measured = u.to_deg(done.position_counts)
             # The drive judges its window in whole counts on its own readings; the
             # reading it reports with bit 10 is one more sample, so allow twice the
             # window: beyond that the drive has not done the move we asked for.
-            if abs(done.position_counts - target) > 2 * p.to_counts(p.in_position_window_deg):
+            if abs(done.position_counts - target) > 2 * window:
                 raise TargetNotReached(f"drive reports target reached at {measured:.4f} deg, "
                                        f"outside twice the window around {theta_deg:.4f} deg")
             return measured
@@ -361,10 +365,15 @@ class CanopenAxis:
         if device_type & 0xFFFF != 402:
             raise ConfigurationError(f"node {p.node_id} is not a CiA 402 drive "
                                      f"(device type 0x{device_type:08X})")
-        c = p.to_counts
+        self.units = u = self._drive_units()
+        c, v = u.position, u.velocity
+        for name in ("in_position_window_deg", "following_error_window_deg"):
+            if c(getattr(p, name)) < 1:
+                raise ConfigurationError(f"{name} = {getattr(p, name)} is less than one drive position unit "
+                                         f"({u.to_deg(1):.6g} deg, {u.source})")
         for index, sub, value in (
             (0x605A, 0, 2),  # quick stop: ramp down, then SWITCH ON DISABLED (brake holds)
-            (0x6081, 0, c(p.velocity_deg_s)),
+            (0x6081, 0, v(p.velocity_deg_s)),
             (0x6083, 0, c(p.acceleration_deg_s2)),
             (0x6084, 0, c(p.deceleration_deg_s2)),
             (0x6085, 0, c(p.quick_stop_deceleration_deg_s2)),
@@ -374,8 +383,8 @@ class CanopenAxis:
             (0x6068, 0, p.in_position_time_ms),
             (0x6098, 0, p.homing_method),
             (0x607C, 0, c(p.homing_offset_deg)),
-            (0x6099, 1, c(p.homing_velocity_deg_s)),
-            (0x6099, 2, c(p.homing_velocity_deg_s)),
+            (0x6099, 1, v(p.homing_velocity_deg_s)),
+            (0x6099, 2, v(p.homing_velocity_deg_s)),
             (0x609A, 0, c(p.homing_acceleration_deg_s2)),
         ):
             self._sdo_write(index, sub, value)
@@ -497,6 +506,27 @@ class CanopenAxis:
         if self._poller is not None and self._poller is not threading.current_thread():
             self._poller.join(2.0)
         self._poller = None
+
+    def _drive_units(self) -> DriveUnits:
+        """The drive's units from its factor group where it has one, else the profile's counts."""
+        try:
+            units = resolve_units(self._sdo_optional, self.profile.counts_per_rev)
+        except UnitsError as exc:
+            raise ConfigurationError(str(exc)) from None
+        log.info("node %d units: %.6g per deg (%s)", self.profile.node_id, units.per_deg, units.source)
+        return units
+
+    def _sdo_optional(self, index: int, sub: int) -> int | None:
+        """An UNSIGNED32 the EDS need not list; None where the drive has no such object."""
+        try:
+            data = self._sdo_transfer(self.node.sdo.upload, index, sub)
+        except canopen.SdoAbortedError as exc:
+            if exc.code in (_SDO_NO_OBJECT, _SDO_NO_SUBINDEX):
+                return None
+            raise ConfigurationError(f"reading 0x{index:04X}:{sub:02X} failed: {_sdo_text(exc)}") from None
+        except canopen.SdoCommunicationError as exc:
+            raise ConfigurationError(f"reading 0x{index:04X}:{sub:02X} failed: {exc}") from None
+        return int.from_bytes(data[:4], "little")
 
     def _map_pdos(self) -> None:
         """Our mapping: RPDO1 controlword+mode+target, TPDO1 status+mode+position (velocity by SDO)."""

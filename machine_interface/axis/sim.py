@@ -50,6 +50,9 @@ _SW = {
 _POWERED = ("OPERATION ENABLED", "QUICK STOP ACTIVE", "FAULT REACTION ACTIVE")
 _SW_REMOTE, _SW_TARGET_REACHED, _SW_BIT12, _SW_BIT13 = 0x0200, 0x0400, 0x1000, 0x2000
 _MODE_PP, _MODE_HOMING = 1, 6
+# Objects in the drive's position units (accelerations: per s^2) and in its velocity units.
+_POSITION_OBJECTS = frozenset((0x607A, 0x607C, 0x6065, 0x6067, 0x6083, 0x6084, 0x6085, 0x609A))
+_VELOCITY_OBJECTS = frozenset((0x6081, 0x6099))
 
 # EMCY codes (CiA 301/402) used by the model and the injected faults.
 EMCY_OVERCURRENT = 0x2310
@@ -62,6 +65,10 @@ FAULTS = ("fault_mid_move", "fault_now", "heartbeat_lost", "refuse_enable",
           "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle", "sdo_abort",
           "stale_homing_attained", "late_target_reached_clear", "emcy_warning", "sdo_drop", "sdo_late",
           "rpdo_in_cycle", "tpdo_event_timer", "tpdo_types")
+
+
+def _ratio(pair) -> float:
+    return pair[0] / pair[1]
 
 
 @dataclass
@@ -82,7 +89,8 @@ class SimulatedDrive:
     ``bandwidth_hz`` and ``damping`` of the position loop, ``feedforward``
     (fraction of the demand acceleration fed forward), ``peak_accel_deg_s2``
     (what the motor's peak torque gives the shaft), ``noise_counts``
-    (encoder noise, 1 sigma), ``tick_s`` (control cycle). Any other keyword
+    (encoder noise, 1 sigma), ``tick_s`` (control cycle), ``factor_group``
+    (a drive with the CiA 402 factor group, see :meth:`_factor_group`). Any other keyword
     is a fault of :data:`FAULTS` injected at start, with ``True`` or a dict of
     its options as value.
     """
@@ -91,17 +99,24 @@ class SimulatedDrive:
                  interface: str = "virtual", start_deg: float | None = None,
                  bandwidth_hz: float = 40.0, damping: float = 0.9, feedforward: float = 0.9,
                  peak_accel_deg_s2: float = 50000.0, noise_counts: float = 0.5,
-                 tick_s: float = 0.001, **fault_options):
+                 tick_s: float = 0.001, factor_group: dict | None = None, **fault_options):
         self.profile = profile
+        fg = factor_group or {}
+        # Internal counts (the motor encoder's) per axis revolution, and per unit of the dictionary's
+        # positions (_k) and velocities (_k_velocity); 1 without a factor group.
+        counts_per_rev = fg.get("increments", profile.counts_per_rev) * _ratio(fg.get("gear", (1, 1)))
+        self._k = counts_per_rev / _ratio(fg.get("feed", (counts_per_rev, 1)))
+        self._k_velocity = self._k / (60.0 if fg.get("per_minute") else 1.0) * 10.0 ** fg.get("velocity_prefix", 0)
+        self._counts_per_rev = counts_per_rev
         self._rng = random.Random(seed)
         self._bus_args = dict(interface=interface, channel=channel)
         self._omega = 2.0 * math.pi * bandwidth_hz
         self._damping = damping
         self._feedforward = feedforward
-        self._peak_accel = peak_accel_deg_s2 * profile.counts_per_deg
+        self._peak_accel = peak_accel_deg_s2 * counts_per_rev / 360.0
         self._noise = noise_counts
         self._tick_s = tick_s
-        self._cpd = profile.counts_per_deg
+        self._cpd = counts_per_rev / 360.0
         self._lock = threading.RLock()
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -143,8 +158,36 @@ class SimulatedDrive:
         self._cw_pending: int | None = None
         self._rpdo_inbox: list[tuple[int, list]] = []  # (COB-ID, entries) not applied yet (a variant)
 
+        if factor_group is not None:
+            self._factor_group(**factor_group)
         for name, options in fault_options.items():
             self.inject(name, **(options if isinstance(options, dict) else {}))
+
+    def _factor_group(self, gear=(1, 1), feed=None, increments=None, per_minute=False,
+                      velocity_prefix=0, si_units=True) -> None:
+        """The CiA 402 factor group in the dictionary: gear ratio 0x6091 (motor : shaft revolutions),
+        feed constant 0x6092 (position units : shaft revolutions, if ``feed``), with ``si_units`` the SI
+        units 0x60A8 (increments, 0xB5) and 0x60A9 (that per second or, ``per_minute``, per minute;
+        prefix 10^``velocity_prefix``); ``increments`` per motor revolution inside."""
+        od = self.node.object_dictionary
+        objects = [(0x6091, "Gear ratio", gear)] + ([(0x6092, "Feed constant", feed)] if feed else [])
+        for index, name, (first, second) in objects:
+            record = canopen.objectdictionary.ODRecord(name, index)
+            for sub, value in ((0, 2), (1, first), (2, second)):
+                var = canopen.objectdictionary.ODVariable(f"{name} {sub}", index, sub)
+                var.data_type = canopen.objectdictionary.UNSIGNED8 if sub == 0 else canopen.objectdictionary.UNSIGNED32
+                var.access_type = "ro" if sub == 0 else "rw"
+                var.default = value
+                record.add_member(var)
+            od.add_object(record)
+        if si_units:
+            time_unit = 0x47 if per_minute else 0x03
+            for index, name, value in ((0x60A8, "SI unit position", 0x00B50000),
+                                       (0x60A9, "SI unit velocity", (velocity_prefix & 0xFF) << 24
+                                        | 0xB5 << 16 | time_unit << 8)):
+                var = canopen.objectdictionary.ODVariable(name, index, 0)
+                var.data_type, var.access_type, var.default = canopen.objectdictionary.UNSIGNED32, "rw", value
+                od.add_object(var)
 
     # ------------------------------------------------------------------ life cycle
     def start(self) -> "SimulatedDrive":
@@ -410,11 +453,11 @@ class SimulatedDrive:
         if index == 0x6061:
             return self._mode
         if index == 0x6064:
-            return round(self._enc() + self._rng.gauss(0.0, self._noise))
+            return round((self._enc() + self._rng.gauss(0.0, self._noise)) / self._k)
         if index == 0x6062:
-            return round(self._pd)
+            return round(self._pd / self._k)
         if index == 0x60F4:
-            return round(self._pd - self._enc())
+            return round((self._pd - self._enc()) / self._k)
         if index == 0x603F:
             return self._error_code
         if index == 0x1001:
@@ -574,8 +617,12 @@ class SimulatedDrive:
 
     # ------------------------------------------------------------------ modes
     def _param(self, index: int, subindex: int = 0):
+        """A dictionary value for the model: positions, velocities and accelerations in internal counts."""
         obj = self.node.sdo[index]
-        return (obj[subindex] if subindex else obj).raw
+        raw = (obj[subindex] if subindex else obj).raw
+        if index in _POSITION_OBJECTS:
+            return raw * self._k
+        return raw * self._k_velocity if index in _VELOCITY_OBJECTS else raw
 
     def _start_traj(self, traj: Trajectory, now: float | None = None) -> None:
         self._traj = traj
@@ -719,7 +766,7 @@ class SimulatedDrive:
             self._enc_offset += kw.get("deg", 5.0) * self._cpd
 
     def _check_index(self, x_prev: float, now: float) -> None:
-        rev = self.profile.counts_per_rev
+        rev = self._counts_per_rev
         k_prev, k_now = math.floor(x_prev / rev), math.floor(self._x / rev)
         if k_prev == k_now:
             return

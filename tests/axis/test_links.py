@@ -3,11 +3,13 @@ SDO answers lost or late, TPDO transmission, PDO order, a reboot, the factor gro
 from __future__ import annotations
 
 import logging
+import re
 
 import canopen
 import pytest
 
 from machine_interface.axis import ConfigurationError, DriveFault
+from machine_interface.axis.units import UnitsError, resolve_units
 
 from .conftest import wait_until
 
@@ -108,3 +110,43 @@ def test_a_drive_whose_status_cannot_be_had_any_way_is_a_configuration_error(mak
 def test_a_status_transmission_forced_by_the_profile_is_not_left(make_rig):
     with pytest.raises(ConfigurationError, match=r"^no status from node 5: event: drive refused .*0x06090030[^;]*$"):
         make_rig(profile_changes={"status_transmission": "event"}, tpdo_event_timer={"mode": "abort"})
+
+
+@pytest.mark.parametrize("factor_group", [
+    {"gear": (7, 2), "increments": 131072, "feed": (360000, 1)},                      # 0.001 deg, 3.5:1 gearbox
+    {"gear": (50, 1), "increments": 4096, "feed": (360000, 1), "per_minute": True},   # velocity per minute
+    {"gear": (3, 1), "increments": 65536, "feed": (720000, 2), "velocity_prefix": -1},  # 0.1 units/s velocity
+])
+def test_a_move_of_x_degrees_lands_at_x_degrees_in_the_drives_units(make_rig, factor_group):
+    # the old axis wrote encoder counts (counts_per_rev 2^20) into objects the drive reads in its own units:
+    # a move to 10 deg landed at 29.13 deg (the per-minute drive: HomingTimeout)
+    sim, axis = make_rig(seed=6, factor_group=factor_group)
+    axis.home()
+    axis.move_to(0.0)
+    zero = sim.true_position_deg
+    for theta in (10.0, 95.5, 3.25):
+        assert axis.move_to(theta) == pytest.approx(theta, abs=0.01)
+        assert sim.true_position_deg - zero == pytest.approx(theta, abs=0.01)  # the shaft, not only the reading
+    assert "feed constant 0x6092" in axis.units.source
+
+
+def test_drive_units_coarser_than_the_in_position_window_are_refused(make_rig):
+    with pytest.raises(ConfigurationError, match=r"in_position_window_deg = 0.005 is less than one drive position "
+                                                 r"unit \(0.01 deg, feed constant 0x6092 = 36000 units per 1 rev"):
+        make_rig(factor_group={"feed": (36000, 1)})
+
+
+@pytest.mark.parametrize("objects, message", [
+    ({(0x60A9, 0): 0x00B5FF00}, "time unit 0xFF is neither second (0x03) nor minute (0x47)"),
+    ({(0x60A8, 0): 0x00410000, (0x60A9, 0): 0x00B50300}, "is not of the position's unit"),
+    ({(0x6092, 1): 0, (0x6092, 2): 1}, "feed constant 0x6092 = 0 : 1"),
+])
+def test_unit_objects_the_axis_cannot_convert_are_refused(objects, message):
+    with pytest.raises(UnitsError, match=re.escape(message)):
+        resolve_units(lambda index, sub: objects.get((index, sub)), 1048576)
+
+
+def test_without_a_factor_group_the_profiles_counts_hold():
+    units = resolve_units(lambda index, sub: None, 1048576)
+    assert units.position(360.0) == 1048576 and units.velocity(360.0) == 1048576
+    assert units.source == "profile counts_per_rev = 1048576"
