@@ -6,7 +6,8 @@ library's. What it lacks is written here, on top of it:
 - bring-up: RESET COMMUNICATION and wait for the boot-up (a fresh node reports
   INITIALISING and ``setup_402_state_machine`` would refuse it), configuration
   by SDO from the drive profile, our own PDO mapping, NMT start;
-- the profile-position move (the library has no helper): target by RPDO,
+- the drive's units (factor group, ``units.py``);
+- the profile-position move (the library has no helper): target in the RPDO of the edge,
   set-point handshake on controlword bit 4 / statusword bit 12, target reached
   (bit 10), following error (bit 13);
 - homing supervised like a move (``BaseNode402.homing()`` blocks without
@@ -83,7 +84,7 @@ def _sdo_text(exc: Exception) -> str:
 
 
 class AxisStatus(NamedTuple):
-    """One status TPDO: receive sequence number, statusword, mode display, position (counts)."""
+    """One status TPDO: receive sequence number, statusword, mode display, position actual (drive units)."""
 
     seq: int
     statusword: int

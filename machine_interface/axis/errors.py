@@ -29,7 +29,9 @@ class BusError(AxisError):
 
 
 class DriveFault(AxisError):
-    """The drive entered FAULT (or sent an EMCY); ``emcy_code`` names the cause."""
+    """The drive faulted, rebooted, left NMT OPERATIONAL or OPERATION ENABLED; ``emcy_code`` names the cause.
+
+    An EMCY alone is no fault (a warning, kept in ``CanopenAxis.warnings``): the drive's state says."""
 
 
 class FollowingError(DriveFault):

@@ -3,7 +3,8 @@
 A drive profile is a TOML file in ``profiles/drives/`` (see
 ``profiles/drives/rotary_axis.toml``); angles are in degrees of the work-head
 axis, the conversion to encoder counts is ``counts_per_rev`` (gearing
-included). The object dictionary file is named relative to the profile.
+included) unless the drive has a feed constant (``units.py``). The object
+dictionary file is named relative to the profile.
 """
 from __future__ import annotations
 
