@@ -474,10 +474,9 @@ class CanopenAxis:
         return all(self._wait(lambda s, n=n: s.seq >= n, gap_s, supervised=False) is not None for n in range(3))
 
     def _poll_once(self) -> None:
-        """Read the status objects by SDO and hand them to TPDO1 as if the drive had sent it."""
+        """Read the status objects by SDO (with retries) and hand them to TPDO1 as if the drive had sent it."""
         status = self.node.tpdo[1]
-        with self._sdo_lock:
-            values = [self.node.sdo[var.index].raw for var in status]
+        values = self._sdo_transfer(lambda: [self.node.sdo[var.index].raw for var in status])
         for var, value in zip(status, values):
             var.raw = value
         status.on_message(status.cob_id, bytearray(status.data), time.monotonic())
@@ -489,16 +488,12 @@ class CanopenAxis:
 
     def _poll(self) -> None:
         """SDO polling of the status (a drive that sends its status neither on a timer nor at SYNC)."""
-        p, failed = self.profile, 0
-        while not self._poll_stop.wait(p.status_event_timer_ms / 1000.0):
+        while not self._poll_stop.wait(self.profile.status_event_timer_ms / 1000.0):
             try:
                 self._poll_once()
-                failed = 0
             except (*_SDO_ERRORS, can.CanError) as exc:
-                failed += 1
-                if failed > p.sdo_retries:
-                    self._trip(BusError(f"status poll failed {failed} times: {_sdo_text(exc)}"))
-                    return
+                self._trip(BusError(f"status poll failed: {_sdo_text(exc)}"))
+                return
 
     def _stop_status(self) -> None:
         """End our SYNC and our poll (whichever runs)."""

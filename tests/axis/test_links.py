@@ -8,10 +8,10 @@ import re
 import canopen
 import pytest
 
-from machine_interface.axis import ConfigurationError, DriveFault
+from machine_interface.axis import BusError, ConfigurationError, DriveFault
 from machine_interface.axis.units import UnitsError, resolve_units
 
-from .conftest import wait_until
+from .conftest import assert_no_further_motion, wait_until
 
 # CiA 301 v4.2 table 22, the SDO abort codes (the standard's list, not canopen's).
 CIA301_ABORT_CODES = (
@@ -150,3 +150,13 @@ def test_without_a_factor_group_the_profiles_counts_hold():
     units = resolve_units(lambda index, sub: None, 1048576)
     assert units.position(360.0) == 1048576 and units.velocity(360.0) == 1048576
     assert units.source == "profile counts_per_rev = 1048576"
+
+
+def test_a_polled_status_that_stops_answering_stops_the_axis(make_rig):
+    sim, axis = make_rig(tpdo_types={"allowed": (252, 253)})
+    assert axis.status_transmission == "poll"
+    axis.home()
+    sim.inject("sdo_abort", index=0x6041, code=0x08000000, access="read")
+    assert wait_until(lambda: axis.state == "fault")
+    assert isinstance(axis.fault, BusError) and "status poll failed: Code 0x08000000, General error" in str(axis.fault)
+    assert_no_further_motion(sim)

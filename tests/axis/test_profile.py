@@ -42,6 +42,8 @@ def _write(tmp_path, old, new):
     ("settle_timeout_s = 0.25", "settle_timeout_s = 0.25\nsettle_timout_s = 0.3",
      "motion.settle_timout_s: unknown key"),
     ("velocity_deg_s = 1440.0", "velocity_deg_s = 1e9", "homing.velocity_deg_s: too large for a 32-bit"),
+    ("sdo_timeout_s = 0.3", 'sdo_timeout_s = 0.3\nstatus_transmission = "rtr"',
+     "supervision.status_transmission: must be one of"),
     ("sdo_timeout_s = 0.3", "sdo_timeout_s = 0.3\nsdo_retries = -1", "supervision.sdo_retries: must be >= 0"),
     ("sdo_timeout_s = 0.3", "sdo_timeout_s = 60.0", "supervision.sdo_timeout_s: must be <= 10"),
     ("in_position_window_deg = 0.005", "in_position_window_deg = 2.0",
