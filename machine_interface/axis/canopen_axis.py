@@ -444,7 +444,8 @@ class CanopenAxis:
         # 255: event-driven, the device profile's events (CiA 402: on change) and the timer; 1: every SYNC
         status.trans_type = {"event": 255, "sync": 1}.get(mode)
         status.event_timer = p.status_event_timer_ms if event else None
-        status.inhibit_time = round(p.status_inhibit_time_ms * 10) if event else None
+        # No inhibit time asked for: 0x1800:03 is not written (a drive may not have it).
+        status.inhibit_time = round(p.status_inhibit_time_ms * 10) if event and p.status_inhibit_time_ms else None
         status.enabled = mode != "poll"
         try:
             self._sdo_transfer(status.save)
@@ -460,8 +461,8 @@ class CanopenAxis:
             except _SDO_ERRORS as exc:
                 raise ConfigurationError(f"reading the status by SDO failed: {_sdo_text(exc)}") from None
             return
-        expected = [(2, status.trans_type)] + ([(3, status.inhibit_time), (5, status.event_timer)] if event else [])
-        for sub, value in expected:
+        expected = ((2, status.trans_type), (3, status.inhibit_time), (5, status.event_timer))
+        for sub, value in ((sub, value) for sub, value in expected if value is not None):
             stored = self._sdo_read(0x1800, sub)
             if stored != value:
                 raise ConfigurationError(f"drive stores 0x1800:{sub:02X} = {stored} after {value} was written")

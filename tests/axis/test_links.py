@@ -160,3 +160,11 @@ def test_a_polled_status_that_stops_answering_stops_the_axis(make_rig):
     assert wait_until(lambda: axis.state == "fault")
     assert isinstance(axis.fault, BusError) and "status poll failed: Code 0x08000000, General error" in str(axis.fault)
     assert_no_further_motion(sim)
+
+
+def test_an_inhibit_time_is_written_and_read_back(make_rig):
+    sim, axis = make_rig(profile_changes={"status_inhibit_time_ms": 1.5})
+    assert axis.status_transmission == "event"
+    assert sim.node.sdo[0x1800][3].raw == 15  # 100 us units
+    axis.home()
+    assert axis.move_to(5.0) == pytest.approx(5.0, abs=0.01)
