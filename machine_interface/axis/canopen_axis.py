@@ -6,7 +6,8 @@ library's. What it lacks is written here, on top of it:
 - bring-up: RESET COMMUNICATION and wait for the boot-up (a fresh node reports
   INITIALISING and ``setup_402_state_machine`` would refuse it), configuration
   by SDO from the drive profile, our own PDO mapping, NMT start;
-- the profile-position move (the library has no helper): target by RPDO,
+- the drive's units (factor group, ``units.py``);
+- the profile-position move (the library has no helper): target in the RPDO of the edge,
   set-point handshake on controlword bit 4 / statusword bit 12, target reached
   (bit 10), following error (bit 13);
 - homing supervised like a move (``BaseNode402.homing()`` blocks without
@@ -18,7 +19,9 @@ library's. What it lacks is written here, on top of it:
 The status TPDO (statusword, mode display, position actual) is sent by the
 drive on change and on an event timer: on change so that a move ends within a
 frame of the drive's "target reached", on the timer so that the library's
-blocking helpers (which wait for the *next* TPDO) work.
+blocking helpers (which wait for the *next* TPDO) work. A drive without an
+event timer gets our SYNC instead, one that sends neither way is polled by SDO
+(``_start_status``).
 """
 from __future__ import annotations
 
@@ -38,6 +41,7 @@ from .errors import (AxisError, AxisFaulted, BootTimeout, BusError, Configuratio
                      HomingTimeout, ModeNotConfirmed, MoveAborted, NotHomed, TargetNotReached)
 from .motion import move_time_s
 from .profile import DriveProfile
+from .units import DriveUnits, UnitsError, resolve_units
 from ..silence import SilenceClock
 
 __all__ = ["Axis", "CanopenAxis", "open_axis", "AxisStatus"]
@@ -52,6 +56,7 @@ _EMCY_FOLLOWING_ERROR = 0x8611
 # SocketCAN error classes (linux/can/error.h) after which frames may be lost.
 _CAN_ERR_BUSOFF, _CAN_ERR_RESTARTED = 0x0040, 0x0100
 _NMT_OPERATIONAL, _NMT_BOOTUP = 5, 0
+_SDO_NO_OBJECT, _SDO_NO_SUBINDEX = 0x06020000, 0x06090011  # CiA 301 abort codes: the drive lacks it
 
 
 @runtime_checkable
@@ -70,8 +75,16 @@ class Axis(Protocol):
 _SDO_ERRORS = (canopen.SdoAbortedError, canopen.SdoCommunicationError)
 
 
+def _sdo_text(exc: Exception) -> str:
+    """An SDO failure for a message: the abort code with its CiA 301 name (canopen's table holds all
+    of CiA 301's), or said to be the drive maker's own."""
+    if isinstance(exc, canopen.SdoAbortedError) and exc.code not in canopen.SdoAbortedError.CODES:
+        return f"{exc} (not a CiA 301 abort code: see the drive's manual)"
+    return str(exc)
+
+
 class AxisStatus(NamedTuple):
-    """One status TPDO: receive sequence number, statusword, mode display, position (counts)."""
+    """One status TPDO: receive sequence number, statusword, mode display, position actual (drive units)."""
 
     seq: int
     statusword: int
@@ -114,6 +127,7 @@ class CanopenAxis:
         self.node.TIMEOUT_CHECK_TPDO = max(0.2, 5 * profile.status_event_timer_ms / 1000.0)
         network.add_node(self.node)
         self.node.sdo.RESPONSE_TIMEOUT = profile.sdo_timeout_s
+        self.node.sdo.MAX_RETRIES = 1  # one try per call: _sdo_transfer retries, after a quiet time
 
         self._cond = threading.Condition()
         self._op_lock = threading.Lock()
@@ -128,6 +142,12 @@ class CanopenAxis:
         self._closed = False
         self._resetting = False
         self._booted = threading.Event()
+        self.units: DriveUnits | None = None  # the drive's units, known after the bring-up
+        self.status_transmission: str | None = None  # "event", "sync" or "poll" once the drive is up
+        self._sdo_lock = threading.Lock()  # SDO transfers: the status poll and the worker thread share one client
+        self._poll_stop = threading.Event()
+        self._poller: threading.Thread | None = None
+        self._rebooted = False  # a boot-up seen since the bring-up: the status is from before it
         self._hb_clock = SilenceClock(profile.heartbeat_timeout_ms / 1000.0,
                                       min(0.05, profile.heartbeat_timeout_ms / 4000.0))
         self._hb_armed = False
@@ -164,7 +184,7 @@ class CanopenAxis:
     def position_deg(self) -> float | None:
         """The last reported position actual, deg (None before the first status)."""
         st = self._status
-        return None if st is None else self.profile.to_deg(st.position_counts)
+        return None if st is None or self.units is None else self.units.to_deg(st.position_counts)
 
     @property
     def fault(self) -> AxisError | None:
@@ -215,21 +235,22 @@ class CanopenAxis:
             st = self._status
             if st is None or self._state_name(st) != "OPERATION ENABLED":
                 self._enable()
-            target = p.to_counts(theta_deg)
+            u = self.units
+            target = u.position(theta_deg)
             if not -2**31 <= target < 2**31:
                 raise ValueError(f"theta_deg {theta_deg} is beyond the drive's 32-bit position range")
-            planned = move_time_s(theta_deg - p.to_deg(self._status.position_counts),
+            planned = move_time_s(theta_deg - u.to_deg(self._status.position_counts),
                                   p.velocity_deg_s, p.acceleration_deg_s2, p.deceleration_deg_s2)
             # Handshake: the previous set-point's acknowledge must be low, else a
             # late status still carrying it would pass for this move's.
             if self._wait(lambda s: not s.statusword & _SW_BIT12, p.state_timeout_s,
                           moving=True) is None:
                 raise TargetNotReached("drive still acknowledges the previous set-point")
-            node = self.node
-            node.rpdo_pointers[0x607A].raw = target
-            node.rpdo_pointers[0x6081].raw = p.to_counts(p.velocity_deg_s)
+            # The target travels in the frame of the new set-point edge (RPDO1): sent in a frame of its
+            # own it may reach the drive after the edge (CAN sends the lower COB-ID first, drives apply
+            # their RPDOs in number order) and the drive takes the last target.
+            self.node.rpdo_pointers[0x607A].raw = target
             seq = self._latest_seq()
-            self._send(node.rpdo_pointers[0x607A].pdo_parent.transmit)
             self._controlword(_CW_ENABLE | _CW_NEW_SETPOINT)
             ack = self._wait(lambda s: s.seq > seq and s.statusword & _SW_BIT12,
                              p.state_timeout_s, moving=True)
@@ -240,7 +261,7 @@ class CanopenAxis:
             # is reached. Some drives clear it a cycle after the acknowledge: a bit 10 still set in the
             # acknowledging status is the last move's, unless this move goes nowhere (no fall to see).
             start = ack.seq
-            window = p.to_counts(p.in_position_window_deg)
+            window = u.position(p.in_position_window_deg)
             if ack.statusword & _SW_TARGET_REACHED and abs(ack.position_counts - target) > window:
                 fell = self._wait(lambda s: s.seq > ack.seq and (not s.statusword & _SW_TARGET_REACHED
                                                                  or s.statusword & _SW_BIT13),
@@ -253,17 +274,17 @@ class CanopenAxis:
                               s.statusword & (_SW_TARGET_REACHED | _SW_BIT13),
                               planned + p.settle_timeout_s, moving=True)
             if done is None:
-                where = p.to_deg(self._status.position_counts)
+                where = u.to_deg(self._status.position_counts)
                 raise TargetNotReached(f"target {theta_deg:.4f} deg not reached within "
                                        f"{planned + p.settle_timeout_s:.3f} s (at {where:.4f} deg)")
             if done.statusword & _SW_BIT13:
                 raise FollowingError(f"following error on the way to {theta_deg:.4f} deg",
                                      self._last_emcy or _EMCY_FOLLOWING_ERROR)
-            measured = p.to_deg(done.position_counts)
+            measured = u.to_deg(done.position_counts)
             # The drive judges its window in whole counts on its own readings; the
             # reading it reports with bit 10 is one more sample, so allow twice the
             # window: beyond that the drive has not done the move we asked for.
-            if abs(done.position_counts - target) > 2 * p.to_counts(p.in_position_window_deg):
+            if abs(done.position_counts - target) > 2 * window:
                 raise TargetNotReached(f"drive reports target reached at {measured:.4f} deg, "
                                        f"outside twice the window around {theta_deg:.4f} deg")
             return measured
@@ -279,8 +300,8 @@ class CanopenAxis:
             self._abort = self._activity in ("homing", "moving")
             self._cond.notify_all()
         self._quick_stop()
-        if self._status is None:
-            return  # the drive never reported a state: nothing to wait for
+        if self._status is None or self._rebooted:
+            return  # no state reported since the drive (re)started: its power stage is off
         if self._wait(lambda s: self._state_name(s) not in _POWERED, self.profile.state_timeout_s,
                       supervised=False) is None:
             log.error("quick stop: the drive still reports %s after %g s", self._state_name(self._status),
@@ -335,7 +356,9 @@ class CanopenAxis:
     def _bring_up(self) -> None:
         p, node = self.profile, self.node
         self._hb_armed = self._hb_operational = False
+        self._stop_status()
         self._booted.clear()
+        self._rebooted = False
         self._send(setattr, node.nmt, "state", "RESET COMMUNICATION")
         if not self._booted.wait(p.boot_timeout_s):
             raise BootTimeout(f"drive node {p.node_id} sent no boot-up within {p.boot_timeout_s} s")
@@ -343,10 +366,15 @@ class CanopenAxis:
         if device_type & 0xFFFF != 402:
             raise ConfigurationError(f"node {p.node_id} is not a CiA 402 drive "
                                      f"(device type 0x{device_type:08X})")
-        c = p.to_counts
+        self.units = u = self._drive_units()
+        c, v = u.position, u.velocity
+        for name in ("in_position_window_deg", "following_error_window_deg"):
+            if c(getattr(p, name)) < 1:
+                raise ConfigurationError(f"{name} = {getattr(p, name)} is less than one drive position unit "
+                                         f"({u.to_deg(1):.6g} deg, {u.source})")
         for index, sub, value in (
             (0x605A, 0, 2),  # quick stop: ramp down, then SWITCH ON DISABLED (brake holds)
-            (0x6081, 0, c(p.velocity_deg_s)),
+            (0x6081, 0, v(p.velocity_deg_s)),
             (0x6083, 0, c(p.acceleration_deg_s2)),
             (0x6084, 0, c(p.deceleration_deg_s2)),
             (0x6085, 0, c(p.quick_stop_deceleration_deg_s2)),
@@ -356,8 +384,8 @@ class CanopenAxis:
             (0x6068, 0, p.in_position_time_ms),
             (0x6098, 0, p.homing_method),
             (0x607C, 0, c(p.homing_offset_deg)),
-            (0x6099, 1, c(p.homing_velocity_deg_s)),
-            (0x6099, 2, c(p.homing_velocity_deg_s)),
+            (0x6099, 1, v(p.homing_velocity_deg_s)),
+            (0x6099, 2, v(p.homing_velocity_deg_s)),
             (0x609A, 0, c(p.homing_acceleration_deg_s2)),
         ):
             self._sdo_write(index, sub, value)
@@ -373,46 +401,167 @@ class CanopenAxis:
                 p.master_heartbeat_period_ms / 1000.0)
         # The drive's own safe state if this controller dies: FAULT without our heartbeat.
         self._sdo_write(0x1016, 1, p.master_node_id << 16 | p.master_heartbeat_timeout_ms)
-        self._send(setattr, node.nmt, "state", "OPERATIONAL")
+        self._start_status()
         with self._cond:
             self._hb_clock.heard(time.monotonic())
             self._hb_armed = True
-        if self._wait(lambda s: True, max(p.state_timeout_s, 5 * p.status_event_timer_ms / 1000.0),
-                      supervised=False) is None:
-            raise ConfigurationError(f"no status PDO from node {p.node_id} after NMT start")
+
+    def _start_status(self) -> None:
+        """Configure how the status reaches us, start the drive (NMT OPERATIONAL), see it arrive.
+
+        In the profile's order ("auto": event, sync, poll): a way the drive refuses (an SDO
+        abort), stores otherwise than written (read back), or does not keep to (the status stops
+        after NMT start) is left for the next, in PRE-OPERATIONAL again."""
+        p, node = self.profile, self.node
+        modes = ("event", "sync", "poll") if p.status_transmission == "auto" else (p.status_transmission,)
+        failures = []
+        for mode in modes:
+            try:
+                self._configure_status(mode)
+            except ConfigurationError as exc:
+                failures.append(f"{mode}: {exc}")
+                continue
+            with self._cond:
+                self._status = None
+            self._send(setattr, node.nmt, "state", "OPERATIONAL")
+            if mode == "sync":
+                self._send(node.network.sync.start, p.status_event_timer_ms / 1000.0)
+            elif mode == "poll":
+                self._start_poller()
+            if self._status_flows():
+                self.status_transmission = mode
+                log.info("node %d: status %s every %d ms", p.node_id, mode, p.status_event_timer_ms)
+                return
+            failures.append(f"{mode}: no status every {p.status_event_timer_ms} ms after NMT start")
+            self._stop_status()
+            self._send(setattr, node.nmt, "state", "PRE-OPERATIONAL")
+        raise ConfigurationError(f"no status from node {p.node_id}: " + "; ".join(failures))
+
+    def _configure_status(self, mode: str) -> None:
+        """TPDO1's transmission for ``mode``, written and read back (poll: TPDO1 off, one trial poll)."""
+        p, status = self.profile, self.node.tpdo[1]
+        event = mode == "event"
+        # 255: event-driven, the device profile's events (CiA 402: on change) and the timer; 1: every SYNC
+        status.trans_type = {"event": 255, "sync": 1}.get(mode)
+        status.event_timer = p.status_event_timer_ms if event else None
+        # No inhibit time asked for: 0x1800:03 is not written (a drive may not have it).
+        status.inhibit_time = round(p.status_inhibit_time_ms * 10) if event and p.status_inhibit_time_ms else None
+        status.enabled = mode != "poll"
+        try:
+            self._sdo_transfer(status.save)
+        except _SDO_ERRORS as exc:
+            raise ConfigurationError(f"drive refused TPDO1's transmission: {_sdo_text(exc)}") from None
+        except can.CanError as exc:
+            raise BusError(f"CAN send failed: {exc}") from None
+        finally:
+            status.enabled = True  # our side: the library's helpers find the status in TPDO1 in every mode
+        if mode == "poll":
+            try:
+                self._poll_once()
+            except _SDO_ERRORS as exc:
+                raise ConfigurationError(f"reading the status by SDO failed: {_sdo_text(exc)}") from None
+            return
+        expected = ((2, status.trans_type), (3, status.inhibit_time), (5, status.event_timer))
+        for sub, value in ((sub, value) for sub, value in expected if value is not None):
+            stored = self._sdo_read(0x1800, sub)
+            if stored != value:
+                raise ConfigurationError(f"drive stores 0x1800:{sub:02X} = {stored} after {value} was written")
+
+    def _status_flows(self) -> bool:
+        """Three statuses after NMT start, each within five periods (or the state timeout): with the drive
+        standing nothing changes, so they come from the timer, the SYNC or the poll."""
+        p = self.profile
+        gap_s = max(p.state_timeout_s, 5 * p.status_event_timer_ms / 1000.0)
+        return all(self._wait(lambda s, n=n: s.seq >= n, gap_s, supervised=False) is not None for n in range(3))
+
+    def _poll_once(self) -> None:
+        """Read the status objects by SDO (with retries) and hand them to TPDO1 as if the drive had sent it."""
+        status = self.node.tpdo[1]
+        values = self._sdo_transfer(lambda: [self.node.sdo[var.index].raw for var in status])
+        for var, value in zip(status, values):
+            var.raw = value
+        status.on_message(status.cob_id, bytearray(status.data), time.monotonic())
+
+    def _start_poller(self) -> None:
+        self._poll_stop.clear()
+        self._poller = threading.Thread(target=self._poll, name="axis-status-poll", daemon=True)
+        self._poller.start()
+
+    def _poll(self) -> None:
+        """SDO polling of the status (a drive that sends its status neither on a timer nor at SYNC)."""
+        while not self._poll_stop.wait(self.profile.status_event_timer_ms / 1000.0):
+            try:
+                self._poll_once()
+            except (*_SDO_ERRORS, can.CanError) as exc:
+                self._trip(BusError(f"status poll failed: {_sdo_text(exc)}"))
+                return
+
+    def _stop_status(self) -> None:
+        """End our SYNC and our poll (whichever runs)."""
+        self.network.sync.stop()
+        self._poll_stop.set()
+        if self._poller is not None and self._poller is not threading.current_thread():
+            self._poller.join(2.0)
+        self._poller = None
+
+    def _drive_units(self) -> DriveUnits:
+        """The drive's units from its factor group where it has one, else the profile's counts."""
+        try:
+            units = resolve_units(self._sdo_optional, self.profile.counts_per_rev)
+        except UnitsError as exc:
+            raise ConfigurationError(str(exc)) from None
+        log.info("node %d units: %.6g per deg (%s)", self.profile.node_id, units.per_deg, units.source)
+        return units
+
+    def _sdo_optional(self, index: int, sub: int) -> int | None:
+        """An UNSIGNED32 the EDS need not list; None where the drive has no such object."""
+        try:
+            data = self._sdo_transfer(self.node.sdo.upload, index, sub)
+        except canopen.SdoAbortedError as exc:
+            if exc.code in (_SDO_NO_OBJECT, _SDO_NO_SUBINDEX):
+                return None
+            raise ConfigurationError(f"reading 0x{index:04X}:{sub:02X} failed: {_sdo_text(exc)}") from None
+        except canopen.SdoCommunicationError as exc:
+            raise ConfigurationError(f"reading 0x{index:04X}:{sub:02X} failed: {exc}") from None
+        return int.from_bytes(data[:4], "little")
 
     def _map_pdos(self) -> None:
-        """Our mapping: RPDO1 controlword+mode, RPDO2 target+velocity, TPDO1 status+position."""
+        """Our mapping: RPDO1 controlword+mode+target, TPDO1 status+mode+position (velocity by SDO)."""
         node, p = self.node, self.profile
         for maps in (node.rpdo.map, node.tpdo.map):
             for pdo_map in maps.values():
                 pdo_map.clear()
                 pdo_map.enabled = False
                 pdo_map.cob_id = pdo_map.predefined_cob_id
-                pdo_map.trans_type = 255
+                pdo_map.trans_type = None  # the drive's own for the PDOs we leave off
                 pdo_map.callbacks.clear()  # re-mapping after reset() must not stack callbacks
-        layout = ((node.rpdo[1], (0x6040, 0x6060)), (node.rpdo[2], (0x607A, 0x6081)),
-                  (node.tpdo[1], (0x6041, 0x6061, 0x6064)))
+        layout = ((node.rpdo[1], (0x6040, 0x6060, 0x607A)), (node.tpdo[1], (0x6041, 0x6061, 0x6064)))
         for pdo_map, objects in layout:
             for index in objects:
                 pdo_map.add_variable(index)
-            pdo_map.enabled = True
-        status = node.tpdo[1]
-        status.event_timer = p.status_event_timer_ms
+        node.rpdo[1].enabled, node.rpdo[1].trans_type = True, 255  # acted on at once (no SYNC)
+        status = node.tpdo[1]  # mapped while off; its transmission is _start_status's
         try:
-            node.rpdo.save()
-            node.tpdo.save()
+            self._sdo_transfer(node.rpdo.save)
+            self._sdo_transfer(node.tpdo.save)
         except _SDO_ERRORS as exc:
-            raise ConfigurationError(f"drive refused the PDO mapping: {exc}") from None
+            raise ConfigurationError(f"drive refused the PDO mapping: {_sdo_text(exc)}") from None
         except can.CanError as exc:
             raise BusError(f"CAN send failed: {exc}") from None
-        # The library sees a periodic TPDO from the event timer: its helpers then
+        # The library sees a periodic TPDO (timer, SYNC or our poll): its helpers then
         # wait for the next status instead of reading by SDO.
         status.period = p.status_event_timer_ms / 1000.0
+        status.enabled = True  # our side, for the library's helpers; the drive's TPDO1 is still off
         node.tpdo_values.clear()
         node.tpdo_pointers.clear()
         node.rpdo_pointers.clear()
         node.setup_402_state_machine(read_pdos=False)
+        try:
+            # The library reads the supported modes (0x6502) once, inside its mode switch, where an SDO
+            # failure is only logged: read them here, with our retries and errors.
+            self._sdo_transfer(node.is_op_mode_supported, "PROFILED POSITION")
+        except _SDO_ERRORS as exc:
+            raise ConfigurationError(f"reading 0x6502:00 failed: {_sdo_text(exc)}") from None
         status.add_callback(self._on_status)
 
     # ------------------------------------------------------------------ callbacks (notifier thread)
@@ -450,7 +599,14 @@ class CanopenAxis:
             armed, was_op = self._hb_armed, self._hb_operational
             if armed and nmt_state == _NMT_OPERATIONAL:
                 self._hb_operational = True
-        if armed and was_op and nmt_state != _NMT_OPERATIONAL:
+            if armed and nmt_state == _NMT_BOOTUP:
+                # A boot-up we did not ask for: the drive restarted, its power stage is off (CiA 402
+                # starts in SWITCH ON DISABLED) and the last status we have is from before.
+                self._rebooted = True
+        if armed and nmt_state == _NMT_BOOTUP:
+            self._trip(DriveFault(f"drive node {self.profile.node_id} rebooted (boot-up message): "
+                                  "reset() re-initialises it, then home()"))
+        elif armed and was_op and nmt_state != _NMT_OPERATIONAL:
             self._trip(DriveFault(f"drive left NMT OPERATIONAL (heartbeat state {nmt_state})"))
 
     def _on_error_frame(self, msg: can.Message) -> None:
@@ -546,7 +702,7 @@ class CanopenAxis:
     def _error_code(self) -> int | None:
         """The drive's 0x603F error code by SDO (worker thread only: the reply comes via the notifier)."""
         try:
-            return self.node.sdo[0x603F].raw or None
+            return self._sdo_transfer(getattr, self.node.sdo[0x603F], "raw") or None
         except (*_SDO_ERRORS, can.CanError):
             return None
 
@@ -611,7 +767,7 @@ class CanopenAxis:
         except TypeError as exc:
             raise ConfigurationError(str(exc)) from None
         except _SDO_ERRORS as exc:
-            raise BusError(f"SDO failed: {exc}") from None
+            raise BusError(f"SDO failed: {_sdo_text(exc)}") from None
         except can.CanError as exc:
             raise BusError(f"CAN send failed: {exc}") from None
 
@@ -632,22 +788,44 @@ class CanopenAxis:
         except RuntimeError as exc:  # "Not connected to CAN bus"
             raise BusError(str(exc)) from None
 
+    def _sdo_transfer(self, fn, *args):
+        """One SDO transfer (or a library call made of them), tried 1 + ``sdo_retries`` times.
+
+        A try that got no answer, or an answer that does not fit the request, is repeated after
+        a quiet ``sdo_timeout_s``: a late answer to it arrives meanwhile and is discarded when the
+        next request starts (canopen's own retry sends at once, and a late answer to the first try
+        may then be taken for the answer to a later request). An abort is the drive's answer: no retry.
+        """
+        p = self.profile
+        for attempt in range(p.sdo_retries + 1):
+            try:
+                with self._sdo_lock:
+                    return fn(*args)
+            except canopen.SdoCommunicationError as exc:
+                if attempt == p.sdo_retries:
+                    raise canopen.SdoCommunicationError(
+                        f"{exc} ({p.sdo_retries + 1} tries of {p.sdo_timeout_s} s)") from None
+                log.warning("SDO try %d of %d: %s", attempt + 1, p.sdo_retries + 1, exc)
+                time.sleep(p.sdo_timeout_s)
+
     def _sdo_read(self, index: int, sub: int = 0):
         obj = self.node.sdo[index]
         try:
-            return (obj[sub] if sub else obj).raw
+            return self._sdo_transfer(getattr, obj[sub] if sub else obj, "raw")
         except _SDO_ERRORS as exc:
-            raise ConfigurationError(f"reading 0x{index:04X}:{sub:02X} failed: {exc}") from None
+            raise ConfigurationError(f"reading 0x{index:04X}:{sub:02X} failed: {_sdo_text(exc)}") from None
 
     def _sdo_write(self, index: int, sub: int, value: int) -> None:
         obj = self.node.sdo[index]
         try:
-            (obj[sub] if sub else obj).raw = value
+            self._sdo_transfer(setattr, obj[sub] if sub else obj, "raw", value)
         except _SDO_ERRORS as exc:
-            raise ConfigurationError(f"drive refused 0x{index:04X}:{sub:02X} = {value}: {exc}") from None
+            raise ConfigurationError(f"drive refused 0x{index:04X}:{sub:02X} = {value}: "
+                                     f"{_sdo_text(exc)}") from None
 
     def _shutdown(self) -> None:
         self._closed = True
+        self._stop_status()
         self._watchdog_stop.set()
         if self._watchdog.is_alive():
             self._watchdog.join(2.0)

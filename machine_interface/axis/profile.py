@@ -3,7 +3,8 @@
 A drive profile is a TOML file in ``profiles/drives/`` (see
 ``profiles/drives/rotary_axis.toml``); angles are in degrees of the work-head
 axis, the conversion to encoder counts is ``counts_per_rev`` (gearing
-included). The object dictionary file is named relative to the profile.
+included) unless the drive has a feed constant (``units.py``). The object
+dictionary file is named relative to the profile.
 """
 from __future__ import annotations
 
@@ -18,6 +19,9 @@ __all__ = ["DriveProfile", "load_drive_profile", "default_profile_path", "DRIVE_
 # Homing methods the driver knows how to supervise (CiA 402-2): index pulse in
 # either direction, and "current position" (35 in old, 37 in new numbering).
 HOMING_METHODS = (33, 34, 35, 37)
+
+# How the status reaches the axis, in the order "auto" tries them (docs/axis.md).
+STATUS_TRANSMISSIONS = ("auto", "event", "sync", "poll")
 
 DRIVE_PROFILE_SCHEMA = Table({
     "drive": Table({
@@ -49,7 +53,12 @@ DRIVE_PROFILE_SCHEMA = Table({
     "supervision": Table({
         "heartbeat_period_ms": Field(int, min=1, max=65535, unit="ms"),
         "heartbeat_timeout_ms": Field(int, min=1, unit="ms"),
-        "status_event_timer_ms": Field(int, min=1, max=65535, unit="ms"),
+        "status_event_timer_ms": Field(int, min=1, max=65535, unit="ms",
+                                       doc="status period: TPDO1 event timer, SYNC period or SDO poll period"),
+        "status_transmission": Field(str, default="auto", choices=STATUS_TRANSMISSIONS,
+                                     doc="how the drive sends its status; auto tries event, sync, poll"),
+        "status_inhibit_time_ms": Field(float, min=0.0, max=6553.5, default=0.0, unit="ms",
+                                        doc="TPDO1 inhibit time (0x1800:03, in 100 us) when event-driven"),
         "master_node_id": Field(int, min=1, max=127, default=127,
                                 doc="heartbeat id of this controller"),
         "master_heartbeat_period_ms": Field(int, min=1, max=65535, unit="ms"),
@@ -58,7 +67,10 @@ DRIVE_PROFILE_SCHEMA = Table({
         "boot_timeout_s": Field(float, gt=0, unit="s"),
         "state_timeout_s": Field(float, gt=0, unit="s"),
         "mode_timeout_s": Field(float, gt=0, unit="s"),
-        "sdo_timeout_s": Field(float, gt=0, default=0.3, unit="s"),
+        "sdo_timeout_s": Field(float, gt=0, max=10.0, default=0.3, unit="s",
+                               doc="wait for each SDO answer; also the quiet time before a retry"),
+        "sdo_retries": Field(int, min=0, max=10, default=2,
+                             doc="further tries of an SDO transfer that got no (or a stray) answer"),
     }),
 })
 
@@ -88,6 +100,8 @@ class DriveProfile:
     heartbeat_period_ms: int
     heartbeat_timeout_ms: int
     status_event_timer_ms: int
+    status_transmission: str
+    status_inhibit_time_ms: float
     master_node_id: int
     master_heartbeat_period_ms: int
     master_heartbeat_timeout_ms: int
@@ -95,6 +109,7 @@ class DriveProfile:
     state_timeout_s: float
     mode_timeout_s: float
     sdo_timeout_s: float
+    sdo_retries: int
 
     @property
     def counts_per_deg(self) -> float:

@@ -3,7 +3,8 @@
 A ``canopen.LocalNode`` serves the drive's object dictionary (the same EDS the
 driver uses) over SDO and NMT. What the library leaves to the device is done
 here: received RPDOs are copied into the dictionary, TPDOs are filled from the
-live model and sent on change of the statusword and on their event timer, the
+live model and sent on change of the statusword and on their event timer (or at
+SYNC, for the synchronous transmission types 1..240), the
 heartbeat follows the NMT state, and RESET COMMUNICATION answers with a
 boot-up message.
 
@@ -49,6 +50,9 @@ _SW = {
 _POWERED = ("OPERATION ENABLED", "QUICK STOP ACTIVE", "FAULT REACTION ACTIVE")
 _SW_REMOTE, _SW_TARGET_REACHED, _SW_BIT12, _SW_BIT13 = 0x0200, 0x0400, 0x1000, 0x2000
 _MODE_PP, _MODE_HOMING = 1, 6
+# Objects in the drive's position units (accelerations: per s^2) and in its velocity units.
+_POSITION_OBJECTS = frozenset((0x607A, 0x607C, 0x6065, 0x6067, 0x6083, 0x6084, 0x6085, 0x609A))
+_VELOCITY_OBJECTS = frozenset((0x6081, 0x6099))
 
 # EMCY codes (CiA 301/402) used by the model and the injected faults.
 EMCY_OVERCURRENT = 0x2310
@@ -59,7 +63,12 @@ _ERROR_REGISTER = {0x2: 0x03, 0x4: 0x09, 0x8: 0x21}  # by the code's first digit
 
 FAULTS = ("fault_mid_move", "fault_now", "heartbeat_lost", "refuse_enable",
           "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle", "sdo_abort",
-          "stale_homing_attained", "late_target_reached_clear", "emcy_warning")
+          "stale_homing_attained", "late_target_reached_clear", "emcy_warning", "sdo_drop", "sdo_late",
+          "rpdo_in_cycle", "tpdo_event_timer", "tpdo_types")
+
+
+def _ratio(pair) -> float:
+    return pair[0] / pair[1]
 
 
 @dataclass
@@ -80,7 +89,8 @@ class SimulatedDrive:
     ``bandwidth_hz`` and ``damping`` of the position loop, ``feedforward``
     (fraction of the demand acceleration fed forward), ``peak_accel_deg_s2``
     (what the motor's peak torque gives the shaft), ``noise_counts``
-    (encoder noise, 1 sigma), ``tick_s`` (control cycle). Any other keyword
+    (encoder noise, 1 sigma), ``tick_s`` (control cycle), ``factor_group``
+    (a drive with the CiA 402 factor group, see :meth:`_factor_group`). Any other keyword
     is a fault of :data:`FAULTS` injected at start, with ``True`` or a dict of
     its options as value.
     """
@@ -89,17 +99,24 @@ class SimulatedDrive:
                  interface: str = "virtual", start_deg: float | None = None,
                  bandwidth_hz: float = 40.0, damping: float = 0.9, feedforward: float = 0.9,
                  peak_accel_deg_s2: float = 50000.0, noise_counts: float = 0.5,
-                 tick_s: float = 0.001, **fault_options):
+                 tick_s: float = 0.001, factor_group: dict | None = None, **fault_options):
         self.profile = profile
+        fg = factor_group or {}
+        # Internal counts (the motor encoder's) per axis revolution, and per unit of the dictionary's
+        # positions (_k) and velocities (_k_velocity); 1 without a factor group.
+        counts_per_rev = fg.get("increments", profile.counts_per_rev) * _ratio(fg.get("gear", (1, 1)))
+        self._k = counts_per_rev / _ratio(fg.get("feed", (counts_per_rev, 1)))
+        self._k_velocity = self._k / (60.0 if fg.get("per_minute") else 1.0) * 10.0 ** fg.get("velocity_prefix", 0)
+        self._counts_per_rev = counts_per_rev
         self._rng = random.Random(seed)
         self._bus_args = dict(interface=interface, channel=channel)
         self._omega = 2.0 * math.pi * bandwidth_hz
         self._damping = damping
         self._feedforward = feedforward
-        self._peak_accel = peak_accel_deg_s2 * profile.counts_per_deg
+        self._peak_accel = peak_accel_deg_s2 * counts_per_rev / 360.0
         self._noise = noise_counts
         self._tick_s = tick_s
-        self._cpd = profile.counts_per_deg
+        self._cpd = counts_per_rev / 360.0
         self._lock = threading.RLock()
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -123,6 +140,13 @@ class SimulatedDrive:
         for rpdo in self.node.rpdo.map.values():
             rpdo.add_callback(self._on_rpdo)
         self.network.subscribe(0, self._on_nmt)  # after NmtSlave's own handler
+        # SDO requests pass through here first (the variants that answer late or not at all).
+        self.network.unsubscribe(self.node.sdo.rx_cobid, self.node.sdo.on_request)
+        self.network.subscribe(self.node.sdo.rx_cobid, self._on_sdo_request)
+        self._sdo_requests = 0  # upload/download requests received
+        self._sync_count = 0
+        self.network.subscribe(0x80, self._on_sync)
+        self._sdo_timers: list[threading.Timer] = []
         self._tpdo_sent: dict[int, float] = {}
         # (COB-ID, silence clock) per 0x1016:1. The twin runs in the controller's
         # process, so it counts silence as the controller does (SilenceClock): a
@@ -132,9 +156,38 @@ class SimulatedDrive:
         self._consumer_live = False  # monitoring starts with the first heartbeat
         self._in_pdo = False
         self._cw_pending: int | None = None
+        self._rpdo_inbox: list[tuple[int, list]] = []  # (COB-ID, entries) not applied yet (a variant)
 
+        if factor_group is not None:
+            self._factor_group(**factor_group)
         for name, options in fault_options.items():
             self.inject(name, **(options if isinstance(options, dict) else {}))
+
+    def _factor_group(self, gear=(1, 1), feed=None, increments=None, per_minute=False,
+                      velocity_prefix=0, si_units=True) -> None:
+        """The CiA 402 factor group in the dictionary: gear ratio 0x6091 (motor : shaft revolutions),
+        feed constant 0x6092 (position units : shaft revolutions, if ``feed``), with ``si_units`` the SI
+        units 0x60A8 (increments, 0xB5) and 0x60A9 (that per second or, ``per_minute``, per minute;
+        prefix 10^``velocity_prefix``); ``increments`` per motor revolution inside."""
+        od = self.node.object_dictionary
+        objects = [(0x6091, "Gear ratio", gear)] + ([(0x6092, "Feed constant", feed)] if feed else [])
+        for index, name, (first, second) in objects:
+            record = canopen.objectdictionary.ODRecord(name, index)
+            for sub, value in ((0, 2), (1, first), (2, second)):
+                var = canopen.objectdictionary.ODVariable(f"{name} {sub}", index, sub)
+                var.data_type = canopen.objectdictionary.UNSIGNED8 if sub == 0 else canopen.objectdictionary.UNSIGNED32
+                var.access_type = "ro" if sub == 0 else "rw"
+                var.default = value
+                record.add_member(var)
+            od.add_object(record)
+        if si_units:
+            time_unit = 0x47 if per_minute else 0x03
+            for index, name, value in ((0x60A8, "SI unit position", 0x00B50000),
+                                       (0x60A9, "SI unit velocity", (velocity_prefix & 0xFF) << 24
+                                        | 0xB5 << 16 | time_unit << 8)):
+                var = canopen.objectdictionary.ODVariable(name, index, 0)
+                var.data_type, var.access_type, var.default = canopen.objectdictionary.UNSIGNED32, "rw", value
+                od.add_object(var)
 
     # ------------------------------------------------------------------ life cycle
     def start(self) -> "SimulatedDrive":
@@ -152,6 +205,9 @@ class SimulatedDrive:
         """Stop the control loop, the heartbeat and the notifier; release the bus."""
         self._stop.set()
         self._wake.set()
+        for timer in self._sdo_timers:
+            timer.cancel()
+            timer.join(1.0)
         if self._thread is not None:
             self._thread.join(5.0)
             self._thread = None
@@ -205,6 +261,20 @@ class SimulatedDrive:
           no fault reaction, the state machine stays where it is).
         - ``late_target_reached_clear(delay_s=0.003)``: the status that acknowledges a set-point
           (bit 12) still has "target reached" (bit 10) from the last move; it drops ``delay_s`` later.
+        - ``rpdo_in_cycle()``: received RPDOs are applied by the next control cycle, those received
+          since the last one in PDO number order (RPDO1 before RPDO2, whatever came first), as drives
+          that process their PDOs in a cyclic task do.
+        - ``tpdo_event_timer(mode="abort", code=0x06090030)``: a drive without an event timer:
+          a write of a TPDO's event timer (0x18xx:05) is aborted with ``code``; or, with
+          ``mode="ignore"``, accepted (it reads back) but the TPDO is sent only on change (and once
+          when the drive starts).
+        - ``tpdo_types(allowed=range(1, 241), code=0x06090030)``: a TPDO transmission type
+          (0x18xx:02) outside ``allowed`` is aborted with ``code`` (the default: synchronous only,
+          the drive needs SYNC; ``(252, 253)``: RTR only).
+        - ``sdo_drop(count=1)``: the first ``count`` SDO requests (upload or download initiations,
+          counted from the twin's start) get no answer, as if lost on a loaded bus.
+        - ``sdo_late(delay_s=0.4, count=inf)``: the first ``count`` SDO requests are answered
+          ``delay_s`` late (a drive busy with something else).
         - ``sdo_abort(index, code=0x06090030, access="write")``: every SDO ``access`` ("read" or
           "write") of object ``index`` is aborted with the CiA 301 abort ``code`` (a drive that
           does not have, or does not accept, that object or value).
@@ -237,35 +307,97 @@ class SimulatedDrive:
             if self._state == "OPERATION ENABLED" and self.node.nmt.state != "OPERATIONAL":
                 self._quick_stop()  # PDO communication ends: stop safely (0x6007 reaction)
             if cmd in (0x81, 0x82):  # reset node / reset communication
-                self.node.nmt.stop_heartbeat()
-                self._consume_heartbeat(0)
-                keep = (lambda i: i >= 0x2000) if cmd == 0x82 else (lambda i: False)
-                self.node.data_store = {i: v for i, v in self.node.data_store.items() if keep(i)}
-                if cmd == 0x81:
-                    self._enc_offset = -self._x
-                    self._power_up_state()
-                self._boot()
+                self._reset(application=cmd == 0x81)
             elif self.node.nmt.state == "OPERATIONAL":
                 # PDO configuration is read when the node starts, as a device does.
                 self.node.tpdo.read()
                 self.node.rpdo.read()
                 self._tpdo_sent.clear()
 
+    def _reset(self, application: bool) -> None:
+        """NMT reset: communication only, or the application too (as at power-up); then boot-up."""
+        self.node.nmt.stop_heartbeat()
+        self._consume_heartbeat(0)
+        keep = (lambda i: False) if application else (lambda i: i >= 0x2000)
+        self.node.data_store = {i: v for i, v in self.node.data_store.items() if keep(i)}
+        if application:
+            self._enc_offset = -self._x
+            self._power_up_state()
+        self._boot()
+
+    def reboot(self) -> None:
+        """The drive restarts by itself (supply dip, watchdog, firmware): power stage off, state
+        and dictionary as at power-up, boot-up message, PRE-OPERATIONAL."""
+        with self._lock:
+            self._reset(application=True)  # no last status: the power-up state holds the shaft still
+
     def _on_rpdo(self, pdo_map) -> None:
         if self.node.nmt.state != "OPERATIONAL":
             return
+        entries = [(var.index, var.subindex, bytes(var.get_data())) for var in pdo_map]
         with self._lock:
-            # The library does not copy RPDOs into the dictionary; the device must.
-            self._in_pdo = True
-            try:
-                for var in pdo_map:
-                    self.node.set_data(var.index, var.subindex, bytes(var.get_data()))
-            finally:
-                self._in_pdo = False
-            if self._cw_pending is not None:
-                cw, self._cw_pending = self._cw_pending, None
-                self._controlword(cw)
+            if "rpdo_in_cycle" in self._faults:
+                self._rpdo_inbox.append((pdo_map.cob_id, entries))  # applied by the control cycle
+            else:
+                self._apply_rpdo(entries)
         self._wake.set()
+
+    def _apply_rpdo(self, entries) -> None:
+        # The library does not copy RPDOs into the dictionary; the device must.
+        self._in_pdo = True
+        try:
+            for index, subindex, data in entries:
+                self.node.set_data(index, subindex, data)
+        finally:
+            self._in_pdo = False
+        if self._cw_pending is not None:
+            cw, self._cw_pending = self._cw_pending, None
+            self._controlword(cw)
+
+    def _apply_rpdo_inbox(self) -> None:
+        """The variant's cycle: the RPDOs received since the last one, in PDO number order."""
+        inbox, self._rpdo_inbox = sorted(self._rpdo_inbox, key=lambda item: item[0]), []
+        for _, entries in inbox:
+            self._apply_rpdo(entries)
+
+    def _on_sdo_request(self, can_id, data, timestamp) -> None:
+        if data[0] >> 5 in (1, 2):  # initiate download / upload: a new transfer (not a segment, not an abort)
+            self._sdo_requests += 1
+        n = self._sdo_requests
+        drop, late = self._faults.get("sdo_drop"), self._faults.get("sdo_late")
+        if drop is not None and n <= drop.get("count", 1):
+            return
+        if late is not None and n <= late.get("count", math.inf):
+            timer = threading.Timer(late.get("delay_s", 0.4), self.node.sdo.on_request, (can_id, data, timestamp))
+            timer.daemon = True
+            self._sdo_timers.append(timer)
+            timer.start()
+            return
+        self.node.sdo.on_request(can_id, data, timestamp)
+
+    def _tpdo_parameter_refused(self, subindex: int, value: int) -> None:
+        """The TPDO variants: an event timer (sub 5) or a transmission type (sub 2) this drive lacks."""
+        timer, types = self._faults.get("tpdo_event_timer"), self._faults.get("tpdo_types")
+        if subindex == 5 and value and timer is not None and timer.get("mode", "abort") == "abort":
+            raise canopen.SdoAbortedError(timer.get("code", 0x06090030))
+        if subindex == 2 and types is not None and value not in types.get("allowed", range(1, 241)):
+            raise canopen.SdoAbortedError(types.get("code", 0x06090030))
+
+    def _on_sync(self, can_id, data, timestamp) -> None:
+        """SYNC: each synchronous TPDO (transmission type n in 1..240) goes out at every n-th SYNC."""
+        with self._lock:
+            if self.network.bus is None or self.node.nmt.state != "OPERATIONAL":
+                return
+            self._sync_count += 1
+            for tpdo in self.node.tpdo.map.values():
+                if tpdo.enabled and 1 <= (tpdo.trans_type or 0) <= 240 and self._sync_count % tpdo.trans_type == 0:
+                    self._send_tpdo(tpdo)
+
+    def _send_tpdo(self, tpdo) -> None:
+        for var in tpdo:
+            value = self._live_value(var.index)
+            var.raw = value if value is not None else self.node.sdo[var.index].raw
+        tpdo.transmit()
 
     def _sdo_refused(self, index: int, access: str) -> None:
         abort = self._faults.get("sdo_abort")
@@ -274,6 +406,8 @@ class SimulatedDrive:
 
     def _on_write(self, index, subindex, od, data) -> None:
         self._sdo_refused(index, "write")
+        if 0x1800 <= index <= 0x1803:
+            self._tpdo_parameter_refused(subindex, od.decode_raw(data))
         with self._lock:
             if index == 0x6040:
                 value = od.decode_raw(data)
@@ -319,11 +453,11 @@ class SimulatedDrive:
         if index == 0x6061:
             return self._mode
         if index == 0x6064:
-            return round(self._enc() + self._rng.gauss(0.0, self._noise))
+            return round((self._enc() + self._rng.gauss(0.0, self._noise)) / self._k)
         if index == 0x6062:
-            return round(self._pd)
+            return round(self._pd / self._k)
         if index == 0x60F4:
-            return round(self._pd - self._enc())
+            return round((self._pd - self._enc()) / self._k)
         if index == 0x603F:
             return self._error_code
         if index == 0x1001:
@@ -338,21 +472,23 @@ class SimulatedDrive:
         for no, tpdo in self.node.tpdo.map.items():
             if not tpdo.enabled or tpdo.trans_type not in (254, 255):
                 continue
-            timer_s = (tpdo.event_timer or 0) / 1000.0
+            timer_s = self._event_timer_s(no, tpdo)
             due = timer_s > 0 and now - self._tpdo_sent.get(no, -math.inf) >= timer_s
             if not (force or due):
                 continue
-            for var in tpdo:
-                value = self._live_value(var.index)
-                var.raw = value if value is not None else self.node.sdo[var.index].raw
-            tpdo.transmit()
+            self._send_tpdo(tpdo)
             self._tpdo_sent[no] = now
+
+    def _event_timer_s(self, no: int, tpdo) -> float:
+        if "tpdo_event_timer" in self._faults and no in self._tpdo_sent:
+            return 0.0  # the variant that accepts a timer and ignores it: on change only (once at start)
+        return (tpdo.event_timer or 0) / 1000.0
 
     def _next_tpdo_due(self, now: float) -> float:
         due = math.inf
         for no, tpdo in self.node.tpdo.map.items():
-            if tpdo.enabled and tpdo.event_timer:
-                due = min(due, self._tpdo_sent.get(no, now) + tpdo.event_timer / 1000.0)
+            if tpdo.enabled and tpdo.trans_type in (254, 255) and self._event_timer_s(no, tpdo):
+                due = min(due, self._tpdo_sent.get(no, now) + self._event_timer_s(no, tpdo))
         return due
 
     # ------------------------------------------------------------------ CiA 402 state machine
@@ -481,8 +617,12 @@ class SimulatedDrive:
 
     # ------------------------------------------------------------------ modes
     def _param(self, index: int, subindex: int = 0):
+        """A dictionary value for the model: positions, velocities and accelerations in internal counts."""
         obj = self.node.sdo[index]
-        return (obj[subindex] if subindex else obj).raw
+        raw = (obj[subindex] if subindex else obj).raw
+        if index in _POSITION_OBJECTS:
+            return raw * self._k
+        return raw * self._k_velocity if index in _VELOCITY_OBJECTS else raw
 
     def _start_traj(self, traj: Trajectory, now: float | None = None) -> None:
         self._traj = traj
@@ -557,6 +697,7 @@ class SimulatedDrive:
     def _run(self) -> None:
         while not self._stop.is_set():
             with self._lock:
+                self._apply_rpdo_inbox()
                 now = time.monotonic()
                 if self._consumer_live and self._consumer[1].check(now):
                     self._consumer_live = False
@@ -625,7 +766,7 @@ class SimulatedDrive:
             self._enc_offset += kw.get("deg", 5.0) * self._cpd
 
     def _check_index(self, x_prev: float, now: float) -> None:
-        rev = self.profile.counts_per_rev
+        rev = self._counts_per_rev
         k_prev, k_now = math.floor(x_prev / rev), math.floor(self._x / rev)
         if k_prev == k_now:
             return
