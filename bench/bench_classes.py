@@ -34,7 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from scanner.analysis import analyse_scan
+from scanner.analysis import AnalysisError, analyse_scan
+from scanner.geometry import GeometryError
 from scanner.result_format import TOOTH_KEYS
 from scanner.scan_format import open_scan
 from scanner.tool_model import load_tool
@@ -46,8 +47,8 @@ from scanner.vision import build_cloud
 from scanner.vision.stray import StrayParams
 
 DENSE = {"stray_streaks_per_frame": 40.0, "stray_glints_per_frame": 40.0}
-# 8-bit, full well 10000 e (39 e/DN): peak ~24 DN, ambient ~6 DN, read noise 2 DN
-DARK = {"laser_e": 940.0, "ambient_e": 235.0, "read_noise_e": 78.0}
+# 8-bit, full well 10000 e (39 e/DN): the stripe's peak ~24 DN (brightest 25-30), ambient ~6 DN, read noise 2 DN
+DARK = {"laser_e": 4000.0, "ambient_e": 235.0, "read_noise_e": 78.0}
 SHINY = {"laser_e": 55000.0, "stray_streaks_per_frame": 3.0, "stray_glints_per_frame": 4.0, "stray_peak_e": 2500.0}
 MISSED = {"cam1": 7, "cam0": 11}   # every 7th step without cam1's frame, every 11th without cam0's
 # label, tool, rig (name, or (name, sheet offset mm)), optics changes, missed triggers
@@ -160,6 +161,8 @@ def run(folder: Path, before: bool) -> tuple[str, dict | None, float]:
         doc = analyse_scan(folder, heights, cloud=cloud, trust=NO_GATE if before else TrustLimits())
     except ScanNotTrusted as exc:
         return "refused: " + "; ".join(exc.reasons), None, time.perf_counter() - t0
+    except (GeometryError, AnalysisError) as exc:  # what scanhead analyze exits 1 with
+        return f"not analysable: {exc}", None, time.perf_counter() - t0
     tool = doc["tool"]
     d, h = tool["diameter_mm"], tool["helix_deg"]
     return (f"published: {tool['flutes']} flutes, D {'null' if d is None else f'{d:.3f}'} mm, "
