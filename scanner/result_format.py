@@ -14,7 +14,10 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-__all__ = ["FORMAT", "ResultFormatError", "TOOTH_KEYS", "build_result", "json_safe", "section_summary", "load_result"]
+from scanner.toml_schema import short_repr
+
+__all__ = ["FORMAT", "ResultFormatError", "TOOTH_KEYS", "build_result", "json_safe", "section_summary", "load_result",
+           "read_json"]
 
 FORMAT = "regrind-result/1"
 TOOTH_KEYS = ("edge_angle_deg", "edge_distance_mm", "rake_deg", "clearance_deg", "wedge_deg")
@@ -96,45 +99,108 @@ def build_result(sections: list[dict], helix_deg: Mapping[int, float | None],
 
 def _number_or_null(v: Any, file: Path, key: str) -> None:
     if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
-        raise ResultFormatError(file, key, f"must be a finite number or null, got {v!r}")
+        raise ResultFormatError(file, key, f"must be a finite number or null, got {short_repr(v)}")
+
+
+#: Longer integers do not fit a double (the contract's numbers are doubles); refused while parsing.
+MAX_INT_DIGITS = 300
+
+
+class _TooLong(ValueError):
+    pass
+
+
+def _parse_int(text: str) -> int:
+    if len(text.lstrip("-")) > MAX_INT_DIGITS:
+        raise _TooLong(len(text.lstrip("-")))
+    return int(text)
+
+
+def read_json(path: Path, error: type) -> Any:
+    """Parse the JSON file ``path``; every failure is ``error(path, key, problem)`` (a format's own error).
+
+    Python's json would raise RecursionError on deep nesting and ValueError on
+    an integer past its 4300-digit limit; both are refusals of the file here.
+    """
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(path, "<file>", "not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(path, "<file>", f"unreadable ({exc})") from None
+    try:
+        return json.loads(text, parse_int=_parse_int)
+    except json.JSONDecodeError as exc:
+        raise error(path, "<json>", f"malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+    except _TooLong as exc:
+        raise error(path, "<json>", f"an integer of {exc} digits (at most {MAX_INT_DIGITS}: numbers are doubles)") \
+            from None
+    except RecursionError:
+        raise error(path, "<json>", "nested too deep") from None
 
 
 def load_result(path: str | Path) -> dict:
     """Read and validate a ``regrind-result/1`` document (e.g. a ``--reference``)."""
     path = Path(path)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ResultFormatError(path, "<file>", "not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ResultFormatError(path, "<file>", f"unreadable ({exc})") from None
-    except json.JSONDecodeError as exc:
-        raise ResultFormatError(path, "<json>", f"malformed JSON at line {exc.lineno}: {exc.msg}") from None
+    doc = read_json(path, ResultFormatError)
     if not isinstance(doc, dict):
         raise ResultFormatError(path, "<top>", "must be a JSON object")
     if doc.get("format") != FORMAT:
-        raise ResultFormatError(path, "format", f"must be {FORMAT!r}, got {doc.get('format')!r}")
+        raise ResultFormatError(path, "format", f"must be {FORMAT!r}, got {short_repr(doc.get('format'))}")
     for k in ("tool", "teeth", "sections"):
         if k not in doc:
             raise ResultFormatError(path, k, "missing")
-    tool = doc["tool"]
-    if not isinstance(tool, dict):
-        raise ResultFormatError(path, "tool", "must be an object")
-    if not isinstance(tool.get("flutes"), int) or tool["flutes"] < 0:
+    tool = _object(doc["tool"], path, "tool", ("diameter_mm", "runout_mm", "helix_deg"))
+    if not _is_int(tool.get("flutes")) or tool["flutes"] < 0:
         raise ResultFormatError(path, "tool.flutes", "must be a non-negative integer")
-    for k in ("diameter_mm", "runout_mm", "helix_deg"):
-        _number_or_null(tool.get(k), path, f"tool.{k}")
-    if not isinstance(doc["teeth"], list):
-        raise ResultFormatError(path, "teeth", "must be a list")
-    for i, t in enumerate(doc["teeth"]):
-        if not isinstance(t, dict) or not isinstance(t.get("index"), int):
-            raise ResultFormatError(path, f"teeth[{i}].index", "must be an integer")
-        for k in (*TOOTH_KEYS, "helix_deg"):
-            _number_or_null(t.get(k), path, f"teeth[{i}].{k}")
-    if not isinstance(doc["sections"], list):
-        raise ResultFormatError(path, "sections", "must be a list")
-    for i, s in enumerate(doc["sections"]):
-        if not isinstance(s, dict) or "z_mm" not in s or not isinstance(s.get("teeth"), list):
-            raise ResultFormatError(path, f"sections[{i}]", "must have z_mm and teeth")
-        _number_or_null(s["z_mm"], path, f"sections[{i}].z_mm")
+    _teeth(doc["teeth"], path, "teeth", (*TOOTH_KEYS, "helix_deg"))
+    for i, s in enumerate(_list(doc["sections"], path, "sections")):
+        key = f"sections[{i}]"
+        s = _object(s, path, key, ("z_mm", "diameter_mm", "envelope_diameter_mm", "runout_mm"))
+        for k in ("z_mm", "teeth"):
+            if k not in s:
+                raise ResultFormatError(path, f"{key}.{k}", "missing")
+        _teeth(s["teeth"], path, f"{key}.teeth", TOOTH_KEYS)
+    block = doc.get("stock_removal")
+    if block is not None:
+        block = _object(block, path, "stock_removal", ())
+        strategies = _object(block.get("strategies"), path, "stock_removal.strategies", ())
+        for name, strat in strategies.items():
+            key = f"stock_removal.strategies.{name}"
+            strat = _object(strat, path, key, ("new_diameter_mm", "equalised_diameter_mm"))
+            _teeth(strat.get("teeth", []), path, f"{key}.teeth", ("rake_depth_mm", "clearance_depth_mm", "area_mm2"))
+    warnings = doc.get("warnings", [])
+    if not isinstance(warnings, list) or not all(isinstance(w, str) for w in warnings):
+        raise ResultFormatError(path, "warnings", "must be a list of strings")
     return doc
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _list(v: Any, file: Path, key: str) -> list:
+    if not isinstance(v, list):
+        raise ResultFormatError(file, key, f"must be a list, got {short_repr(v)}")
+    return v
+
+
+def _object(v: Any, file: Path, key: str, numbers: tuple[str, ...]) -> dict:
+    """``v`` as an object whose ``numbers`` and every ``NAME_u`` are finite numbers or null."""
+    if not isinstance(v, dict):
+        raise ResultFormatError(file, key, f"must be an object, got {short_repr(v)}")
+    for k in numbers:
+        _number_or_null(v.get(k), file, f"{key}.{k}")
+    for k, u in v.items():
+        if k.endswith("_u"):  # a standard uncertainty: one standard deviation, never negative
+            _number_or_null(u, file, f"{key}.{k}")
+            if u is not None and u < 0:
+                raise ResultFormatError(file, f"{key}.{k}", f"an uncertainty must be >= 0, got {u!r}")
+    return v
+
+
+def _teeth(v: Any, file: Path, key: str, numbers: tuple[str, ...]) -> None:
+    for i, t in enumerate(_list(v, file, key)):
+        t = _object(t, file, f"{key}[{i}]", numbers)
+        if not _is_int(t.get("index")):
+            raise ResultFormatError(file, f"{key}[{i}].index", "must be an integer")

@@ -27,6 +27,8 @@ import deflate
 import numpy as np
 
 from scanner.calibration import CalibrationError, Camera, HeadCalibration, LaserPlane
+from scanner.result_format import read_json
+from scanner.toml_schema import short_repr
 
 __all__ = ["FORMAT", "ScanFormatError", "Step", "Scan", "open_scan", "ScanWriter"]
 
@@ -94,6 +96,10 @@ class Scan:
             data = path.read_bytes()
         except OSError as exc:
             raise ScanFormatError(path, key, f"frame unreadable ({exc.strerror})") from None
+        ihdr = _ihdr(data)
+        if ihdr is not None and ihdr[:2] != self.cameras[camera].size_px:  # before decoding: no giant buffer
+            raise ScanFormatError(path, key, f"frame is {ihdr[0]}x{ihdr[1]}, camera size is "
+                                             f"{self.cameras[camera].size_px[0]}x{self.cameras[camera].size_px[1]}")
         img = _decode_unfiltered_png(data)
         if img is None:
             img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
@@ -184,21 +190,31 @@ def _check_png_header(path: Path, key: str, size_px: tuple[int, int]) -> None:
         raise ScanFormatError(path, key, f"frame is {w}x{h}, camera size is {size_px[0]}x{size_px[1]}")
 
 
-def _finite_everywhere(obj: Any, key: str, file: Path) -> None:
-    """Reject NaN/Infinity anywhere in the document (Python's json accepts them)."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        raise ScanFormatError(file, key or "<top>", f"must be a finite number, got {obj}")
-    if isinstance(obj, Mapping):
-        for k, v in obj.items():
-            _finite_everywhere(v, f"{key}.{k}" if key else str(k), file)
-    elif isinstance(obj, list):
-        for i, v in enumerate(obj):
-            _finite_everywhere(v, f"{key}[{i}]", file)
+def _finite_everywhere(doc: Any, file: Path) -> None:
+    """Reject NaN/Infinity anywhere in the document (Python's json accepts them).
+
+    Iterative: a document nested as deep as json allows must not exhaust the stack here.
+    """
+    stack = [("", doc)]
+    while stack:
+        key, obj = stack.pop()
+        if isinstance(obj, float) and not math.isfinite(obj):
+            raise ScanFormatError(file, key or "<top>", f"must be a finite number, got {obj}")
+        if isinstance(obj, Mapping):
+            stack += [(f"{key}.{k}" if key else str(k), v) for k, v in obj.items()]
+        elif isinstance(obj, list):
+            stack += [(f"{key}[{i}]", v) for i, v in enumerate(obj)]
 
 
 def _relative_path(folder: Path, rel: Any, key: str, file: Path) -> str:
     if not isinstance(rel, str) or not rel:
         raise ScanFormatError(file, key, "frame path must be a non-empty string")
+    try:
+        os.fsencode(rel)  # a lone surrogate cannot name a file
+    except UnicodeEncodeError:
+        raise ScanFormatError(file, key, f"frame path is not valid unicode, got {rel!r}") from None
+    if "\x00" in rel:
+        raise ScanFormatError(file, key, f"frame path must not contain NUL, got {rel!r}")
     if os.path.isabs(rel) or ".." in Path(rel).parts:
         raise ScanFormatError(file, key, f"frame path must be relative to the scan folder, got {rel!r}")
     return rel
@@ -210,24 +226,17 @@ def open_scan(folder: str | Path, check_frames: bool = True) -> Scan:
     if folder.name == "scan.json":
         folder = folder.parent
     file = folder / "scan.json"
-    try:
-        text = file.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScanFormatError(file, "<file>", "scan.json not found (is this a scan folder?)") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScanFormatError(file, "<file>", f"unreadable ({exc})") from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ScanFormatError(file, "<json>", f"malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+    if not file.exists():
+        raise ScanFormatError(file, "<file>", "scan.json not found (is this a scan folder?)")
+    doc = read_json(file, ScanFormatError)
     if not isinstance(doc, dict):
         raise ScanFormatError(file, "<top>", "must be a JSON object")
-    _finite_everywhere(doc, "", file)
+    _finite_everywhere(doc, file)
     for k in ("format", "laser", "cameras", "steps"):
         if k not in doc:
             raise ScanFormatError(file, k, "missing")
     if doc["format"] != FORMAT:
-        raise ScanFormatError(file, "format", f"must be {FORMAT!r}, got {doc['format']!r}")
+        raise ScanFormatError(file, "format", f"must be {FORMAT!r}, got {short_repr(doc['format'])}")
     tool_id = doc.get("tool_id")
     if tool_id is not None and not isinstance(tool_id, str):
         raise ScanFormatError(file, "tool_id", "must be a string")

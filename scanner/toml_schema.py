@@ -13,12 +13,13 @@ distribution may use it.
 from __future__ import annotations
 
 import math
+import sys
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-__all__ = ["SchemaError", "Field", "Table", "ListOf", "validate", "load_toml"]
+__all__ = ["SchemaError", "Field", "Table", "ListOf", "validate", "load_toml", "short_repr"]
 
 
 class SchemaError(ValueError):
@@ -59,22 +60,25 @@ class Field:
         kind = self.kind
         if kind is float:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise SchemaError(source, key, f"must be a number, got {_show(value)}")
-            value = float(value)
+                raise SchemaError(source, key, f"must be a number, got {short_repr(value)}")
+            try:
+                value = float(value)
+            except OverflowError:  # an integer beyond a double's range
+                raise SchemaError(source, key, f"must be finite, got {short_repr(value)}") from None
             if not math.isfinite(value):
                 raise SchemaError(source, key, f"must be finite, got {value}")
         elif kind is int:
             if isinstance(value, bool) or not isinstance(value, int):
-                raise SchemaError(source, key, f"must be an integer, got {_show(value)}")
+                raise SchemaError(source, key, f"must be an integer, got {short_repr(value)}")
         elif kind is bool:
             if not isinstance(value, bool):
-                raise SchemaError(source, key, f"must be true or false, got {_show(value)}")
+                raise SchemaError(source, key, f"must be true or false, got {short_repr(value)}")
         elif kind is str:
             if not isinstance(value, str):
-                raise SchemaError(source, key, f"must be a string, got {_show(value)}")
+                raise SchemaError(source, key, f"must be a string, got {short_repr(value)}")
         elif kind is list:
             if not isinstance(value, list):
-                raise SchemaError(source, key, f"must be a list, got {_show(value)}")
+                raise SchemaError(source, key, f"must be a list, got {short_repr(value)}")
             if self.length is not None and len(value) != self.length:
                 raise SchemaError(source, key, f"must have {self.length} elements, got {len(value)}")
             item = self.item
@@ -95,7 +99,7 @@ class Field:
             if self.lt is not None and not value < self.lt:
                 raise SchemaError(source, key, f"must be < {self.lt}, got {value}")
         if self.choices is not None and value not in self.choices:
-            raise SchemaError(source, key, f"must be one of {list(self.choices)}, got {_show(value)}")
+            raise SchemaError(source, key, f"must be one of {list(self.choices)}, got {short_repr(value)}")
         return value
 
 
@@ -110,7 +114,7 @@ class Table:
 
     def check(self, value: Any, source: str, key: str) -> dict:
         if not isinstance(value, Mapping):
-            raise SchemaError(source, key, f"must be a table, got {_show(value)}")
+            raise SchemaError(source, key, f"must be a table, got {short_repr(value)}")
         out: dict[str, Any] = {}
         for name, spec in self.fields.items():
             sub = f"{key}.{name}" if key else name
@@ -141,7 +145,7 @@ class ListOf:
 
     def check(self, value: Any, source: str, key: str) -> list:
         if not isinstance(value, list):
-            raise SchemaError(source, key, f"must be an array of tables, got {_show(value)}")
+            raise SchemaError(source, key, f"must be an array of tables, got {short_repr(value)}")
         if len(value) < self.min_length:
             raise SchemaError(source, key, f"needs at least {self.min_length} entries, got {len(value)}")
         return [self.table.check(v, source, f"{key}[{i}]") for i, v in enumerate(value)]
@@ -159,11 +163,21 @@ def load_toml(path: str | Path, schema: Table) -> dict:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise SchemaError(str(path), "", "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SchemaError(str(path), "", f"unreadable ({exc})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SchemaError(str(path), "", f"not valid TOML ({exc})") from None
+    except ValueError as exc:  # tomllib's int() past Python's 4300-digit limit
+        raise SchemaError(str(path), "", f"not valid TOML ({exc})") from None
+    except RecursionError:
+        raise SchemaError(str(path), "", "not valid TOML (nested too deep)") from None
     return validate(raw, schema, str(path))
 
 
-def _show(value: Any) -> str:
-    text = repr(value)
+def short_repr(value: Any) -> str:
+    """A value as an error message shows it: at most 40 characters."""
+    try:
+        text = repr(value)
+    except ValueError:  # an integer past Python's 4300-digit limit
+        return f"an integer of over {sys.get_int_max_str_digits()} digits"
     return text if len(text) <= 40 else text[:37] + "..."

@@ -92,7 +92,7 @@ def load_station(path: str | Path) -> StationConfig:
     if len(set(bits)) != len(bits):
         raise SchemaError(str(path), "cameras", "two cameras share a trigger_bit")
     for number, rel in raw["families"].items():
-        if not number.isdigit() or not 1 <= int(number) <= 65535 or not isinstance(rel, str):
+        if not (number.isascii() and number.isdigit()) or not 1 <= int(number) <= 65535 or not isinstance(rel, str):
             raise SchemaError(str(path), f"families.{number}", "keys are profile numbers 1..65535, values paths")
     config = StationConfig(path, raw)
     return replace(config, corner_responses=_corner_responses(config))
