@@ -1,6 +1,6 @@
 """Head calibration: cameras and laser plane, in the terms of the file contract.
 
-Conventions (``/work/shared/spec/geometry.md``): machine frame ``z`` along the
+Conventions (``docs/frames.md``): machine frame ``z`` along the
 rotary axis, laser projector at ``+x``; camera pose ``X_c = R @ X_m + t``
 (OpenCV); intrinsics ``K`` and distortion ``[k1, k2, p1, p2, k3]`` exactly as
 OpenCV's pinhole model; pixel ``(u, v)`` = (column, row), centre of the

@@ -1,4 +1,4 @@
-"""Results: the ``regrind-result/1`` document (``shared/spec/formats.md``).
+"""Results: the ``regrind-result/1`` document (``docs/formats.md``).
 
 One place builds the document from per-section tooth values, so the analysis
 and the twin's ``truth.json`` aggregate exactly alike (per-tooth medians over

@@ -1,4 +1,4 @@
-"""Recorded scans: the ``regrind-scan/1`` folder format (``shared/spec/formats.md``).
+"""Recorded scans: the ``regrind-scan/1`` folder format (``docs/formats.md``).
 
 Reading is lazy: :func:`open_scan` parses and validates ``scan.json`` and the
 header of every frame (existence, PNG signature, size, bit depth, single
