@@ -51,6 +51,7 @@ class Step:
     index: int
     theta_deg: float
     frames: dict[str, str]  # camera name -> path relative to the scan folder
+    origins: dict[str, tuple[int, int]] = field(default_factory=dict)  # camera -> (u0, v0) of a cropped frame
 
 
 @dataclass
@@ -74,10 +75,11 @@ class Scan:
 
     def frame(self, step: int, camera: str) -> np.ndarray | None:
         """The image (H, W) uint8 or uint16 of ``camera`` at step index ``step``; None if missing."""
-        rel = self.steps[step].frames.get(camera)
+        st = self.steps[step]
+        rel = st.frames.get(camera)
         if rel is None:
             return None
-        return self._read(rel, f"steps[{step}].frames.{camera}", camera)
+        return self._read(rel, f"steps[{step}].frames.{camera}", camera, st.origins.get(camera))
 
     def background_frame(self, camera: str) -> np.ndarray | None:
         """The laser-off frame of ``camera`` if the scan has one."""
@@ -90,23 +92,29 @@ class Scan:
             for cam in st.frames:
                 yield st, cam, self.frame(st.index, cam)
 
-    def _read(self, rel: str, key: str, camera: str) -> np.ndarray:
+    def _read(self, rel: str, key: str, camera: str, origin: tuple[int, int] | None = None) -> np.ndarray:
+        """The frame at ``rel``, full size: a crop recorded at ``origin`` is placed on a black frame."""
         path = self.folder / rel
         try:
             data = path.read_bytes()
         except OSError as exc:
             raise ScanFormatError(path, key, f"frame unreadable ({exc.strerror})") from None
+        size = self.cameras[camera].size_px
         ihdr = _ihdr(data)
-        if ihdr is not None and ihdr[:2] != self.cameras[camera].size_px:  # before decoding: no giant buffer
-            raise ScanFormatError(path, key, f"frame is {ihdr[0]}x{ihdr[1]}, camera size is "
-                                             f"{self.cameras[camera].size_px[0]}x{self.cameras[camera].size_px[1]}")
+        if ihdr is not None:  # before decoding: a wrong size never allocates its buffer
+            _check_extent(ihdr[:2], size, origin, path, key)
         img = _decode_unfiltered_png(data)
         if img is None:
             img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
         if img is None:
             raise ScanFormatError(path, key, "frame cannot be decoded as PNG")
-        _check_image(img, self.cameras[camera].size_px, path, key)
-        return img
+        _check_image(img, size, path, key, origin)
+        if origin is None:
+            return img
+        full = np.zeros((size[1], size[0]), img.dtype)  # outside the crop: no laser light worth keeping
+        u0, v0 = origin
+        full[v0:v0 + img.shape[0], u0:u0 + img.shape[1]] = img
+        return full
 
 
 def _decode_unfiltered_png(data: bytes) -> np.ndarray | None:
@@ -151,14 +159,24 @@ def _decode_unfiltered_png(data: bytes) -> np.ndarray | None:
     return pixels.copy()  # contiguous, like every other frame
 
 
-def _check_image(img: np.ndarray, size_px: tuple[int, int], path: Path, key: str) -> None:
+def _check_image(img: np.ndarray, size_px: tuple[int, int], path: Path, key: str,
+                 origin: tuple[int, int] | None = None) -> None:
     if img.ndim != 2:
         raise ScanFormatError(path, key, f"frame must be single-channel, has {img.shape[2]} channels")
     if img.dtype not in (np.uint8, np.uint16):
         raise ScanFormatError(path, key, f"frame must be 8 or 16 bit, is {img.dtype}")
-    h, w = img.shape
-    if (w, h) != tuple(size_px):
-        raise ScanFormatError(path, key, f"frame is {w}x{h}, camera size is {size_px[0]}x{size_px[1]}")
+    _check_extent((img.shape[1], img.shape[0]), size_px, origin, path, key)
+
+
+def _check_extent(wh: tuple[int, int], size_px: tuple[int, int], origin: tuple[int, int] | None,
+                  path: Path, key: str) -> None:
+    """A full frame is the camera's size; a crop at ``origin`` lies inside it."""
+    (w, h), (W, H) = wh, size_px
+    if origin is None:
+        if (w, h) != (W, H):
+            raise ScanFormatError(path, key, f"frame is {w}x{h}, camera size is {W}x{H}")
+    elif origin[0] + w > W or origin[1] + h > H:
+        raise ScanFormatError(path, key, f"crop of {w}x{h} at {list(origin)} reaches outside the camera's {W}x{H}")
 
 
 def _ihdr(data: bytes) -> tuple[int, int, int, int, int] | None:
@@ -169,7 +187,7 @@ def _ihdr(data: bytes) -> tuple[int, int, int, int, int] | None:
     return w, h, depth, colour, interlace
 
 
-def _check_png_header(path: Path, key: str, size_px: tuple[int, int]) -> None:
+def _check_png_header(path: Path, key: str, size_px: tuple[int, int], origin: tuple[int, int] | None = None) -> None:
     """Validate a frame from its PNG IHDR only (33 bytes), without decoding pixels."""
     try:
         with open(path, "rb") as f:
@@ -186,8 +204,7 @@ def _check_png_header(path: Path, key: str, size_px: tuple[int, int]) -> None:
         raise ScanFormatError(path, key, "frame must be single-channel greyscale PNG")
     if depth not in (8, 16):
         raise ScanFormatError(path, key, f"frame must be 8 or 16 bit, is {depth} bit")
-    if (w, h) != tuple(size_px):
-        raise ScanFormatError(path, key, f"frame is {w}x{h}, camera size is {size_px[0]}x{size_px[1]}")
+    _check_extent((w, h), size_px, origin, path, key)
 
 
 def _finite_everywhere(doc: Any, file: Path) -> None:
@@ -218,6 +235,19 @@ def _relative_path(folder: Path, rel: Any, key: str, file: Path) -> str:
     if os.path.isabs(rel) or ".." in Path(rel).parts:
         raise ScanFormatError(file, key, f"frame path must be relative to the scan folder, got {rel!r}")
     return rel
+
+
+def _frame_entry(entry: Any, key: str, file: Path) -> tuple[Any, tuple[int, int] | None]:
+    """A step's frame: a path, or a crop ``{"file": path, "origin": [u0, v0]}``; (path, origin or None)."""
+    if not isinstance(entry, dict):
+        return entry, None
+    if "file" not in entry:
+        raise ScanFormatError(file, f"{key}.file", "missing (a cropped frame is {\"file\": path, \"origin\": [u0, v0]})")
+    origin = entry.get("origin")
+    if (not isinstance(origin, list) or len(origin) != 2
+            or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in origin)):
+        raise ScanFormatError(file, f"{key}.origin", f"must be [u0, v0], integers >= 0, got {short_repr(origin)}")
+    return entry["file"], (origin[0], origin[1])
 
 
 def open_scan(folder: str | Path, check_frames: bool = True) -> Scan:
@@ -263,11 +293,15 @@ def open_scan(folder: str | Path, check_frames: bool = True) -> Scan:
         frames = st["frames"]
         if not isinstance(frames, dict):
             raise ScanFormatError(file, f"{key}.frames", "must be an object camera -> path")
-        for cam, rel in frames.items():
+        paths, origins = {}, {}
+        for cam, entry in frames.items():
             if cam not in calib.cameras:
                 raise ScanFormatError(file, f"{key}.frames.{cam}", "names a camera not in 'cameras'")
-            _relative_path(folder, rel, f"{key}.frames.{cam}", file)
-        steps.append(Step(i, float(theta), dict(frames)))
+            rel, origin = _frame_entry(entry, f"{key}.frames.{cam}", file)
+            paths[cam] = _relative_path(folder, rel, f"{key}.frames.{cam}" + (".file" if origin else ""), file)
+            if origin is not None:
+                origins[cam] = origin
+        steps.append(Step(i, float(theta), paths, origins))
 
     background = doc.get("background", {})
     if not isinstance(background, dict) or any(c not in calib.cameras for c in background):
@@ -278,7 +312,8 @@ def open_scan(folder: str | Path, check_frames: bool = True) -> Scan:
     if check_frames:
         for st in steps:
             for cam, rel in st.frames.items():
-                _check_png_header(folder / rel, f"steps[{st.index}].frames.{cam}", calib.cameras[cam].size_px)
+                _check_png_header(folder / rel, f"steps[{st.index}].frames.{cam}", calib.cameras[cam].size_px,
+                                  st.origins.get(cam))
         for cam, rel in background.items():
             _check_png_header(folder / rel, f"background.{cam}", calib.cameras[cam].size_px)
     return Scan(folder, tool_id, calib, steps, dict(background), doc)

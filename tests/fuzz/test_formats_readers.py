@@ -150,7 +150,7 @@ def _camera(w: int, h: int) -> dict:
 
 @st.composite
 def scans(draw) -> tuple[dict, dict[str, np.ndarray]]:
-    """A valid scan.json and its frames (path -> image)."""
+    """A valid scan.json and its frames (path -> image), some recorded as crops."""
     names = draw(st.lists(st.sampled_from(["cam0", "cam1", "c"]), min_size=1, max_size=2, unique=True))
     sizes = {n: (draw(st.integers(1, 9)), draw(st.integers(1, 7))) for n in names}
     depth = draw(st.sampled_from([np.uint8, np.uint16]))
@@ -160,8 +160,13 @@ def scans(draw) -> tuple[dict, dict[str, np.ndarray]]:
         for n in draw(st.lists(st.sampled_from(names), unique=True)):
             rel = f"{n}/{i:05d}.png"
             w, h = sizes[n]
+            if draw(st.booleans()):  # the contract's crop form: a part of the frame and where it lies
+                cw, ch = draw(st.integers(1, w)), draw(st.integers(1, h))
+                origin = [draw(st.integers(0, w - cw)), draw(st.integers(0, h - ch))]
+                w, h, step[n] = cw, ch, {"file": rel, "origin": origin}
+            else:
+                step[n] = rel
             frames[rel] = (np.arange(w * h).reshape(h, w) * 37 % 250).astype(depth)
-            step[n] = rel
         steps.append({"theta_deg": draw(st.floats(-720, 720)), "frames": step})
     doc = {"format": "regrind-scan/1", "laser": {"plane": [0.0, 1.0, 0.0, 0.0]},
            "cameras": {n: _camera(*sizes[n]) for n in names}, "steps": steps}
@@ -222,6 +227,8 @@ def _scan_doc(**over: Any) -> tuple[dict, dict]:
 @example(scan=_scan_doc(cameras={"c": {**_camera(2, 2), "t": [0, 0, 10 ** 400]}}), data=None)  # OverflowError
 @example(scan=_scan_doc(steps=[{"theta_deg": 0, "frames": {"c": "a\x00.png"}}]), data=None)  # ValueError: NUL
 @example(scan=_scan_doc(steps=[{"theta_deg": 0, "frames": {"c": "\ud800.png"}}]), data=None)  # UnicodeEncodeError
+@example(scan=_scan_doc(steps=[{"theta_deg": 0, "frames": {"c": {"file": "c.png", "origin": [0, 10 ** 400]}}}]),
+         data=None)  # the crop form: an origin beyond any image is refused, not compared
 def test_mutated_scans_are_read_or_refused(scan, data) -> None:
     doc, frames = scan
     if data is not None:

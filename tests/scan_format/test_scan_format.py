@@ -222,3 +222,38 @@ def test_a_flipped_bit_in_the_pixel_data_is_refused_not_decoded_wrong(tmp_path: 
     assert _decode_unfiltered_png(bytes(data)) is None
     with pytest.raises(ScanFormatError, match="cannot be decoded"):
         open_scan(tmp_path / "s").frame(0, "cam0")
+
+
+def test_cropped_frames_are_read_full_size(tmp_path: Path) -> None:
+    """The contract's crop form beside plain paths in one scan (refused as 'not a path' before)."""
+    (tmp_path / "a").mkdir()
+    crop = (np.arange(6 * 4).reshape(4, 6) + 1).astype(np.uint8)
+    cv2.imwrite(str(tmp_path / "a" / "crop.png"), crop)
+    cv2.imwrite(str(tmp_path / "a" / "full.png"), frame(3))
+    doc = {"format": "regrind-scan/1", "laser": {"plane": [0, 1, 0, 0]},
+           "cameras": {"c": CAL.cameras["cam0"].to_dict()},
+           "steps": [{"theta_deg": 0, "frames": {"c": {"file": "a/crop.png", "origin": [W - 6, 10]}}},
+                     {"theta_deg": 1, "frames": {"c": "a/full.png"}}]}
+    (tmp_path / "scan.json").write_text(json.dumps(doc))
+    scan = open_scan(tmp_path)
+    img = scan.frame(0, "c")
+    assert img.shape == (H, W) and np.array_equal(img[10:14, W - 6:], crop)
+    assert img.sum() == crop.sum()  # nothing outside the crop
+    assert np.array_equal(scan.frame(1, "c"), frame(3))
+
+
+@pytest.mark.parametrize("entry, fragments", [
+    ({"file": "a/crop.png", "origin": [W - 5, 0]}, ("steps[0].frames.c", "reaches outside", f"{W}x{H}")),
+    ({"file": "a/crop.png", "origin": [0, H - 3]}, ("steps[0].frames.c", "reaches outside")),
+    ({"file": "a/crop.png", "origin": [-1, 0]}, ("steps[0].frames.c.origin", "integers >= 0")),
+    ({"file": "a/crop.png"}, ("steps[0].frames.c.origin",)),
+    ({"origin": [0, 0]}, ("steps[0].frames.c.file", "missing")),
+    ({"file": "../crop.png", "origin": [0, 0]}, ("steps[0].frames.c.file", "relative")),
+])
+def test_bad_crops_are_refused(tmp_path: Path, entry: dict, fragments: tuple) -> None:
+    (tmp_path / "a").mkdir()
+    cv2.imwrite(str(tmp_path / "a" / "crop.png"), np.ones((4, 6), np.uint8))
+    doc = {"format": "regrind-scan/1", "laser": {"plane": [0, 1, 0, 0]},
+           "cameras": {"c": CAL.cameras["cam0"].to_dict()}, "steps": [{"theta_deg": 0, "frames": {"c": entry}}]}
+    (tmp_path / "scan.json").write_text(json.dumps(doc))
+    refused(tmp_path, *fragments)
