@@ -18,6 +18,8 @@ __all__ = ["CalibrationError", "Camera", "LaserPlane", "HeadCalibration"]
 
 _ORTHO_TOL = 1e-6
 _UNIT_TOL = 1e-6
+#: A frame is decoded (and a crop placed) whole: beyond any machine-vision sensor, 134 Mpx.
+MAX_FRAME_PX = 2 ** 27
 
 
 class CalibrationError(ValueError):
@@ -64,6 +66,8 @@ class Camera:
         if (not isinstance(size, (list, tuple)) or len(size) != 2
                 or not all(isinstance(s, int) and not isinstance(s, bool) and s > 0 for s in size)):
             raise CalibrationError(f"{key}.size", "must be [width, height], positive integers")
+        if size[0] * size[1] > MAX_FRAME_PX:
+            raise CalibrationError(f"{key}.size", f"{size[0]}x{size[1]} is more than {MAX_FRAME_PX} pixels")
         K = _array(d["K"], (3, 3), f"{key}.K")
         if K[0, 0] <= 0 or K[1, 1] <= 0 or abs(K[2, 2] - 1) > 1e-9 or np.any(K[2, :2] != 0) or K[1, 0] != 0:
             raise CalibrationError(f"{key}.K", "must be [[fx,s,cx],[0,fy,cy],[0,0,1]] with fx, fy > 0")

@@ -212,10 +212,10 @@ def test_valid_scans_are_read_whole(scan, data) -> None:
 
 
 def _scan_doc(**over: Any) -> tuple[dict, dict]:
-    """A one-step scan.json without frames, with keys replaced."""
+    """A one-step scan.json with keys replaced, and a 1x1 frame ``c.png``."""
     doc = {"format": "regrind-scan/1", "laser": {"plane": [0.0, 1.0, 0.0, 0.0]}, "cameras": {"c": _camera(2, 2)},
            "steps": [{"theta_deg": 0.0, "frames": {}}]}
-    return {**doc, **over}, {}
+    return {**doc, **over}, {"c.png": np.full((1, 1), 200, np.uint8)}
 
 
 # Found by this test; each raised what is noted before the fix.
@@ -229,15 +229,16 @@ def _scan_doc(**over: Any) -> tuple[dict, dict]:
 @example(scan=_scan_doc(steps=[{"theta_deg": 0, "frames": {"c": "\ud800.png"}}]), data=None)  # UnicodeEncodeError
 @example(scan=_scan_doc(steps=[{"theta_deg": 0, "frames": {"c": {"file": "c.png", "origin": [0, 10 ** 400]}}}]),
          data=None)  # the crop form: an origin beyond any image is refused, not compared
+@example(scan=_scan_doc(cameras={"c": _camera(2 ** 40, 2)},
+                       steps=[{"theta_deg": 0, "frames": {"c": {"file": "c.png", "origin": [0, 0]}}}]),
+         data=None)  # MemoryError: a 1x1 crop placed on a 2 TiB frame
 def test_mutated_scans_are_read_or_refused(scan, data) -> None:
     doc, frames = scan
     if data is not None:
         doc = mutate(data, doc)
     with tempfile.TemporaryDirectory() as tmp:
-        if data is None:
-            (Path(tmp) / "scan.json").write_bytes(dump_json(doc))
-        else:
-            _write_scan(Path(tmp), doc, frames, data, garble_frames=data.draw(st.booleans(), label="bytes too"))
+        _write_scan(Path(tmp), doc, frames, data, garble_frames=data is not None and data.draw(st.booleans(),
+                                                                                                label="bytes too"))
         try:
             _read_everything(Path(tmp))
         except ValueError as exc:
