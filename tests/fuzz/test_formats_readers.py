@@ -31,7 +31,7 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 
 from firmware_host.profiles.schemas import load_family, load_head_calibration
@@ -103,7 +103,8 @@ def mutate(data: st.DataObject, doc: Any) -> Any:
 
 def garble(data: st.DataObject, raw: bytes) -> bytes:
     """A byte-level mutation: truncated, a span overwritten, invalid UTF-8, a 5000-digit number."""
-    how = data.draw(st.sampled_from(["truncate", "overwrite", "utf8", "digits", "same"]), label="garble")
+    # half the inputs keep their bytes, so that the structural mutations reach the checks of the keys
+    how = data.draw(st.sampled_from(["truncate", "overwrite", "utf8", "digits"] + ["same"] * 4), label="garble")
     if how == "truncate":
         return raw[:data.draw(st.integers(0, max(len(raw) - 1, 0)), label="keep")]
     if how == "overwrite" and raw:
@@ -130,6 +131,18 @@ def _expand(text: str) -> str:
 
 def dump_json(doc: Any) -> bytes:
     return _expand(json.dumps(doc, indent=1)).encode()
+
+
+def read_or_refuse(read, kind: type, folder: Path, reader: str) -> None:
+    """``read()`` ends accepted or in the documented refusal; the outcome is counted in the statistics."""
+    try:
+        read()
+    except ValueError as exc:
+        check_refusal(exc, kind, folder)
+        whole_file = getattr(exc, "key", "") in ("", "<file>", "<json>", "<top>")
+        event(f"{reader}: refused, {'the file (bytes, syntax)' if whole_file else 'a key'}")
+    else:
+        event(f"{reader}: accepted")
 
 
 def check_refusal(exc: ValueError, kind: type, folder: Path) -> None:
@@ -239,10 +252,7 @@ def test_mutated_scans_are_read_or_refused(scan, data) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         _write_scan(Path(tmp), doc, frames, data, garble_frames=data is not None and data.draw(st.booleans(),
                                                                                                 label="bytes too"))
-        try:
-            _read_everything(Path(tmp))
-        except ValueError as exc:
-            check_refusal(exc, ScanFormatError, Path(tmp))
+        read_or_refuse(lambda: _read_everything(Path(tmp)), ScanFormatError, Path(tmp), "scan")
 
 
 # -- regrind-result/1 --------------------------------------------------------------------------------
@@ -299,10 +309,7 @@ def test_mutated_results_are_read_or_refused(doc, data) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "result.json"
         path.write_bytes(raw)
-        try:
-            _load_result_and_reference(path)
-        except ValueError as exc:
-            check_refusal(exc, ResultFormatError, Path(tmp))
+        read_or_refuse(lambda: _load_result_and_reference(path), ResultFormatError, Path(tmp), "result")
 
 
 # -- TOML: stations, families, head calibrations, corner responses --------------------------------
@@ -403,10 +410,7 @@ def _toml_case(kind: str, doc: dict | None, raw: bytes | None = None) -> None:
     try:
         path = folder / "profile.toml"
         path.write_bytes(raw if raw is not None else toml_text(doc).encode("utf-8", "surrogatepass"))
-        try:
-            READERS[kind](path)
-        except ValueError as exc:
-            check_refusal(exc, SchemaError, folder)
+        read_or_refuse(lambda: READERS[kind](path), SchemaError, folder, kind)
     finally:
         shutil.rmtree(folder)
 
