@@ -14,7 +14,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from scanner.toml_schema import short_repr
+from scanner.toml_schema import one_line, short_repr
 
 __all__ = ["FORMAT", "ResultFormatError", "TOOTH_KEYS", "build_result", "json_safe", "section_summary", "load_result",
            "read_json"]
@@ -28,7 +28,7 @@ class ResultFormatError(ValueError):
 
     def __init__(self, file: str | Path, key: str, problem: str):
         self.file, self.key, self.problem = str(file), key, problem
-        super().__init__(f"{file}: {key}: {problem}")
+        super().__init__(f"{file}: {one_line(key)}: {one_line(problem)}")
 
 
 def json_safe(x: Any) -> Any:

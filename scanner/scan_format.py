@@ -28,7 +28,7 @@ import numpy as np
 
 from scanner.calibration import CalibrationError, Camera, HeadCalibration, LaserPlane
 from scanner.result_format import read_json
-from scanner.toml_schema import short_repr
+from scanner.toml_schema import one_line, short_repr
 
 __all__ = ["FORMAT", "ScanFormatError", "Step", "Scan", "open_scan", "ScanWriter"]
 
@@ -41,7 +41,7 @@ class ScanFormatError(ValueError):
 
     def __init__(self, file: str | Path, key: str, problem: str):
         self.file, self.key, self.problem = str(file), key, problem
-        super().__init__(f"{file}: {key}: {problem}")
+        super().__init__(f"{file}: {one_line(key)}: {one_line(problem)}")
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-__all__ = ["SchemaError", "Field", "Table", "ListOf", "validate", "load_toml", "short_repr"]
+__all__ = ["SchemaError", "Field", "Table", "ListOf", "validate", "load_toml", "short_repr", "one_line"]
 
 
 class SchemaError(ValueError):
@@ -27,7 +27,7 @@ class SchemaError(ValueError):
 
     def __init__(self, source: str, key: str, problem: str):
         self.source, self.key, self.problem = source, key, problem
-        super().__init__(f"{source}: {key or '<top>'}: {problem}")
+        super().__init__(f"{source}: {one_line(key) or '<top>'}: {one_line(problem)}")
 
 
 _MISSING = object()
@@ -181,3 +181,8 @@ def short_repr(value: Any) -> str:
     except ValueError:  # an integer past Python's 4300-digit limit
         return f"an integer of over {sys.get_int_max_str_digits()} digits"
     return text if len(text) <= 40 else text[:37] + "..."
+
+
+def one_line(text: str) -> str:
+    """``text`` for a one-line message: a key named with a newline (TOML and JSON allow it) is escaped."""
+    return text if text.isprintable() else text.encode("unicode_escape", "backslashreplace").decode("ascii")

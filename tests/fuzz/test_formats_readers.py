@@ -245,6 +245,7 @@ def _scan_doc(**over: Any) -> tuple[dict, dict]:
 @example(scan=_scan_doc(cameras={"c": _camera(2 ** 40, 2)},
                        steps=[{"theta_deg": 0, "frames": {"c": {"file": "c.png", "origin": [0, 0]}}}]),
          data=None)  # MemoryError: a 1x1 crop placed on a 2 TiB frame
+@example(scan=_scan_doc(steps=[{"theta_deg": 0, "frames": {"a\nb": "c.png"}}]), data=None)  # a two-line message
 def test_mutated_scans_are_read_or_refused(scan, data) -> None:
     doc, frames = scan
     if data is not None:
@@ -304,6 +305,7 @@ _RESULT = {"format": "regrind-result/1", "tool": {"flutes": 0}, "teeth": [], "se
 @example(doc={**_RESULT, "tool": {"flutes": 0, "diameter_mm": 10 ** 400}}, data=None)  # OverflowError
 @example(doc={**_RESULT, "teeth": DEEP + "100000"}, data=None)                         # RecursionError
 @example(doc={**_RESULT, "teeth": [{"index": 0, "rake_deg": DIGITS + "5000"}]}, data=None)  # ValueError: 4300 digits
+@example(doc={**_RESULT, "stock_removal": {"strategies": {"a\nb": 1}}}, data=None)  # a two-line message
 def test_mutated_results_are_read_or_refused(doc, data) -> None:
     raw = dump_json(doc) if data is None else garble(data, dump_json(mutate(data, doc)))
     with tempfile.TemporaryDirectory() as tmp:
@@ -440,6 +442,7 @@ def _with(kind: str, table: str, key: str, value: Any) -> dict:
 @example(kind="family", data=None, doc=_with("family", "nominal", "helix_deg", 10 ** 400))  # OverflowError
 @example(kind="family", data=None, doc=_with("family", "nominal", "flutes", DIGITS + "5000"))  # ValueError: digits
 @example(kind="head", data=None, doc=_with("head", "head", "serial", "\ud800"))  # UnicodeDecodeError
+@example(kind="family", data=None, doc={**_shipped(SHIPPED_TOML["family"]), "\n": ""})  # a two-line message
 def test_mutated_profiles_are_read_or_refused(kind, data, doc) -> None:
     if data is not None:
         doc = mutate(data, _shipped(SHIPPED_TOML[kind]))
