@@ -1,5 +1,5 @@
 """Benchmark: where a worn corner's measured points lie along the laser sheet, against the
-truth and against a 1-D model of the imaging (``docs/wear.md``, "The imaging, modelled").
+truth and against a 1-D model of the imaging (``docs/wear.md``, "Decisions"; the experiment in full: ``git show 037eb2d:docs/wear.md``).
 
 Every triangulated point lies on the sheet's centre plane, so a point's whole error is a
 shift along the sheet's trace in the section. On a rendered twin scan this script

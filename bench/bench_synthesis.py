@@ -1,5 +1,5 @@
 """Benchmark: a worn chamfer's legs corrected by analysis by synthesis, with the twin as the
-forward model (``docs/wear.md``, "Analysis by synthesis").
+forward model (``docs/wear.md``, "Decisions"; in full: ``git show 037eb2d:docs/wear.md``).
 
 The corner fit reads a short chamfer's legs off by up to 15 um (the sheet's thickness;
 ``bench_corner_shift.py``). Here the fitted corner is rendered back: the tool model with

@@ -1,6 +1,6 @@
 """Geometry of a scanned end mill: sections, recovered edges, teeth, helix (pure functions).
 
-Conventions and the meaning of every value: ``/work/shared/spec/geometry.md``.
+Conventions and the meaning of every value: ``docs/frames.md`` (the contract's geometry, restated).
 """
 from scanner.geometry.analyse import GeometryError, GeometryParams, SectionFit, analyse_geometry, fit_section
 from scanner.geometry.edges import EdgeParams, FaceFit, ToothFit, fit_tooth

@@ -3,7 +3,7 @@
 :func:`triangulate_line` is the full calibrated model: OpenCV undistortion
 (``Camera.rays``), the camera ray meets the calibrated laser plane, and the
 machine-frame point turns into the tool frame by the axis reading,
-``p_tool = Rz(theta) . p_m`` (``shared/spec/geometry.md``).
+``p_tool = Rz(theta) . p_m`` (``docs/frames.md``).
 
 :func:`triangulate_eq1` is the reference paper's eq. (1), kept for
 comparison and as a check of the full model: it is exact for the geometry it

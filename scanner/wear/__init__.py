@@ -1,6 +1,6 @@
 """Wear against a reference and stock removal under the three regrinding strategies.
 
-``shared/spec/geometry.md`` ("Wear and stock removal") defines every value;
+``docs/frames.md`` (stock removal and its strategies) defines every value;
 ``docs/wear.md`` explains how they are computed. Pure functions over the
 measured sections (geometry's SectionFits or :class:`WornSection`).
 """

@@ -6,7 +6,7 @@ default rig at 2 deg (about 2.5 min, most of it rendering).
 um). Its noise seed is neither the calibration artefacts' nor ``bench_wear.py``'s. As
 fitted, the 80/40 one reads its rake leg about 10 um short in every section, which puts
 its min_removal pair beyond the 20 um floor; through the response every depth is within
-the floor (``docs/wear.md``, "The head's corner response").
+the floor (``docs/wear.md``, "Calibrating the corner response").
 """
 from __future__ import annotations
 

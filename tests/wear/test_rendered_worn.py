@@ -5,7 +5,7 @@ rendering).
 ``endmill_4f_12_worn`` has two chamfers, a 40 um round and a 2 mm chip, each on its own
 tooth; it is analysed at one height below the wear (where the scan's blur at an edge is
 measured) and two across it. The round is smaller than this head's 45 um blur and is
-not seen (``docs/wear.md``, known limits). The sharp tool at 2 and 1 deg and the
+not seen (``docs/wear.md``, "Limits"). The sharp tool at 2 and 1 deg and the
 chamfered preset are in ``test_blur.py``'s slow test.
 """
 from __future__ import annotations
