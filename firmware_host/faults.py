@@ -20,7 +20,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
 from .dfu import DfuError, DfuUpdater, build_image
 from .head import HeadEmulator, HeadError, HeadLink
-from .head.protocol import MAX_PAYLOAD, Cmd, Frame, FrameType, encode_frame
+from .head.protocol import MAX_PAYLOAD, PROTOCOL_VERSIONS, Cmd, Frame, FrameType, encode_frame
 from .flash import PAGE_SIZE, Kind
 from .profiles.flashing import FlashError, flash_profile, pull_profile
 from .profiles.signing import TrustedKeys, sign_profile
@@ -89,7 +89,8 @@ _WRITE = struct.pack("<BBI", Kind.FAMILY, 0, 0) + bytes(range(256))[::-1]  # a f
 
 def _max_frame_len(payload: bytes) -> int:
     # answers may be longer than requests; flips beyond a frame's end are not counted
-    return len(encode_frame(Frame(1, FrameType.ACK, 0, 0, bytes(min(len(payload) + 220, MAX_PAYLOAD)))))
+    return len(encode_frame(Frame(PROTOCOL_VERSIONS[1], FrameType.ACK, 0, Cmd.STATUS,
+                                  bytes(min(len(payload) + 220, MAX_PAYLOAD)), 0xFFFFFFFF)))
 
 
 @dataclass

@@ -34,7 +34,7 @@ from ..dfu.sim import SimDfuDevice
 from ..profiles.signing import SignatureError, TrustedKeys, load_public_keys, verify_profile
 from ..flash import Flash, FlashStore, Kind, PowerCut, StoreError
 from .protocol import (
-    Cmd, ErrorCode, Fault, Frame, FrameError, FrameType, Deframer, encode_frame, pack_str,
+    Cmd, ErrorCode, Fault, Frame, FrameError, FrameType, Deframer, encode_frame, has_boot_id, pack_str,
 )
 
 __all__ = ["HeadEmulator", "TriggerEvent"]
@@ -69,11 +69,12 @@ class HeadEmulator:
     def __init__(self, flash_path: str | os.PathLike, seed: int = 0, *,
                  model: str = "SH-2 emulated", serial: str = "EMU-0001",
                  hardware_id: str = "scanhead-r2", firmware_version: tuple[int, int, int] = (1, 0, 0),
-                 protocol_versions: tuple[int, int] = (1, 1), watchdog_s: float = 0.5,
+                 protocol_versions: tuple[int, int] = (2, 2), watchdog_s: float = 0.5,
                  max_laser_on_s: float = 10.0, max_temperature_c: float = 60.0,
                  trusted_keys: TrustedKeys | None = None,
                  corrupt_rate: float = 0.0, drop_rate: float = 0.0, duplicate_rate: float = 0.0,
-                 answer_version: int | None = None, max_chunk: int = DEFAULT_CHUNK, status_extra: bytes = b""):
+                 answer_version: int | None = None, max_chunk: int = DEFAULT_CHUNK, status_extra: bytes = b"",
+                 watchdog_cuts_exposure: bool = False, ignore_boot_id: bool = False):
         self.flash = Flash(flash_path, seed=seed)
         self.model, self.serial, self.hardware_id = model, serial, hardware_id
         self.rom_version = firmware_version
@@ -84,6 +85,10 @@ class HeadEmulator:
         self.answer_version = answer_version
         self.max_chunk = max_chunk
         self.status_extra = status_extra
+        # A firmware whose watchdog runs on during a FIRE: a strobe longer than the watchdog is cut at it.
+        self.watchdog_cuts_exposure = watchdog_cuts_exposure
+        # A firmware that runs requests meant for an earlier boot (no BOOT check); its answers still tell.
+        self.ignore_boot_id = ignore_boot_id
         self.max_laser_on_s = max_laser_on_s
         self.max_temperature_c = max_temperature_c
         self.trusted_keys = load_public_keys(profiles_dir() / "keys") if trusted_keys is None else trusted_keys
@@ -102,6 +107,7 @@ class HeadEmulator:
         #: Requests executed since creation as ``(cmd, payload)``; campaigns compare it.
         self.executed: list[tuple[int, bytes]] = []
         self._reset_after: int | None = None
+        self._reset_after_cmd: int | None = None
         #: Line faults applied so far, by kind (both directions).
         self.line_faults = {"flip": 0, "drop": 0, "duplicate": 0}
         self._bootloader = False
@@ -159,6 +165,12 @@ class HeadEmulator:
         """Reset when the ``after_requests``-th next request arrives (it is lost)."""
         with self._lock:
             self._reset_after = after_requests
+
+    def reset_after_executing(self, cmd: Cmd) -> None:
+        """Reset right after the next ``cmd`` request has been executed, before its
+        answer leaves (the answer is lost: the command ran, the host cannot know)."""
+        with self._lock:
+            self._reset_after_cmd = cmd
 
     def cut_power_after(self, flash_bytes: int) -> None:
         """Cut the supply at the ``flash_bytes``-th next byte written to flash
@@ -245,12 +257,12 @@ class HeadEmulator:
     # -- firmware ------------------------------------------------------------
     def _boot(self, fault: Fault) -> None:
         self._laser = False
-        self._laser_since = 0.0
+        self._laser_since = self._dark_since = 0.0
         self._power_pct = 100.0
         self._laser_deadline = 0.0
         self._laser_continuous = False
         self._bootloader = False
-        self._boot_id = self._rng.getrandbits(32)
+        self._boot_id = self._rng.getrandbits(32) or 1  # never 0: a request with 0 names no boot
         self._boot_t = time.monotonic()
         self._last_fault = fault
         # Host silence as the controller counts a drive's (SilenceClock): the
@@ -283,7 +295,8 @@ class HeadEmulator:
 
     def _laser_off(self, fault: Fault | None = None) -> None:
         if self._laser:
-            self._laser_seconds += time.monotonic() - self._laser_since
+            self._dark_since = time.monotonic()
+            self._laser_seconds += self._dark_since - self._laser_since
         self._laser = False
         self._laser_continuous = False
         if fault is not None:
@@ -358,7 +371,7 @@ class HeadEmulator:
     def _on_frame(self, item: Frame | FrameError) -> None:
         if isinstance(item, FrameError):
             self._write_raw(encode_frame(Frame(self.protocol_versions[1], FrameType.NAK, 0, 0,
-                                               bytes([ErrorCode.FRAME]) + str(item).encode())))
+                                               bytes([ErrorCode.FRAME]) + str(item).encode()[:200], self._boot_id)))
             return
         if item.type is not FrameType.REQUEST:
             return
@@ -376,6 +389,10 @@ class HeadEmulator:
         if item.cmd != Cmd.IDENTIFY and not lo <= item.version <= hi:  # IDENTIFY: any version
             self._reply(item, version, ErrorCode.VERSION, f"version {item.version} not in {lo}..{hi}")
             return
+        if has_boot_id(item.version, item.cmd) and item.boot_id != self._boot_id and not self.ignore_boot_id:
+            # meant for an earlier boot: its retransmission cache is gone, so running it could run it twice
+            self._reply(item, version, ErrorCode.BOOT, f"boot id {item.boot_id:08x} is not {self._boot_id:08x}")
+            return
         if self._dedupe is not None and self._dedupe[0] == key:
             self._write_raw(self._dedupe[1])  # retransmission: answer again, do not execute again
             return
@@ -387,21 +404,26 @@ class HeadEmulator:
             log.warning("head emulator: power cut during a flash write")
             return
         except _Nak as nak:
-            self._reply(item, version, nak.code, nak.message)
+            self._reply(item, version, nak.code, nak.message, nak.detail)
             return
         except (ValueError, struct.error):  # unknown Cmd value, short or long payload
             code = ErrorCode.UNKNOWN_CMD if item.cmd not in Cmd._value2member_map_ else ErrorCode.BAD_ARG
             self._reply(item, version, code, "bad request")
             return
+        if self._reset_after_cmd == item.cmd:
+            self._reset_after_cmd = None
+            self._boot(Fault.RESET)
+            return
         self._reply(item, version, None, payload)
 
-    def _reply(self, req: Frame, version: int, code: ErrorCode | None, payload) -> None:
+    def _reply(self, req: Frame, version: int, code: ErrorCode | None, payload, detail: bytes = b"") -> None:
         if self.answer_version is not None:
             version = self.answer_version
         if code is None:
-            frame = Frame(version, FrameType.ACK, req.seq, req.cmd, payload)
+            frame = Frame(version, FrameType.ACK, req.seq, req.cmd, payload, self._boot_id)
         else:
-            frame = Frame(version, FrameType.NAK, req.seq, req.cmd, bytes([code]) + payload.encode()[:200])
+            frame = Frame(version, FrameType.NAK, req.seq, req.cmd, bytes([code]) + detail + payload.encode()[:200],
+                          self._boot_id)
         encoded = encode_frame(frame)
         self._dedupe = ((req.seq, req.cmd, req.payload), encoded)
         self._write_raw(encoded)
@@ -449,7 +471,8 @@ class HeadEmulator:
         if self._interlock_open:
             raise _Nak(ErrorCode.INTERLOCK, "interlock open")
         if self._temperature_c > self.max_temperature_c:
-            raise _Nak(ErrorCode.OVERTEMP, f"head at {self._temperature_c:.1f} C")
+            raise _Nak(ErrorCode.OVERTEMP, "laser refused",
+                       struct.pack("<hh", round(self._temperature_c * 100), round(self.max_temperature_c * 100)))
 
     def _laser_cmd(self, p: bytes) -> bytes:
         on, power, max_on_ms = struct.unpack("<BHI", p)
@@ -475,6 +498,7 @@ class HeadEmulator:
         if strobe:
             self._check_laser_allowed()
         was_continuous = self._laser_continuous
+        given_us, cut = exposure_us, Fault.NONE
         t0 = time.monotonic()
         try:
             if strobe and not self._laser:
@@ -486,13 +510,19 @@ class HeadEmulator:
                     fn(event)
                 except Exception:  # a camera's trouble must not keep the laser on
                     log.exception("trigger listener failed")
+            if strobe and self.watchdog_cuts_exposure and exposure_us * 1e-6 > self.watchdog_s:
+                time.sleep(max(0.0, self.watchdog_s - (time.monotonic() - t0)))
+                self._laser_off(Fault.HEARTBEAT_LOST)  # the cameras expose on, dark
             rest = exposure_us * 1e-6 - (time.monotonic() - t0)
             if rest > 0:
                 time.sleep(rest)
+            if strobe and not self._laser:  # switched off during the exposure (interlock, watchdog, ...)
+                given_us, cut = min(exposure_us, round((self._dark_since - t0) * 1e6)), self._last_fault
         finally:
             if strobe and not was_continuous:
                 self._laser_off()
-        return struct.pack("<I", self._triggers)
+        self._host_clock.heard(time.monotonic())  # the watchdog counts from the end of the exposure
+        return struct.pack("<IIB", self._triggers, given_us, cut)
 
     def _kind(self, value: int) -> Kind:
         if value not in (Kind.FAMILY, Kind.HEAD, Kind.DRIVE):
@@ -558,8 +588,8 @@ class HeadEmulator:
 
 
 class _Nak(Exception):
-    def __init__(self, code: ErrorCode, message: str):
-        self.code, self.message = code, message
+    def __init__(self, code: ErrorCode, message: str, detail: bytes = b""):
+        self.code, self.message, self.detail = code, message, detail
 
 
 _HANDLERS: Mapping[Cmd, Callable[[HeadEmulator, bytes], bytes]] = {

@@ -3,8 +3,11 @@
 One request is outstanding at a time (a lock serialises the caller and the
 heartbeat thread). Each request carries a sequence number; it is retransmitted
 unchanged on timeout or at once when either side saw a damaged frame, and the
-firmware answers a retransmission from its cache without executing it again,
-so a command runs exactly once or the call raises.
+firmware answers a retransmission from its cache without executing it again.
+Every request names the head's boot id and every answer carries it: a head
+that reset (and so forgot that cache) refuses a request meant for its previous
+boot, and the host raises :class:`HeadReset` instead of retrying. So a command
+runs exactly once, or the call raises.
 """
 from __future__ import annotations
 
@@ -19,12 +22,12 @@ import serial
 
 from .protocol import (
     MAX_CHUNK, PROTOCOL_VERSIONS, Cmd, Deframer, ErrorCode, Fault, Frame, FrameError, FrameType, encode_frame,
-    unpack_str,
+    has_boot_id, unpack_str,
 )
 
 __all__ = [
     "HeadLink", "HeadIdentity", "HeadStatus", "HeadError", "HeadTimeout", "HeadDisconnected",
-    "HeadProtocolError", "HeadRefused", "InterlockOpen",
+    "HeadProtocolError", "HeadRefused", "InterlockOpen", "HeadOvertemp", "HeadReset", "ExposureCut",
 ]
 
 log = logging.getLogger(__name__)
@@ -48,6 +51,17 @@ class HeadProtocolError(HeadError):
     """The firmware speaks no common protocol version or answered nonsense."""
 
 
+class HeadReset(HeadError):
+    """The head booted again (its boot id changed): what it was doing is lost,
+    and whether the outstanding request ran is unknown; it was not retried."""
+
+    def __init__(self, cmd: Cmd, old_boot_id: int, new_boot_id: int, sent: bool = True):
+        self.cmd, self.old_boot_id, self.new_boot_id = cmd, old_boot_id, new_boot_id
+        what = (f"while {cmd.name} was outstanding: whether it ran is unknown, it was not retried" if sent
+                else f"since the last request (seen by the heartbeat); {cmd.name} not sent")
+        super().__init__(f"head reset (boot id {old_boot_id:08x} -> {new_boot_id:08x}) {what}")
+
+
 class HeadRefused(HeadError):
     """The firmware answered NAK; ``code`` says why."""
 
@@ -63,6 +77,23 @@ class HeadRefused(HeadError):
 
 class InterlockOpen(HeadRefused):
     """Laser refused because the safety interlock is open."""
+
+
+class HeadOvertemp(HeadRefused):
+    """Laser refused because the head is above its temperature limit."""
+
+    def __init__(self, cmd: Cmd, temperature_c: float, limit_c: float, message: str):
+        self.temperature_c, self.limit_c = temperature_c, limit_c
+        super().__init__(cmd, ErrorCode.OVERTEMP, f"head at {temperature_c:.2f} C, limit {limit_c:.2f} C; {message}")
+
+
+class ExposureCut(HeadError):
+    """FIRE ended with the strobe lit for less than the exposure asked for."""
+
+    def __init__(self, requested_us: int, given_us: int, cause: Fault | int):
+        self.requested_us, self.given_us, self.cause = requested_us, given_us, cause
+        name = getattr(cause, "name", str(cause))
+        super().__init__(f"exposure cut: strobe lit {given_us} us of {requested_us} us ({name})")
 
 
 @dataclass(frozen=True)
@@ -107,6 +138,8 @@ class HeadLink:
         self._pending: list[Frame | FrameError] = []
         self._seq = random.getrandbits(16)
         self._version = PROTOCOL_VERSIONS[1]
+        self._boot_id: int | None = None           # the head's, learnt from IDENTIFY
+        self._unreported_reset: HeadReset | None = None  # a reset the heartbeat saw, for the next caller
         self._closed = threading.Event()
         self._lost: HeadError | None = None
         self._beat: threading.Thread | None = None
@@ -146,6 +179,10 @@ class HeadLink:
             raise HeadProtocolError(f"head speaks protocol {lo}..{hi}, this host {PROTOCOL_VERSIONS[0]}.."
                                     f"{PROTOCOL_VERSIONS[1]}: no common version")
         self._version = common
+        if self._boot_id is not None and boot_id != self._boot_id:
+            old, self._boot_id = self._boot_id, boot_id
+            raise HeadReset(Cmd.IDENTIFY, old, boot_id)
+        self._boot_id = boot_id
         return HeadIdentity(model, serial_no, hwid, (major, minor, patch), common, (lo, hi),
                             watchdog_ms / 1000, chunk, boot_id)
 
@@ -155,20 +192,29 @@ class HeadLink:
         scanning use :meth:`expose`, which lights it only during the exposure."""
         self.request(Cmd.LASER, struct.pack("<BHI", bool(on), _centi_pct(power_pct), round(max_on_s * 1000)))
 
-    def fire(self, camera_mask: int, exposure_us: int, strobe: bool = True, power_pct: float = 100.0) -> None:
+    def fire(self, camera_mask: int, exposure_us: int, strobe: bool = True, power_pct: float = 100.0) -> int:
         """Arm and fire the camera trigger for ``exposure_us``; with ``strobe`` the
         firmware lights the laser at ``power_pct`` for exactly the exposure.
-        Returns after the exposure has ended."""
+        Returns the head's trigger count after the exposure has ended; raises
+        :class:`ExposureCut` when the strobe was lit for less than the exposure."""
         if not 0 < camera_mask < 16 or not 0 < exposure_us <= 1_000_000:
             raise ValueError(f"camera_mask {camera_mask} must be 1..15, exposure_us {exposure_us} 1..1e6")
-        self.request(Cmd.FIRE, struct.pack("<BIBH", camera_mask, exposure_us, bool(strobe), _centi_pct(power_pct)),
-                     extra_wait_s=exposure_us * 1e-6)
+        p = self.request(Cmd.FIRE, struct.pack("<BIBH", camera_mask, exposure_us, bool(strobe), _centi_pct(power_pct)),
+                         extra_wait_s=exposure_us * 1e-6)
+        try:  # a newer firmware may append fields
+            triggers, given_us, cut = struct.unpack_from("<IIB", p)
+        except struct.error:
+            raise HeadProtocolError(f"malformed FIRE answer ({len(p)} bytes)") from None
+        if cut or given_us != exposure_us:
+            raise ExposureCut(exposure_us, given_us, _fault(cut))
+        return triggers
 
-    def expose(self, camera_mask: int, exposure_us: int, power_pct: float = 100.0) -> None:
+    def expose(self, camera_mask: int, exposure_us: int, power_pct: float = 100.0) -> int:
         """The scanning call: trigger the cameras with the laser lit only during
-        the exposure. On any failure the laser is switched off before raising."""
+        the exposure; return the head's trigger count. On any failure the laser
+        is switched off before raising."""
         try:
-            self.fire(camera_mask, exposure_us, strobe=True, power_pct=power_pct)
+            return self.fire(camera_mask, exposure_us, strobe=True, power_pct=power_pct)
         except HeadError:
             self._laser_off_best_effort()
             raise
@@ -179,9 +225,8 @@ class HeadLink:
             flags, temp, seconds, fault, boot_id, uptime_ms, triggers, power = struct.unpack_from("<BhIBIIIH", p)
         except struct.error:
             raise HeadProtocolError(f"malformed STATUS answer ({len(p)} bytes)") from None
-        fault = Fault(fault) if fault in Fault._value2member_map_ else fault
         return HeadStatus(bool(flags & 1), bool(flags & 2), bool(flags & 4), temp / 100, seconds / 3600,
-                          fault, boot_id, uptime_ms / 1000, triggers, power / 100)
+                          _fault(fault), boot_id, uptime_ms / 1000, triggers, power / 100)
 
     def close(self) -> None:
         """Laser off first, then stop the heartbeat and release the port."""
@@ -203,43 +248,59 @@ class HeadLink:
     def request(self, cmd: Cmd, payload: bytes = b"", extra_wait_s: float = 0.0) -> bytes:
         """Send one request and return the ACK payload (low level; raises
         :class:`HeadRefused` on NAK, :class:`HeadTimeout` after the retries,
-        :class:`HeadProtocolError` on an answer in another protocol version)."""
+        :class:`HeadReset` when the head booted again, :class:`HeadProtocolError`
+        on an answer in another protocol version)."""
         answer = self._exchange(cmd, payload, extra_wait_s)
         if answer.version != self._version:
             raise HeadProtocolError(f"head answered {Cmd(cmd).name} in protocol version {answer.version}, "
                                     f"this link speaks version {self._version}")
         return answer.payload
 
-    def _exchange(self, cmd: Cmd, payload: bytes = b"", extra_wait_s: float = 0.0) -> Frame:
+    def _exchange(self, cmd: Cmd, payload: bytes = b"", extra_wait_s: float = 0.0, background: bool = False) -> Frame:
+        cmd = Cmd(cmd)
         with self._lock:
             if self._closed.is_set():
                 raise HeadDisconnected("link closed")
             if self._lost is not None:
                 raise self._lost
-            self._seq = (self._seq + 1) & 0xFFFF
-            seq = self._seq
-            wire = encode_frame(Frame(self._version, FrameType.REQUEST, seq, cmd, payload))
-            for _ in range(self.retries + 1):
-                self._write(wire)
-                deadline = time.monotonic() + self.timeout_s + extra_wait_s
-                while (item := self._next_frame(deadline)) is not None:
-                    if isinstance(item, FrameError):
-                        # Damage on the line: the answer may have been in it, or may still follow it
-                        # (noise before a good frame). Read on a little, then retransmit: one attempt
-                        # per grace period however many fragments arrive, not one per fragment.
-                        deadline = min(deadline, time.monotonic() + min(self.timeout_s, _DAMAGE_GRACE_S))
-                        continue
-                    if item.type is FrameType.NAK and item.seq == 0 and item.payload[:1] == bytes([ErrorCode.FRAME]):
-                        break  # the head saw our request damaged: retransmit now
-                    if item.type is FrameType.REQUEST or item.seq != seq or item.cmd != cmd:
-                        continue  # a late answer to an earlier attempt
-                    if item.type is FrameType.ACK:
-                        return item
-                    code, msg = (item.payload[0], item.payload[1:].decode("utf-8", "replace")) \
-                        if item.payload else (0, "")
-                    exc_type = InterlockOpen if code == ErrorCode.INTERLOCK else HeadRefused
-                    raise exc_type(Cmd(cmd), code, msg)
-            raise HeadTimeout(f"no answer to {Cmd(cmd).name} after {self.retries + 1} attempts")
+            if self._unreported_reset is not None and not background:
+                seen, self._unreported_reset = self._unreported_reset, None
+                raise HeadReset(cmd, seen.old_boot_id, seen.new_boot_id, sent=False)
+            try:
+                return self._attempts(cmd, payload, extra_wait_s)
+            except HeadReset as exc:
+                if background:
+                    self._unreported_reset = exc
+                raise
+
+    def _attempts(self, cmd: Cmd, payload: bytes, extra_wait_s: float) -> Frame:
+        self._seq = (self._seq + 1) & 0xFFFF
+        seq = self._seq
+        wire = encode_frame(Frame(self._version, FrameType.REQUEST, seq, cmd, payload, self._boot_id or 0))
+        for _ in range(self.retries + 1):
+            self._write(wire)
+            deadline = time.monotonic() + self.timeout_s + extra_wait_s
+            while (item := self._next_frame(deadline)) is not None:
+                if isinstance(item, FrameError):
+                    # Damage on the line: the answer may have been in it, or may still follow it
+                    # (noise before a good frame). Read on a little, then retransmit: one attempt
+                    # per grace period however many fragments arrive, not one per fragment.
+                    deadline = min(deadline, time.monotonic() + min(self.timeout_s, _DAMAGE_GRACE_S))
+                    continue
+                if item.type is FrameType.REQUEST:
+                    continue  # our own request echoed (a loop-back line): never an answer
+                if self._boot_id is not None and has_boot_id(item.version, item.cmd) and item.boot_id != self._boot_id:
+                    # any frame of the head's new boot, whatever it answers: the old boot's state is gone
+                    old, self._boot_id = self._boot_id, item.boot_id
+                    raise HeadReset(cmd, old, item.boot_id)
+                if item.type is FrameType.NAK and item.seq == 0 and item.payload[:1] == bytes([ErrorCode.FRAME]):
+                    break  # the head saw our request damaged: retransmit now
+                if item.seq != seq or item.cmd != cmd:
+                    continue  # a late answer to an earlier attempt
+                if item.type is FrameType.ACK:
+                    return item
+                raise _refusal(cmd, item.payload)
+        raise HeadTimeout(f"no answer to {cmd.name} after {self.retries + 1} attempts")
 
     def _write(self, data: bytes) -> None:
         try:
@@ -263,7 +324,7 @@ class HeadLink:
     def _heartbeat(self, period_s: float) -> None:
         while not self._closed.wait(period_s):
             try:
-                self.request(Cmd.HEARTBEAT)
+                self._exchange(Cmd.HEARTBEAT, background=True)
             except HeadDisconnected:
                 return
             except HeadError as exc:
@@ -274,6 +335,25 @@ class HeadLink:
             self.laser(False)
         except HeadError as exc:  # the firmware's own watchdog switches it off
             log.warning("could not switch the laser off (%s); relying on the head's watchdog", exc)
+
+
+def _refusal(cmd: Cmd, p: bytes) -> HeadRefused:
+    """The exception a NAK payload (``code:u8``, the code's detail fields, a UTF-8 message) stands for."""
+    if not p:
+        raise HeadProtocolError(f"NAK to {cmd.name} without a code")
+    code = p[0]
+    if code == ErrorCode.OVERTEMP:
+        try:
+            temp, limit = struct.unpack_from("<hh", p, 1)
+        except struct.error:
+            raise HeadProtocolError(f"NAK OVERTEMP to {cmd.name} without its temperatures") from None
+        return HeadOvertemp(cmd, temp / 100, limit / 100, p[5:].decode("utf-8", "replace"))
+    exc_type = InterlockOpen if code == ErrorCode.INTERLOCK else HeadRefused
+    return exc_type(cmd, code, p[1:].decode("utf-8", "replace"))
+
+
+def _fault(code: int) -> Fault | int:
+    return Fault(code) if code in Fault._value2member_map_ else code  # a code this host does not know: its number
 
 
 def _centi_pct(power_pct: float) -> int:

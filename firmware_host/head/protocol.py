@@ -5,10 +5,11 @@ firmware (:mod:`.emulator`) so both sides speak exactly one definition.
 
 A frame on the wire is ``COBS(body) 0x00`` with::
 
-    body = version:u8  type:u8  seq:u16le  cmd:u8  payload  crc32:u32le
+    body = version:u8  type:u8  seq:u16le  cmd:u8  [boot_id:u32le]  payload  crc32:u32le
 
-The CRC is CRC-32 (IEEE, as ``zlib.crc32`` and the STM32 CRC unit compute it)
-over everything before it.
+``boot_id`` is present in version 2 frames of every command but IDENTIFY
+(whose frames keep one layout in every version). The CRC is CRC-32 (IEEE, as
+``zlib.crc32`` and the STM32 CRC unit compute it) over everything before it.
 """
 from __future__ import annotations
 
@@ -18,13 +19,15 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 __all__ = [
-    "PROTOCOL_VERSIONS", "MAX_PAYLOAD", "MAX_CHUNK", "Cmd", "FrameType", "ErrorCode", "Fault",
+    "PROTOCOL_VERSIONS", "BOOT_ID_VERSIONS", "MAX_PAYLOAD", "MAX_CHUNK", "Cmd", "FrameType", "ErrorCode", "Fault",
     "Frame", "FrameError", "encode_frame", "decode_frame", "cobs_encode", "cobs_decode",
-    "Deframer", "pack_str", "unpack_str",
+    "Deframer", "pack_str", "unpack_str", "has_boot_id",
 ]
 
 #: Protocol versions this host implementation speaks (inclusive range).
-PROTOCOL_VERSIONS = (1, 1)
+PROTOCOL_VERSIONS = (2, 2)
+#: Versions whose frames (IDENTIFY's excepted) carry the boot id after ``cmd``.
+BOOT_ID_VERSIONS = frozenset({2})
 #: Largest payload either side sends; firmware buffers are sized for it.
 MAX_PAYLOAD = 512
 #: Profile bytes one PROFILE_WRITE can carry: its payload is kind u8, slot u8, offset u32le, then the bytes.
@@ -66,6 +69,7 @@ class ErrorCode(IntEnum):
     VERIFY = 0x09       # CRC of the written data does not match BEGIN
     SIGNATURE = 0x0A    # signature missing, unknown key or wrong
     SLOT = 0x0B         # slot empty or invalid
+    BOOT = 0x0C         # request addressed to another boot id (the head reset since): not executed
 
 
 class Fault(IntEnum):
@@ -80,6 +84,10 @@ class Fault(IntEnum):
     RESET = 6
 
 
+def has_boot_id(version: int, cmd: int) -> bool:
+    return version in BOOT_ID_VERSIONS and cmd != Cmd.IDENTIFY
+
+
 class FrameError(ValueError):
     """Bytes that are not a valid frame (bad COBS, length or CRC)."""
 
@@ -91,6 +99,7 @@ class Frame:
     seq: int
     cmd: int
     payload: bytes = b""
+    boot_id: int = 0   # 0: the frame carries none (IDENTIFY, version 1) or the host knows none yet
 
 
 def cobs_encode(data: bytes) -> bytes:
@@ -131,7 +140,10 @@ def cobs_decode(data: bytes) -> bytes:
 def encode_frame(frame: Frame) -> bytes:
     if len(frame.payload) > MAX_PAYLOAD:
         raise ValueError(f"payload of {len(frame.payload)} bytes exceeds {MAX_PAYLOAD}")
-    body = _HEADER.pack(frame.version, frame.type, frame.seq & 0xFFFF, frame.cmd) + frame.payload
+    body = _HEADER.pack(frame.version, frame.type, frame.seq & 0xFFFF, frame.cmd)
+    if has_boot_id(frame.version, frame.cmd):
+        body += struct.pack("<I", frame.boot_id)
+    body += frame.payload
     body += struct.pack("<I", zlib.crc32(body))
     return cobs_encode(body) + b"\x00"
 
@@ -139,7 +151,7 @@ def encode_frame(frame: Frame) -> bytes:
 def decode_frame(encoded: bytes) -> Frame:
     """Decode one frame without its trailing delimiter; raise :class:`FrameError`."""
     body = cobs_decode(encoded)
-    if len(body) < _HEADER.size + 4 or len(body) > _HEADER.size + MAX_PAYLOAD + 4:
+    if len(body) < _HEADER.size + 4 or len(body) > _HEADER.size + 4 + MAX_PAYLOAD + 4:
         raise FrameError(f"bad frame length {len(body)}")
     (crc,) = struct.unpack_from("<I", body, len(body) - 4)
     if zlib.crc32(body[:-4]) != crc:
@@ -149,13 +161,22 @@ def decode_frame(encoded: bytes) -> Frame:
         ftype = FrameType(ftype)
     except ValueError:
         raise FrameError(f"unknown frame type {ftype}") from None
-    return Frame(version, ftype, seq, cmd, bytes(body[_HEADER.size:-4]))
+    start, boot_id = _HEADER.size, 0
+    if has_boot_id(version, cmd):
+        if len(body) < _HEADER.size + 4 + 4:
+            raise FrameError(f"bad frame length {len(body)}: no boot id")
+        (boot_id,) = struct.unpack_from("<I", body, start)
+        start += 4
+    payload = bytes(body[start:-4])
+    if len(payload) > MAX_PAYLOAD:
+        raise FrameError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+    return Frame(version, ftype, seq, cmd, payload, boot_id)
 
 
 class Deframer:
     """Splits a byte stream at zero delimiters; yields ``Frame`` or ``FrameError``."""
 
-    def __init__(self, max_len: int = 2 * (MAX_PAYLOAD + 16)):
+    def __init__(self, max_len: int = 2 * (MAX_PAYLOAD + 20)):
         self._buf = bytearray()
         self._max = max_len
 

@@ -13,7 +13,7 @@ import struct
 import zlib
 from dataclasses import dataclass
 
-from ..head.link import HeadLink, HeadProtocolError, HeadRefused
+from ..head.link import HeadLink, HeadProtocolError, HeadRefused, HeadReset
 from ..head.protocol import MAX_CHUNK, Cmd, ErrorCode
 from ..flash import Kind, SlotState
 from .schemas import parse_profile
@@ -60,10 +60,10 @@ def flash_profile(head: HeadLink, kind: str, data: bytes, trusted: TrustedKeys, 
         try:
             slot = _transfer(head, code, data, crc)
             break
-        except HeadRefused as exc:
-            if exc.code != ErrorCode.NO_SESSION or attempt == attempts:
+        except (HeadRefused, HeadReset) as exc:  # a reset loses the open transfer: BEGIN again
+            if isinstance(exc, HeadRefused) and exc.code != ErrorCode.NO_SESSION or attempt == attempts:
                 raise
-            log.warning("head lost the transfer (reset?); starting again (%d/%d)", attempt, attempts)
+            log.warning("head lost the transfer (%s); starting again (%d/%d)", exc, attempt, attempts)
         except FlashError:
             if attempt == attempts:
                 raise

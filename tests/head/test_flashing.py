@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from firmware_host.flash import Kind, SlotState
-from firmware_host.head import ErrorCode, HeadDisconnected, HeadLink, HeadRefused
+from firmware_host.head import ErrorCode, HeadDisconnected, HeadLink, HeadRefused, HeadReset
 from firmware_host.head.protocol import Cmd
 from firmware_host.profiles.flashing import FlashError, activate_slot, flash_profile, list_slots, pull_profile
 from firmware_host.profiles.signing import SignatureError, sign_profile, split_signed
@@ -120,9 +120,8 @@ def test_reset_without_retry_gives_up_with_previous_active(emu, trusted):
     with HeadLink(emu.start(), heartbeat_period_s=0) as head:  # no heartbeat: request count is exact
         flash_profile(head, "family", D20, trusted)
         emu.schedule_reset(after_requests=2)  # BEGIN passes, the first WRITE is lost in the reset
-        with pytest.raises(HeadRefused) as err:
+        with pytest.raises(HeadReset):
             flash_profile(head, "family", D12, trusted, attempts=1)
-        assert err.value.code is ErrorCode.NO_SESSION
         assert pull_profile(head, "family") == D20
 
 

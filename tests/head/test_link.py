@@ -6,7 +6,8 @@ import time
 import pytest
 
 from firmware_host.head import (
-    ErrorCode, Fault, HeadDisconnected, HeadLink, HeadProtocolError, HeadRefused, HeadTimeout, InterlockOpen,
+    ErrorCode, ExposureCut, Fault, HeadDisconnected, HeadLink, HeadOvertemp, HeadProtocolError, HeadRefused,
+    HeadReset, HeadTimeout, InterlockOpen,
 )
 from firmware_host.head.protocol import Cmd
 
@@ -23,7 +24,7 @@ def wait_for(cond, timeout_s=2.0):
 def test_identify_and_status(link, emu):
     ident = link.identify()
     assert (ident.model, ident.serial, ident.hardware_id) == (emu.model, emu.serial, emu.hardware_id)
-    assert ident.firmware_version == (1, 0, 0) and ident.protocol_version == 1
+    assert ident.firmware_version == (1, 0, 0) and ident.protocol_version == 2
     emu.temperature_c = 41.25
     st = link.status()
     assert st.temperature_c == pytest.approx(41.25) and not st.interlock_open and not st.laser_on
@@ -33,10 +34,10 @@ def test_identify_and_status(link, emu):
 def test_version_negotiation(make_emulator):
     newer = make_emulator("a.bin", protocol_versions=(1, 3))
     with HeadLink(newer.start()) as head:
-        assert head.identity.protocol_version == 1 and head.identity.firmware_protocols == (1, 3)
-    only_new = make_emulator("b.bin", protocol_versions=(2, 3))
-    with pytest.raises(HeadProtocolError, match="no common version"):
-        HeadLink(only_new.start())
+        assert head.identity.protocol_version == 2 and head.identity.firmware_protocols == (1, 3)
+    for name, versions in (("b.bin", (3, 4)), ("c.bin", (1, 1))):  # too new; version 1 (no boot id)
+        with pytest.raises(HeadProtocolError, match="no common version"):
+            HeadLink(make_emulator(name, protocol_versions=versions).start())
 
 
 def test_unsupported_frame_version_is_refused(link):
@@ -46,7 +47,7 @@ def test_unsupported_frame_version_is_refused(link):
     assert err.value.code is ErrorCode.VERSION
 
 
-@pytest.mark.parametrize("version", [0, 2, 255])
+@pytest.mark.parametrize("version", [0, 1, 3, 255])
 def test_an_answer_in_another_protocol_version_is_refused(make_emulator, version):
     emu = make_emulator(answer_version=version)
     with pytest.raises(HeadProtocolError, match=f"protocol version {version}"):
@@ -54,8 +55,8 @@ def test_an_answer_in_another_protocol_version_is_refused(make_emulator, version
 
 
 def test_an_answer_in_another_version_after_identify_is_refused(link, emu):
-    emu.answer_version = 2                      # e.g. a firmware that switched after a reset
-    with pytest.raises(HeadProtocolError, match="STATUS in protocol version 2, this link speaks version 1"):
+    emu.answer_version = 3                      # e.g. a firmware that switched after a reset
+    with pytest.raises(HeadProtocolError, match="STATUS in protocol version 3, this link speaks version 2"):
         link.status()
     emu.answer_version = None
 
@@ -141,9 +142,12 @@ def test_overtemperature_refuses_and_switches_off(link, emu):
     link.laser(True, max_on_s=5)
     emu.temperature_c = 75.0
     assert not emu.laser_on
-    with pytest.raises(HeadRefused) as err:
+    with pytest.raises(HeadOvertemp) as err:  # its own type (the old host: a bare HeadRefused), with the figures
         link.laser(True)
     assert err.value.code is ErrorCode.OVERTEMP
+    assert (err.value.temperature_c, err.value.limit_c) == (75.0, 60.0) and "75.00 C" in str(err.value)
+    with pytest.raises(HeadOvertemp):
+        link.expose(1, 1000)
     assert link.status().last_fault is Fault.OVERTEMP
 
 
@@ -234,18 +238,87 @@ def test_silent_head_times_out(link, emu):
     assert 0.1 <= time.monotonic() - t0 < 0.5
 
 
-def test_reset_mid_session_is_transparent(link, emu):
+def test_a_reset_between_requests_is_reported_once(link, emu):
     before = link.status().boot_id
     emu.reset()
+    with pytest.raises(HeadReset, match=f"boot id {before:08x} -> "):  # by this request or the heartbeat's
+        link.status()
     st = link.status()
     assert st.boot_id != before and st.last_fault is Fault.RESET and not st.laser_on
 
 
-def test_scheduled_reset_loses_one_request_which_is_retried(link, emu):
-    emu.schedule_reset(after_requests=1)
-    link.laser(False, 30.0)  # lost in the reset, retransmitted, executed once
-    assert emu.executed.count((int(Cmd.LASER), struct.pack("<BHI", 0, 3000, 2000))) == 1
-    assert link.status().last_fault is Fault.RESET
+def test_a_request_lost_in_a_reset_is_not_retried_into_the_new_boot(emu):
+    with HeadLink(emu.start(), heartbeat_period_s=0) as head:
+        emu.schedule_reset(after_requests=1)
+        with pytest.raises(HeadReset, match="LASER was outstanding"):
+            head.laser(False, 30.0)  # lost in the reset; its retransmission is refused (NAK BOOT)
+        assert (int(Cmd.LASER), struct.pack("<BHI", 0, 3000, 2000)) not in emu.executed
+        assert head.status().last_fault is Fault.RESET
+
+
+FIRE = (int(Cmd.FIRE), struct.pack("<BIBH", 1, 2000, 1, 10000))
+
+
+@pytest.mark.parametrize("heartbeat_s", [0, 0.1])
+def test_a_fire_the_head_ran_before_it_reset_is_a_fault_and_runs_once(emu, heartbeat_s):
+    # the head executes FIRE, resets before its answer leaves; the old host retransmitted into the new
+    # boot, whose empty cache ran it again, and reported success (FIRE executed 2 times)
+    with HeadLink(emu.start(), heartbeat_period_s=heartbeat_s) as head:
+        emu.reset_after_executing(Cmd.FIRE)
+        with pytest.raises(HeadReset, match="FIRE was outstanding: whether it ran is unknown"):
+            head.expose(1, 2000)
+        assert emu.executed.count(FIRE) == 1
+        assert head.fire(1, 2000) == 1  # the link goes on in the new boot
+        assert emu.executed.count(FIRE) == 2
+
+
+def test_a_reset_the_heartbeat_saw_faults_the_next_request_unsent(emu):
+    with HeadLink(emu.start(), heartbeat_period_s=0.02) as head:
+        emu.reset()
+        assert wait_for(lambda: head._unreported_reset is not None)
+        n = len(emu.executed)
+        with pytest.raises(HeadReset, match=r"\(seen by the heartbeat\); FIRE not sent"):
+            head.fire(1, 1000, strobe=False)
+        assert len(emu.executed) == n
+        head.fire(1, 1000, strobe=False)
+
+
+def test_a_head_that_runs_a_request_of_another_boot_is_caught_by_its_answer(link, emu):
+    # a firmware that forgot the BOOT check: the host still sees the new boot id in the answer
+    emu.ignore_boot_id = True
+    emu.reset()
+    with pytest.raises(HeadReset):
+        link.status()
+    emu.ignore_boot_id = False
+
+
+def test_an_exposure_longer_than_the_watchdog_is_given_whole(emu):
+    with HeadLink(emu.start(), heartbeat_period_s=0.05) as head:
+        t0 = time.monotonic()
+        assert head.expose(1, 800_000) == 1          # 0.8 s > the 0.5 s watchdog: suspended during FIRE
+        assert time.monotonic() - t0 >= 0.8
+        assert head.status().last_fault is not Fault.HEARTBEAT_LOST
+
+
+def test_an_exposure_the_watchdog_cut_is_a_fault(make_emulator):
+    # a firmware whose watchdog runs on during FIRE cuts the strobe at 0.5 s; the old host reported success
+    emu = make_emulator(watchdog_cuts_exposure=True)
+    with HeadLink(emu.start(), heartbeat_period_s=0.05) as head:
+        with pytest.raises(ExposureCut) as err:
+            head.expose(1, 800_000)
+        assert err.value.cause is Fault.HEARTBEAT_LOST and err.value.requested_us == 800_000
+        assert 500_000 <= err.value.given_us < 800_000
+        assert not emu.laser_on
+        assert head.expose(1, 400_000) == 2          # shorter than the watchdog: whole
+
+
+def test_an_interlock_opening_during_the_exposure_is_a_cut_exposure(link, emu):
+    def open_interlock(ev):
+        emu.interlock_open = True
+    emu.add_trigger_listener(open_interlock)
+    with pytest.raises(ExposureCut) as err:
+        link.expose(1, 20_000)
+    assert err.value.cause is Fault.INTERLOCK_OPENED and err.value.given_us < 20_000
 
 
 def test_random_line_faults_every_command_once(make_emulator):

@@ -34,6 +34,17 @@ def test_frame_layout_is_as_documented():
     assert struct.unpack("<I", body[-4:])[0] == zlib.crc32(body[:-4])
 
 
+def test_version_2_frames_carry_the_boot_id_after_cmd_except_identify():
+    body = cobs_decode(encode_frame(Frame(2, FrameType.ACK, 0x0102, Cmd.FIRE, b"\xaa", 0xDEADBEEF))[:-1])
+    assert body[:10] == bytes([2, 2, 0x02, 0x01, 0x11, 0xEF, 0xBE, 0xAD, 0xDE, 0xAA]) and len(body) == 14
+    assert decode_frame(cobs_encode(body)) == Frame(2, FrameType.ACK, 0x0102, Cmd.FIRE, b"\xaa", 0xDEADBEEF)
+    ident = cobs_decode(encode_frame(Frame(2, FrameType.REQUEST, 1, Cmd.IDENTIFY, b"", 0xDEADBEEF))[:-1])
+    assert len(ident) == 9  # IDENTIFY keeps one layout in every version
+    short = bytes([2, 2, 0, 0, 0x03, 1, 2])
+    with pytest.raises(FrameError, match="no boot id"):
+        decode_frame(cobs_encode(short + struct.pack("<I", zlib.crc32(short))))
+
+
 def test_every_single_byte_error_is_detected():
     wire = encode_frame(Frame(1, FrameType.ACK, 7, Cmd.STATUS, bytes(range(40))))[:-1]
     for i in range(len(wire)):
