@@ -30,6 +30,8 @@ __all__ = ["DfuTransport", "DfuUpdater", "DfuError", "DfuRefused", "DfuDisconnec
 
 log = logging.getLogger(__name__)
 
+_MIN_POLL_S = 0.01  # what one busy poll counts at least towards busy_limit_s (a device announcing 0 ms)
+
 
 class DfuError(Exception):
     """The update failed; the head keeps (and boots) its previous firmware."""
@@ -63,9 +65,10 @@ class _Restart(Exception):
 
 class DfuUpdater:
     def __init__(self, transport: DfuTransport, trusted: TrustedKeys, hardware_id: str, *,
-                 attempts: int = 3, timeout_ms: int = 2000, reconnect_s: float = 5.0,
+                 attempts: int = 3, timeout_ms: int = 2000, reconnect_s: float = 5.0, busy_limit_s: float = 30.0,
                  sleep: Callable[[float], None] = time.sleep):
         self.t, self.trusted, self.hardware_id = transport, trusted, hardware_id
+        self.busy_limit_s = busy_limit_s  # of bwPollTimeout the device announces while busy, per wait
         self.attempts, self.timeout_ms, self.reconnect_s, self._sleep = attempts, timeout_ms, reconnect_s, sleep
         self.restarts = 0  # downloads started again after a device error
 
@@ -124,7 +127,11 @@ class DfuUpdater:
 
     def _wait_while(self, busy: tuple[State, ...]) -> tuple[Status, State]:
         status, poll_ms, state = self.get_status()
+        waited_s = 0.0  # counted as the device announces it: our sleeps may be late, its clock is its own
         while state in busy:
+            waited_s += max(poll_ms / 1000, _MIN_POLL_S)
+            if waited_s > self.busy_limit_s:  # a device busy for ever (or announcing hours) is a device error
+                raise _Restart(f"device still {state.name} after {waited_s:.1f} s of bwPollTimeout")
             self._sleep(poll_ms / 1000)  # bwPollTimeout: the device is not listening before
             status, poll_ms, state = self.get_status()
         return status, state

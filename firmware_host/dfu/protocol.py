@@ -84,6 +84,8 @@ class Functional:
             if dtype == 0x21 and length >= 7:
                 raw = bytes(extra[i:i + 9]).ljust(9, b"\x00")
                 _, _, attrs, detach, size, version = _FUNC.unpack(raw)
+                if size == 0:  # DNLOAD blocks of nothing would never end the image
+                    raise ValueError("DFU functional descriptor announces wTransferSize 0")
                 return cls(attrs, detach, size, version or 0x0100)
             i += length
         raise ValueError("interface has no DFU functional descriptor")

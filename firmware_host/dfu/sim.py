@@ -27,6 +27,8 @@ from .protocol import Functional, Request, State, Status
 __all__ = ["SimDfuDevice"]
 
 _APP = (State.APP_IDLE, State.APP_DETACH)
+_DOWNLOADING = (State.DFU_DNLOAD_SYNC, State.DFU_DNBUSY, State.DFU_DNLOAD_IDLE, State.DFU_MANIFEST_SYNC,
+                State.DFU_MANIFEST)
 
 
 class SimDfuDevice:
@@ -47,6 +49,8 @@ class SimDfuDevice:
         self._on_bootloader, self._on_application = on_bootloader, on_application
         self._injected: list[tuple[Request, str, int | None]] = []
         self.early_polls = 0
+        #: A bootloader that answers GETSTATUS during a download with these bytes (acting on it as usual).
+        self.status_answer: bytes | None = None
         self.requests: list[tuple[float, Request, State]] = []  # (t, request, state before)
         self.power_on()
 
@@ -85,8 +89,12 @@ class SimDfuDevice:
         fault = self._fault(req, wValue)
         if fault == "stall" or (self.stall_rate and self._rng.random() < self.stall_rate):
             self._stall()
+        downloading = self.state in _DOWNLOADING
         try:
-            return self._handle(req, wValue, data_or_wLength, fault)
+            answer = self._handle(req, wValue, data_or_wLength, fault)
+            if req is Request.GETSTATUS and downloading and self.status_answer is not None:
+                return self.status_answer
+            return answer
         except PowerCut:
             raise usb.core.USBError("No such device (it may have been disconnected)",
                                     errno=errno.ENODEV) from None

@@ -108,6 +108,7 @@ class HeadEmulator:
         self.executed: list[tuple[int, bytes]] = []
         self._reset_after: int | None = None
         self._reset_after_cmd: int | None = None
+        self._replaced: dict[int, tuple[FrameType, bytes]] = {}
         #: Line faults applied so far, by kind (both directions).
         self.line_faults = {"flip": 0, "drop": 0, "duplicate": 0}
         self._bootloader = False
@@ -196,14 +197,14 @@ class HeadEmulator:
             self._bootloader = True
 
     def inject(self, direction: str, *, flip_byte: int | None = None, drop: bool = False,
-               duplicate: bool = False, garbage_before: int = 0) -> None:
+               duplicate: bool = False, garbage_before: int = 0, noise: bytes = b"") -> None:
         """Fault for the next frame ``"rx"`` (host to head) or ``"tx"``: flip the
         byte at ``flip_byte`` (the delimiter included), drop or duplicate it, or
         put ``garbage_before`` undecodable fragments (a few random bytes and a
-        delimiter each: line noise) right before it."""
+        delimiter each: line noise) and then the bytes ``noise`` right before it."""
         with self._lock:
             self._injected[direction].append({"flip": flip_byte, "drop": drop, "duplicate": duplicate,
-                                              "garbage": garbage_before})
+                                              "garbage": garbage_before, "noise": noise})
 
     def cancel_injections(self) -> None:
         """Drop injected faults that no frame has consumed yet."""
@@ -362,7 +363,7 @@ class HeadEmulator:
             self.line_faults["flip"] += 1
             raw = raw[:flip] + bytes([raw[flip] ^ (self._rng.randrange(255) + 1)]) + raw[flip + 1:]
         noise = [bytes(self._rng.randrange(1, 256) for _ in range(self._rng.randrange(1, 9))) + b"\x00"
-                 for _ in range(fault.get("garbage", 0))]
+                 for _ in range(fault.get("garbage", 0))] + [fault.get("noise", b"")]
         if fault.get("duplicate") or self._rng.random() < r["duplicate"]:
             self.line_faults["duplicate"] += 1
             return noise + [raw, raw]
@@ -419,7 +420,10 @@ class HeadEmulator:
     def _reply(self, req: Frame, version: int, code: ErrorCode | None, payload, detail: bytes = b"") -> None:
         if self.answer_version is not None:
             version = self.answer_version
-        if code is None:
+        if req.cmd in self._replaced:
+            ftype, body = self._replaced[req.cmd]
+            frame = Frame(version, ftype, req.seq, req.cmd, body, self._boot_id)
+        elif code is None:
             frame = Frame(version, FrameType.ACK, req.seq, req.cmd, payload, self._boot_id)
         else:
             frame = Frame(version, FrameType.NAK, req.seq, req.cmd, bytes([code]) + detail + payload.encode()[:200],
@@ -453,6 +457,16 @@ class HeadEmulator:
 
     def _heartbeat(self, p: bytes) -> bytes:
         return b""
+
+    def replace_answer(self, cmd: Cmd, payload: bytes | None, nak: bool = False) -> None:
+        """Answer every ``cmd`` request (after executing it) with ``payload`` as an ACK,
+        or with ``nak`` as a NAK of that payload: a firmware that answers nonsense.
+        ``None`` restores the real answers."""
+        with self._lock:
+            if payload is None:
+                self._replaced.pop(int(cmd), None)
+            else:
+                self._replaced[int(cmd)] = (FrameType.NAK if nak else FrameType.ACK, payload)
 
     def record_fault(self, code: int) -> None:
         """Record ``code`` as the last fault STATUS reports (a code the host may not know)."""

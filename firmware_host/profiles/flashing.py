@@ -25,6 +25,8 @@ log = logging.getLogger(__name__)
 
 KINDS = {"family": Kind.FAMILY, "head": Kind.HEAD, "drive": Kind.DRIVE}
 _NAMES = {v: k for k, v in KINDS.items()}
+_LIST_ENTRY = struct.Struct("<BBBBII")
+_LIST_ORDER = tuple((kind, slot) for kind in KINDS.values() for slot in (0, 1))  # docs/head_protocol.md
 
 
 class FlashError(Exception):
@@ -78,7 +80,10 @@ def flash_profile(head: HeadLink, kind: str, data: bytes, trusted: TrustedKeys, 
 
 
 def _transfer(head: HeadLink, code: Kind, data: bytes, crc: int) -> int:
-    slot, chunk = struct.unpack("<BH", head.request(Cmd.PROFILE_BEGIN, struct.pack("<BII", code, len(data), crc)))
+    answer = head.request(Cmd.PROFILE_BEGIN, struct.pack("<BII", code, len(data), crc))
+    if len(answer) != 3:
+        raise HeadProtocolError(f"PROFILE_BEGIN answer of {len(answer)} bytes, not 3")
+    slot, chunk = struct.unpack("<BH", answer)
     if not 1 <= chunk <= MAX_CHUNK:
         raise HeadProtocolError(f"head answered PROFILE_BEGIN with chunk {chunk}: a frame carries 1..{MAX_CHUNK}")
     for off in range(0, len(data), chunk):
@@ -95,15 +100,22 @@ def _read(head: HeadLink, code: Kind, slot: int, length: int, chunk: int) -> byt
     out = bytearray()
     while len(out) < length:
         n = min(chunk, length - len(out))
-        out += head.request(Cmd.PROFILE_READ, struct.pack("<BBIH", code, slot, len(out), n))
+        got = head.request(Cmd.PROFILE_READ, struct.pack("<BBIH", code, slot, len(out), n))
+        if len(got) != n:  # a short answer would have this loop ask forever
+            raise HeadProtocolError(f"head answered a PROFILE_READ of {n} bytes with {len(got)}")
+        out += got
     return bytes(out)
 
 
 def list_slots(head: HeadLink) -> list[SlotEntry]:
     p = head.request(Cmd.PROFILE_LIST)
+    if len(p) != _LIST_ENTRY.size * len(_LIST_ORDER):
+        raise HeadProtocolError(f"PROFILE_LIST answer of {len(p)} bytes, not {len(_LIST_ORDER)} entries")
     entries = []
-    for off in range(0, len(p), 12):
-        kind, slot, state, active, length, crc = struct.unpack_from("<BBBBII", p, off)
+    for (kind, slot, state, active, length, crc), expected in zip(_LIST_ENTRY.iter_unpack(p), _LIST_ORDER):
+        if (kind, slot) != expected or state not in SlotState._value2member_map_:
+            raise HeadProtocolError(f"PROFILE_LIST entry kind {kind} slot {slot} state {state}: the order is "
+                                    f"{_LIST_ORDER}, states 0..2")
         entries.append(SlotEntry(_NAMES[Kind(kind)], "AB"[slot], SlotState(state), bool(active), length, crc))
     return entries
 
