@@ -3,7 +3,7 @@
 Tool families (``profiles/families/*.toml``) say how to scan and analyse a
 kind of tool and what its nominal geometry is; head calibrations
 (``profiles/heads/*.toml``) hold the cameras and the laser plane exactly in
-the terms of ``regrind-scan/1`` (``spec/formats.md``): ``K``, ``dist``, ``R``,
+the terms of ``regrind-scan/1`` (``docs/formats.md``): ``K``, ``dist``, ``R``,
 ``t`` per camera (machine to camera) and ``plane = [nx, ny, nz, d]`` with
 ``n . X = d`` in the machine frame. Drive profiles (``profiles/drives/``)
 belong to ``machine_interface.axis``; :func:`parse_profile` runs its loader

@@ -50,6 +50,9 @@ class EdgeParams:
     min_sag_mm: float = 0.002          # floor of the bin scatter when judging a bend
     bin_mm: float = 0.02               # straightness is judged on bin medians of this length along the face
     max_extrapolation_mm: float = 0.02  # a face extended to the edge must place it this well (else: not seen)
+    max_worn_land_mm: float = 1.2      # a clearance face straight this far from a worn corner is the secondary:
+                                       # the land left between is shorter than min_window_mm (short-lands twin:
+                                       # 2.1 mm runs read 16.8 deg for an 8 deg land, the edge 0.33 mm off)
     profile_slice_mm: float = 0.5      # the dense profile for wear is gathered only from the slices (this long
     profile_change_mm: float = 0.04    # in z) whose edge is not this much sharper than the section's
     profile_near_mm: float = 0.3       # (closest approach of their points to the edge, looked for this near)
@@ -614,6 +617,11 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
         # straight face then stays one line, a bent one gets knots.
         res = b[m] - (c0 + c1 * t[m])
         sigma = max(float(np.sqrt(np.mean(res ** 2))), 0.3 * sigma0)
+        first = float(t[m].min())
+        if f == "c" and first > gap + params.min_face_span_mm and span > params.max_worn_land_mm:
+            reasons.append(f"clearance face not told from the secondary clearance: straight over {span:.2f} mm "
+                           f"from {first:.2f} mm past a worn corner, the land between too short to see")
+            continue
         sp = _spline_face(t[m], b[m], sigma, edge, d, params.spline_degree)
         faces[f] = FaceFit(edge.copy(), d, n, sp, (float(t[m].min()), float(t[m].max())), n_pts, sigma, se)
     if "c" in faces and "r" in faces:

@@ -16,7 +16,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from synthetic import AnalyticMill, cast_cloud  # noqa: E402
 
 from scanner.cloud import LaserLine, OrganisedCloud
-from scanner.geometry import GeometryError, analyse_geometry, find_coarse_edges, fit_section, section_cloud
+from scanner.geometry import EdgeParams, GeometryError, GeometryParams, analyse_geometry, find_coarse_edges, fit_section, section_cloud
 from scanner.geometry.sections import CloudIndex
 from scanner.result_format import TOOTH_KEYS
 
@@ -213,3 +213,20 @@ def test_a_height_near_the_end_of_the_fluted_zone_has_edges_but_no_angles(helica
     assert all(t[k] is None for t in near["teeth"] for k in ("rake_deg", "clearance_deg", "wedge_deg"))
     assert all(t[k] is not None for t in mid["teeth"] for k in ("rake_deg", "clearance_deg", "wedge_deg"))
     assert sum("z=0.6 mm" in w and "gathered mostly from one side" in w for w in doc["warnings"]) == mill.flutes
+
+
+def test_a_land_worn_too_short_to_see_is_not_taken_for_the_secondary_clearance():
+    # tooth 1's chamfer leaves 0.03 mm of its 0.5 mm land: too short to fit, and the straight face past the
+    # wear is the secondary clearance (20 deg) -- reported as the clearance, it read 12 deg too large
+    mill = AnalyticMill(chamfer={1: (0.12, 0.47)}, land_mm=0.5, secondary_deg=20.0)
+    cloud = cast_cloud(mill, (0.0, 8.0), dz_mm=0.025)
+    for params, guarded in ((GeometryParams(), True),
+                            (GeometryParams(edge=EdgeParams(max_worn_land_mm=math.inf)), False)):
+        doc, _ = analyse_geometry(cloud, [4.0], params)
+        worn = min(doc["sections"][0]["teeth"],
+                   key=lambda t: abs((t["edge_angle_deg"] - mill.truth(4.0)[1]["edge_angle_deg"] + 180) % 360 - 180))
+        if guarded:
+            assert worn["clearance_deg"] is None
+            assert any("not told from the secondary clearance" in w for w in doc["warnings"])
+        else:  # the rule is what keeps it out
+            assert worn["clearance_deg"] == pytest.approx(mill.secondary_deg, abs=3.0)
