@@ -179,4 +179,3 @@ def test_a_land_behind_a_chamfer_is_fitted_on_the_land(b_mm):
     assert tf.values["rake_deg"] == pytest.approx(15.0, abs=0.2), tf.reasons
     assert np.linalg.norm(tf.edge_xy_mm - EDGE) < 0.003
     assert b_mm < tf.clearance_window_mm
-
