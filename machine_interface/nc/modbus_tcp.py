@@ -7,13 +7,12 @@ for: refusing peers at accept, answering every pipelined request of a
 connection in order, the exception function code always the request's plus
 0x80, illegal function for everything but 3, 4, 6 and 16 (no diagnostics, no
 listen-only mode), and closing a connection on a malformed MBAP header
-instead of wedging it. The
-protocol is four function codes over a 7-byte header; the application
-(addresses, values, commands) is the ``execute`` callable the NcServer passes.
+instead of wedging it. The PDUs (four function codes) are modbus_pdu.py's,
+shared with RTU; the application (addresses, values, commands) is the
+``execute`` callable the NcServer passes.
 
-References: Modbus Application Protocol Specification v1.1b3 (PDUs,
-exceptions, sections 6.3, 6.4, 6.6, 6.12, 7) and Modbus Messaging on TCP/IP
-Implementation Guide v1.0b (MBAP header, unit identifier, pipelining).
+Reference: Modbus Messaging on TCP/IP Implementation Guide v1.0b (MBAP
+header, unit identifier, pipelining).
 """
 from __future__ import annotations
 
@@ -22,79 +21,14 @@ import ipaddress
 import logging
 import socket
 import struct
-from enum import IntEnum
-from typing import Awaitable, Callable
 
-__all__ = ["ExceptionCode", "ModbusTcpListener", "READ_FCS", "WRITE_FCS", "encode_response", "exception_response",
-           "parse_request"]
+from .modbus_pdu import MAX_PDU, Execute, ExceptionCode, answer, exception_response
+
+__all__ = ["ModbusTcpListener"]
 
 log = logging.getLogger(__name__)
 
-READ_FCS = (3, 4)
-WRITE_FCS = (6, 16)
-MAX_READ = 125        # registers per FC 3 / FC 4 request (spec 6.3, 6.4)
-MAX_WRITE = 123       # registers per FC 16 request (spec 6.12)
 _MBAP = struct.Struct(">HHHB")   # transaction id, protocol id (0), length (unit id + PDU), unit id
-_MAX_PDU = 253
-
-
-class ExceptionCode(IntEnum):
-    ILLEGAL_FUNCTION = 0x01
-    ILLEGAL_ADDRESS = 0x02
-    ILLEGAL_VALUE = 0x03
-    DEVICE_FAILURE = 0x04
-    GATEWAY_NO_RESPONSE = 0x0B
-
-
-# execute(function_code, address, count, values) -> registers read (FC 3/4), None (write done) or an exception
-Execute = Callable[[int, int, int, "list[int] | None"], Awaitable["list[int] | ExceptionCode | None"]]
-
-
-def parse_request(pdu: bytes) -> tuple[int, int, int, list[int] | None] | ExceptionCode:
-    """A request PDU as (function code, address, count, values to write or None), or the exception to answer.
-
-    Only the structure is checked here (length, quantity, byte count); address
-    ranges and values are the application's.
-    """
-    fc = pdu[0]
-    body = pdu[1:]
-    if fc in READ_FCS:
-        if len(body) != 4:
-            return ExceptionCode.ILLEGAL_VALUE
-        address, count = struct.unpack(">HH", body)
-        if not 1 <= count <= MAX_READ:
-            return ExceptionCode.ILLEGAL_VALUE
-        return fc, address, count, None
-    if fc == 6:
-        if len(body) != 4:
-            return ExceptionCode.ILLEGAL_VALUE
-        address, value = struct.unpack(">HH", body)
-        return fc, address, 1, [value]
-    if fc == 16:
-        if len(body) < 5:
-            return ExceptionCode.ILLEGAL_VALUE
-        address, count, nbytes = struct.unpack(">HHB", body[:5])
-        if not 1 <= count <= MAX_WRITE or nbytes != 2 * count or len(body) != 5 + nbytes:
-            return ExceptionCode.ILLEGAL_VALUE
-        return fc, address, count, list(struct.unpack(f">{count}H", body[5:]))
-    return ExceptionCode.ILLEGAL_FUNCTION
-
-
-def exception_response(fc: int, code: ExceptionCode) -> bytes:
-    """Exception PDU: always the request's function code plus 0x80 (spec 7), then the code."""
-    return bytes(((fc | 0x80) & 0xFF, code))
-
-
-def encode_response(fc: int, address: int, count: int, values: list[int] | None,
-                    outcome: list[int] | ExceptionCode | None) -> bytes:
-    """The response PDU to a request parsed by :func:`parse_request`."""
-    if isinstance(outcome, ExceptionCode):
-        return exception_response(fc, outcome)
-    if fc in READ_FCS:
-        return struct.pack(f">BB{count}H", fc, 2 * count, *outcome)
-    if fc == 6:
-        return struct.pack(">BHH", fc, address, values[0])
-    return struct.pack(">BHH", fc, address, count)
 
 
 class ModbusTcpListener:
@@ -211,7 +145,7 @@ class ModbusTcpListener:
         while True:
             header = await reader.readexactly(_MBAP.size)
             tid, protocol, length, unit = _MBAP.unpack(header)
-            if protocol != 0 or not 2 <= length <= _MAX_PDU + 1:
+            if protocol != 0 or not 2 <= length <= MAX_PDU + 1:
                 # The length cannot be trusted, so neither can where the next frame starts: close.
                 log.warning("NC link: malformed MBAP header from %s (protocol id %d, length %d): connection closed",
                             peer and peer[0], protocol, length)
@@ -224,9 +158,4 @@ class ModbusTcpListener:
     async def _answer(self, unit: int, pdu: bytes) -> bytes:
         if unit not in self.units:
             return exception_response(pdu[0], ExceptionCode.GATEWAY_NO_RESPONSE)
-        request = parse_request(pdu)
-        if isinstance(request, ExceptionCode):
-            return exception_response(pdu[0], request)
-        fc, address, count, values = request
-        outcome = await self._execute(fc, address, count, values)
-        return encode_response(fc, address, count, values, outcome)
+        return await answer(self._execute, pdu)

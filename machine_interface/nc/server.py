@@ -1,4 +1,4 @@
-"""The NC link's Modbus server: TCP (modbus_tcp.py) or RTU (pymodbus' serial server).
+"""The NC link's Modbus server: TCP (modbus_tcp.py) or RTU (modbus_rtu.py).
 
 The server owns a register *image* (one word per address). Every request, on
 either transport, passes through :meth:`NcServer.execute`: reads copy the
@@ -17,15 +17,12 @@ import logging
 from dataclasses import dataclass
 from typing import Any, Awaitable, Callable, Mapping
 
-from pymodbus.constants import ExcCodes
-from pymodbus.framer import FramerType
-from pymodbus.server import ModbusSerialServer
-from pymodbus.simulator import DataType, SimData, SimDevice
-
 from .config import NcConfig
 from .errors import CommandRefused, NcLinkError
 from .image import RegisterImage
-from .modbus_tcp import READ_FCS, WRITE_FCS, ExceptionCode, ModbusTcpListener
+from .modbus_pdu import READ_FCS, WRITE_FCS, ExceptionCode
+from .modbus_rtu import ModbusRtuLine
+from .modbus_tcp import ModbusTcpListener
 from .register_map import STRATEGIES, Register, RegisterMap
 
 __all__ = ["Command", "NcServer"]
@@ -71,7 +68,7 @@ class NcServer:
         self.image = RegisterImage(register_map)
         self._on_command = on_command
         self._writable = {r.address: r for r in register_map.writable()}
-        self._server: ModbusTcpListener | ModbusSerialServer | None = None
+        self._server: ModbusTcpListener | ModbusRtuLine | None = None
         self._alive_task: asyncio.Task | None = None
 
     @property
@@ -85,22 +82,6 @@ class NcServer:
         return self._server.connections if isinstance(self._server, ModbusTcpListener) else 0
 
     # -------------------------------------------------------- lifecycle
-    def _device(self) -> SimDevice:
-        # RTU: pymodbus' datastore, one SimData per run of equal access; addresses the map leaves
-        # free are reserved: readable (0), never writable. Every request goes through _rtu_action.
-        img = self.image
-        access = ["r"] * len(img.words)
-        for reg in self.map.writable():
-            access[reg.address - img.lo] = "rw"
-        runs: list[SimData] = []
-        start = 0
-        for i in range(1, len(access) + 1):
-            if i == len(access) or access[i] != access[start]:
-                runs.append(SimData(address=img.lo + start, values=img.words[start:i],
-                                    datatype=DataType.REGISTERS, readonly=access[start] == "r"))
-                start = i
-        return SimDevice(id=self.config.unit_id, simdata=runs, action=self._rtu_action)
-
     async def start(self) -> None:
         """Listen (TCP) or open the serial port (RTU); raises NcLinkError when that fails."""
         cfg = self.config
@@ -123,14 +104,12 @@ class NcServer:
                 self._server = None
                 raise NcLinkError(f"NC link self-check failed on tcp {cfg.host}:{cfg.port}: {exc}") from None
         else:
-            # A request for another unit id (another slave on the RS-485 line, or a broadcast) is not
-            # ours to answer: pymodbus' public ignore_missing_devices leaves it unanswered.
-            self._server = ModbusSerialServer(self._device(), framer=FramerType.RTU, port=cfg.serial_port,
-                                              baudrate=cfg.baudrate, parity=cfg.parity, stopbits=cfg.stopbits,
-                                              bytesize=cfg.bytesize, ignore_missing_devices=True)
+            self._server = ModbusRtuLine(self.execute, port=cfg.serial_port, unit=cfg.unit_id,
+                                         baudrate=cfg.baudrate, parity=cfg.parity, stopbits=cfg.stopbits,
+                                         bytesize=cfg.bytesize)
             try:
-                await self._server.serve_forever(background=True)
-            except RuntimeError as exc:
+                await self._server.start()
+            except OSError as exc:
                 self._server = None
                 raise NcLinkError(f"NC link cannot open rtu {cfg.serial_port}: {exc}") from None
         self._alive_task = asyncio.create_task(self._alive(), name="nc-alive")
@@ -140,10 +119,8 @@ class NcServer:
             self._alive_task.cancel()
             await asyncio.gather(self._alive_task, return_exceptions=True)
             self._alive_task = None
-        if isinstance(self._server, ModbusTcpListener):
+        if self._server:
             await self._server.stop()
-        elif self._server:
-            await self._server.shutdown()
         self._server = None
 
     async def __aenter__(self) -> NcServer:
@@ -203,20 +180,6 @@ class NcServer:
         if code:
             img.put("cmd.command", 0)
             return await self._take(code)
-        return None
-
-    async def _rtu_action(self, function_code: int, start_address: int, address: int, count: int,
-                          registers: list[int], set_values: list[int] | list[bool] | None) -> ExcCodes | None:
-        # pymodbus' SimDevice hook: it has checked the address range and read-only runs already.
-        if set_values is None and function_code in WRITE_FCS:
-            return None  # pymodbus reading back what was just written, for the echo
-        outcome = await self.execute(function_code, address, count,
-                                     None if set_values is None else [int(v) for v in set_values])
-        if isinstance(outcome, ExceptionCode):
-            return ExcCodes(int(outcome))
-        if outcome is not None:
-            # no await before pymodbus reads `registers`: the answer is one image
-            registers[address - start_address:address - start_address + count] = outcome
         return None
 
     def _legal(self, reg: Register, value: int) -> bool:
