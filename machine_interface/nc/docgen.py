@@ -59,6 +59,10 @@ def render_markdown(m: RegisterMap) -> str:
         "- Writes outside the command registers answer *illegal data address*; values outside the "
         "listed range answer *illegal data value*; neither changes anything. Unlisted addresses "
         f"below {m.end} are reserved: they read 0. Reads from {m.end} on answer *illegal data address*.",
+        "- Unit id: `unit_id` in `profiles/nc/server.toml`; over TCP 0 and 255 are answered as well, "
+        "over RTU unit 0 is a broadcast (writes carried out, never answered). What the scanner does with "
+        "every frame (other unit ids, malformed frames, pipelining, connections), the meaning of "
+        "`status.progress` outside `scanning`, and the MEASURE routine: [nc_link.md](nc_link.md).",
         "",
     ]
     for title, pick in _SECTIONS:
