@@ -9,6 +9,7 @@ the documentation generator all share one definition of every word.
 from __future__ import annotations
 
 import math
+import re
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -272,6 +273,13 @@ def load_register_map(path: str | Path | None = None) -> RegisterMap:
     if missing:
         raise SchemaError(src, "register", f"missing register {missing[0]!r}")
     by_name = {r.name: r for r in regs}
+    for name in REQUIRED_NAMES:
+        # the code writes these words itself (codes, counters, the version): one uint16 each, and the
+        # NC writes exactly the cmd.* ones
+        reg, access = by_name[name], "rw" if name.startswith("cmd.") else "r"
+        if reg.type != "uint16" or reg.access != access:
+            raise SchemaError(src, f"register {name}", f"must be uint16 with access {access!r} "
+                                                       f"(is {reg.type}, {reg.access!r})")
     if by_name["result.seq"].address != by_name["result.valid"].address + 1:
         raise SchemaError(src, "register", "result.seq must directly follow result.valid (one read takes both)")
     return RegisterMap(version=doc["version"], word_order=doc["word_order"], max_teeth=doc["max_teeth"],
@@ -301,9 +309,24 @@ def _check_enums(raw: Mapping[str, Any], src: str) -> dict[str, dict[str, int]]:
     return enums
 
 
+_SOURCE_PART = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?")
+_RANGE = {"uint16": (0, 0xFFFF), "int16": (-0x8000, 0x7FFF)}
+
+
 def _expand(entry: dict, doc: dict, enums: Mapping, src: str, key: str) -> list[Register]:
     if entry.get("enum") is not None and entry["enum"] not in enums:
         raise SchemaError(src, f"{key}.enum", f"unknown enum {entry['enum']!r}")
+    lo, hi = entry.get("min"), entry.get("max")
+    type_lo, type_hi = _RANGE.get(entry["type"], (None, None))
+    for bound in ("min", "max"):
+        value = entry.get(bound)
+        if value is not None and type_lo is not None and not type_lo <= value <= type_hi:
+            raise SchemaError(src, f"{key}.{bound}", f"{value} is outside {entry['type']} ({type_lo}..{type_hi})")
+    if lo is not None and hi is not None and lo > hi:
+        raise SchemaError(src, f"{key}.min", f"{lo} is above max {hi}")
+    source = entry.get("source")
+    if source is not None and not all(_SOURCE_PART.fullmatch(part.replace("{i}", "0")) for part in source.split(".")):
+        raise SchemaError(src, f"{key}.source", f"{source!r} is not a path like a.b.teeth[{{i}}].c")
     if entry["type"] == "float32" and entry.get("scale") is None:
         raise SchemaError(src, f"{key}.scale", "float32 results need the scale of their int32 copy")
     if entry["access"] == "rw" and entry["type"] != "uint16":

@@ -4,18 +4,15 @@ from __future__ import annotations
 import contextlib
 import copy
 import dataclasses
-import os
 import random
-import select
 import shutil
 import socket
-import threading
-import tty
 
 import pytest
 from pymodbus.client import AsyncModbusTcpClient
 
 from machine_interface.nc import NcServer, load_nc_config, load_register_map
+from tests.nc.serving import linked_ptys
 
 SAMPLE_RESULT = {
     "format": "regrind-result/1",
@@ -100,31 +97,8 @@ def tcp_link(nc_config, register_map):
 @pytest.fixture
 def pty_pair():
     """Two device paths joined like a null-modem cable (two ptys, bytes copied between masters)."""
-    m1, s1 = os.openpty()
-    m2, s2 = os.openpty()
-    for fd in (s1, s2):
-        tty.setraw(fd)  # no echo before the real user opens the slave
-    stop_r, stop_w = os.pipe()
-
-    def pump():
-        while True:
-            ready, _, _ = select.select([m1, m2, stop_r], [], [])
-            if stop_r in ready:
-                return
-            for src, dst in ((m1, m2), (m2, m1)):
-                if src in ready:
-                    try:
-                        os.write(dst, os.read(src, 4096))
-                    except OSError:
-                        pass
-
-    thread = threading.Thread(target=pump, daemon=True)
-    thread.start()
-    yield os.ttyname(s1), os.ttyname(s2)
-    os.write(stop_w, b"x")
-    thread.join(2)
-    for fd in (m1, s1, m2, s2, stop_r, stop_w):
-        os.close(fd)
+    with linked_ptys() as pair:
+        yield pair
 
 
 @pytest.fixture

@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import dataclasses
 import struct
-import threading
-import asyncio
 
 import pytest
 import serial
 
-from machine_interface.nc import NcServer
+from tests.nc.serving import serve_in_thread
 
 UNIT = 3
 
@@ -69,29 +67,12 @@ def rtu_device(nc_config, register_map, pty_pair):
     server_end, client_end = pty_pair
     cfg = dataclasses.replace(nc_config, transport="rtu", serial_port=server_end, parity="N", unit_id=UNIT)
     seen = []
-    started = threading.Event()
-    holder = {}
-
-    def serve():
-        async def main():
-            holder["loop"] = asyncio.get_running_loop()
-            holder["stop"] = asyncio.Event()
-            async with NcServer(cfg, register_map, seen.append) as server:
-                holder["server"] = server
-                started.set()
-                await holder["stop"].wait()
-        asyncio.run(main())
-
-    thread = threading.Thread(target=serve, daemon=True)
-    thread.start()
-    assert started.wait(10)
-    master = RawMaster(client_end, cfg.baudrate)
-    try:
-        yield master, seen
-    finally:
-        master.line.close()
-        holder["loop"].call_soon_threadsafe(holder["stop"].set)
-        thread.join(10)
+    with serve_in_thread(cfg, register_map, seen.append):
+        master = RawMaster(client_end, cfg.baudrate)
+        try:
+            yield master, seen
+        finally:
+            master.line.close()
 
 
 def test_rtu_exception_function_code_is_the_request_plus_0x80(rtu_device):
