@@ -40,6 +40,8 @@ log = logging.getLogger(__name__)
 
 __all__ = ["Station", "ScanRecord", "FamilyProfile", "load_family_profile"]
 
+AXIS_WATCH_S = 0.02  # how often the station looks at the axis' latched fault between axis calls
+
 
 @dataclass(frozen=True)
 class FamilyProfile:
@@ -123,8 +125,8 @@ class Station:
         warnings: list[str] = []
 
         # A laser-off exposure first: the background the extraction subtracts.
-        background = {c: f for c, f in (await self._exposure(exposure_us, power, laser=False)).items()
-                      if f is not None}
+        background = {c: f for c, f in (await self._watching_axis(
+            self._exposure(exposure_us, power, laser=False))).items() if f is not None}
         if record:
             writer.set_background(background)
 
@@ -138,7 +140,7 @@ class Station:
         with ThreadPoolExecutor(1, thread_name_prefix="extract") as pool:
             for i, theta in enumerate(thetas):
                 measured = await self._device("axis", self.axis.move_to, float(theta))
-                frames = await self._exposure(exposure_us, power, laser=True)
+                frames = await self._watching_axis(self._exposure(exposure_us, power, laser=True))
                 got = {c: f for c, f in frames.items() if f is not None}
                 if len(got) < len(frames):
                     missed += len(frames) - len(got)
@@ -146,7 +148,7 @@ class Station:
                                     f"{', '.join(sorted(set(frames) - set(got)))}")
                 pending.append(pool.submit(extract, i, measured, got))
                 if record:
-                    await asyncio.to_thread(writer.add_step, measured, got)
+                    await self._watching_axis(asyncio.to_thread(writer.add_step, measured, got))
                 while pending and pending[0].done():  # keep memory to the frames still being extracted
                     acc.add(*pending.pop(0).result())
                 await progress(100.0 * (i + 1) / len(thetas))
@@ -198,6 +200,24 @@ class Station:
                 log.error("make safe: %s failed: %s", what, exc)
 
     # -- helpers ----------------------------------------------------------
+    async def _watching_axis(self, work: Awaitable[Any]) -> Any:
+        """``work``, ended by ScanFailure("axis") as soon as the axis latches a fault.
+
+        The axis latches a drive fault on its CAN thread whenever it comes; between
+        axis calls (exposing, waiting for frames, recording) nothing else would ask
+        it before the next move, while the NC reads "scanning". Its ``fault`` is read
+        every AXIS_WATCH_S."""
+        task = asyncio.ensure_future(work)
+        try:
+            while not task.done():
+                fault = self.axis.fault
+                if fault is not None:
+                    raise ScanFailure("axis", f"{type(fault).__name__}: {fault}")
+                await asyncio.wait({task}, timeout=AXIS_WATCH_S)
+            return task.result()
+        finally:
+            task.cancel()  # a no-op once done; else the exposure or grab is abandoned (make_safe follows)
+
     async def _device(self, code: str, fn, *args):
         try:
             return await asyncio.to_thread(fn, *args)

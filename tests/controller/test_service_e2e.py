@@ -8,6 +8,7 @@ analysis is in test_scan_e2e.py.
 import asyncio
 import json
 import socket
+import threading
 from pathlib import Path
 
 import pytest
@@ -172,4 +173,34 @@ def test_the_state_has_moved_on_when_the_nc_write_is_answered(station):
         await nc.wait_state("fault", timeout_s=30)
         await nc.command("reset")
         assert (await nc.status()).state == "idle"  # reset, too, has taken effect when answered
+    asyncio.run(_run(station, scenario))
+
+
+def test_drive_fault_while_the_station_waits_for_frames_is_reported_at_once(station):
+    # The axis latches a drive fault on its CAN thread whenever it comes. Outside an axis call
+    # (exposing, waiting for frames, recording) the station must see it then, not at its next move:
+    # here the frames of the faulted step never come, so before, the NC saw "scanning" for ever.
+    async def scenario(world, service, nc):
+        frames_come = threading.Event()
+        frames_come.set()
+        for cam in service.station.cameras.values():
+            cam.grab = lambda timeout_s, grab=cam.grab: (frames_come.wait(60), grab(timeout_s))[1]
+        fires = []
+
+        def on_fire(event):
+            fires.append(event)
+            if len(fires) == 3:            # background, step 0, step 1: the drive faults in this exposure
+                frames_come.clear()
+                world.drive.inject("fault_now", code=0x2310)
+
+        world.head.add_trigger_listener(on_fire)
+        try:
+            await nc.command("start", profile_number=1)
+            st = await nc.wait_state("fault", timeout_s=20)
+            assert st.error_code == service.map.code("fault", "axis")
+            assert "2310" in service.controller.error_message
+            assert not world.head.laser_on and not world.drive.power_on
+            assert len(fires) == 3 and len(world.drive.moves) == 2   # nothing moved or fired after the fault
+        finally:
+            frames_come.set()
     asyncio.run(_run(station, scenario))
