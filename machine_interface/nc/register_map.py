@@ -26,6 +26,10 @@ __all__ = ["Register", "RegisterMap", "load_register_map", "STATES"]
 STATES = ("idle", "homing", "scanning", "analysing", "publishing", "done", "fault", "aborted")
 COMMANDS = ("start", "abort", "reset", "ack", "select_strategy")
 STRATEGIES = ("keep_length", "keep_diameter", "min_removal")
+#: States each command must be accepted in, or the NC could not run the scanner's cycle
+#: (start it, abort a running scan, take a result over, clear a fault).
+NEEDED_IN = {"start": ("idle",), "abort": ("homing", "scanning", "analysing", "publishing"), "reset": ("fault",),
+             "ack": ("done",)}
 COMMAND_ERRORS = ("ok", "not_allowed_in_state", "unknown_profile", "no_result", "stale_ack",
                   "strategy_not_available", "missing_parameter", "controller_failure")
 
@@ -251,6 +255,9 @@ def load_register_map(path: str | Path | None = None) -> RegisterMap:
         bad = [s for s in states if s not in enums["state"]]
         if bad:
             raise SchemaError(src, f"commands.{cmd}", f"unknown state {bad[0]!r}")
+        missing = [s for s in NEEDED_IN.get(cmd, ()) if s not in states]
+        if missing:
+            raise SchemaError(src, f"commands.{cmd}", f"must include {missing[0]!r} (the NC could not run a scan)")
         allowed[cmd] = frozenset(states)
 
     regs: list[Register] = []

@@ -130,6 +130,7 @@ def mutated(draw):
 @example(text=changed("status.map_version", top={"version": 40000}, type="int16"))          # image: does not fit
 @example(text=changed("cmd.command", access="r"))               # the NC could not write a command
 @example(text=changed("cmd.profile_number", min=10, max=2))     # no profile number writable
+@example(text=dump({**DOC, "commands": {**DOC["commands"], "start": ["done", "aborted"]}}))  # no start from idle
 def test_a_mutated_map_loads_or_names_the_key(text):
     outcome(text)
 

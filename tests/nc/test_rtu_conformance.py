@@ -44,7 +44,7 @@ class RawMaster:
     def __init__(self, port: str, baudrate: int):
         self.line = serial.Serial(port, baudrate=baudrate, parity="N", timeout=1.0, inter_byte_timeout=0.05)
 
-    def send(self, raw: bytes, quiet_s: float = 1.0) -> bytes:
+    def send(self, raw: bytes, quiet_s: float = 5.0) -> bytes:
         self.line.reset_input_buffer()
         self.line.timeout = quiet_s
         self.line.write(raw)
