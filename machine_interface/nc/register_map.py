@@ -336,6 +336,8 @@ def _expand(entry: dict, doc: dict, enums: Mapping, src: str, key: str) -> list[
         raise SchemaError(src, f"{key}.source", f"{source!r} is not a path like a.b.teeth[{{i}}].c")
     if entry["type"] == "float32" and entry.get("scale") is None:
         raise SchemaError(src, f"{key}.scale", "float32 results need the scale of their int32 copy")
+    if entry["type"] == "float32" and not entry.get("source"):
+        raise SchemaError(src, f"{key}.source", "missing (a float32 result is a value of the result document)")
     if entry["access"] == "rw" and entry["type"] != "uint16":
         raise SchemaError(src, f"{key}.type", "command registers are uint16")
     if entry["access"] == "rw" and entry.get("enum") is None and (entry.get("min") is None or entry.get("max") is None):

@@ -51,9 +51,12 @@ def dump(doc: dict) -> str:
 
 
 def changed(name: str, top: dict | None = None, **fields) -> str:
-    """The shipped map with ``fields`` of register ``name`` (and ``top`` keys) replaced, as TOML."""
+    """The shipped map with ``fields`` of register ``name`` (None: left out) and ``top`` keys replaced, as TOML."""
     doc = json.loads(json.dumps(DOC))
-    next(r for r in doc["register"] if r["name"] == name).update(fields)
+    reg = next(r for r in doc["register"] if r["name"] == name)
+    reg.update(fields)
+    for field in [f for f, v in fields.items() if v is None]:   # None: the field left out
+        del reg[field]
     doc.update(top or {})
     return dump(doc)
 
@@ -131,6 +134,7 @@ def mutated(draw):
 @example(text=changed("cmd.command", access="r"))               # the NC could not write a command
 @example(text=changed("cmd.profile_number", min=10, max=2))     # no profile number writable
 @example(text=dump({**DOC, "commands": {**DOC["commands"], "start": ["done", "aborted"]}}))  # no start from idle
+@example(text=changed("min_removal.tooth{i}.rake_depth_mm", source=None))   # KeyError encoding a result
 def test_a_mutated_map_loads_or_names_the_key(text):
     outcome(text)
 

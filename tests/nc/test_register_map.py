@@ -80,7 +80,7 @@ def test_encode_result_reads_teeth_by_index(register_map, sample_result):
     (lambda t: t.replace("stride = 10\n", "", 1), "stride: missing"),
     (lambda t: t.replace('enum = "strategy"', 'enum = "strategies"', 1), "unknown enum 'strategies'"),
     (lambda t: t + "\n[[register]]\naddress = 65535\nname = \"x\"\ntype = \"float32\"\naccess = \"r\"\n"
-                   "scale = 1.0\ndescription = \"x\"\n", "past address 65535"),
+                   "scale = 1.0\nsource = \"tool.diameter_mm\"\ndescription = \"x\"\n", "past address 65535"),
     (lambda t: t.replace("address = 31\n", "address = 36\n"), "result.seq must directly follow"),
 ])
 def test_bad_map_is_refused_with_one_line(edit, message, tmp_path):
