@@ -9,6 +9,7 @@ the documentation generator all share one definition of every word.
 from __future__ import annotations
 
 import math
+import re
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +26,10 @@ __all__ = ["Register", "RegisterMap", "load_register_map", "STATES"]
 STATES = ("idle", "homing", "scanning", "analysing", "publishing", "done", "fault", "aborted")
 COMMANDS = ("start", "abort", "reset", "ack", "select_strategy")
 STRATEGIES = ("keep_length", "keep_diameter", "min_removal")
+#: States each command must be accepted in, or the NC could not run the scanner's cycle
+#: (start it, abort a running scan, take a result over, clear a fault).
+NEEDED_IN = {"start": ("idle",), "abort": ("homing", "scanning", "analysing", "publishing"), "reset": ("fault",),
+             "ack": ("done",)}
 COMMAND_ERRORS = ("ok", "not_allowed_in_state", "unknown_profile", "no_result", "stale_ack",
                   "strategy_not_available", "missing_parameter", "controller_failure")
 
@@ -253,6 +258,9 @@ def load_register_map(path: str | Path | None = None) -> RegisterMap:
         bad = [s for s in states if s not in enums["state"]]
         if bad:
             raise SchemaError(src, f"commands.{cmd}", f"unknown state {bad[0]!r}")
+        missing = [s for s in NEEDED_IN.get(cmd, ()) if s not in states]
+        if missing:
+            raise SchemaError(src, f"commands.{cmd}", f"must include {missing[0]!r} (the NC could not run a scan)")
         allowed[cmd] = frozenset(states)
 
     regs: list[Register] = []
@@ -275,6 +283,13 @@ def load_register_map(path: str | Path | None = None) -> RegisterMap:
     if missing:
         raise SchemaError(src, "register", f"missing register {missing[0]!r}")
     by_name = {r.name: r for r in regs}
+    for name in REQUIRED_NAMES:
+        # the code writes these words itself (codes, counters, the version): one uint16 each, and the
+        # NC writes exactly the cmd.* ones
+        reg, access = by_name[name], "rw" if name.startswith("cmd.") else "r"
+        if reg.type != "uint16" or reg.access != access:
+            raise SchemaError(src, f"register {name}", f"must be uint16 with access {access!r} "
+                                                       f"(is {reg.type}, {reg.access!r})")
     if by_name["result.seq"].address != by_name["result.valid"].address + 1:
         raise SchemaError(src, "register", "result.seq must directly follow result.valid (one read takes both)")
     return RegisterMap(version=doc["version"], word_order=doc["word_order"], max_teeth=doc["max_teeth"],
@@ -304,11 +319,28 @@ def _check_enums(raw: Mapping[str, Any], src: str) -> dict[str, dict[str, int]]:
     return enums
 
 
+_SOURCE_PART = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?")
+_RANGE = {"uint16": (0, 0xFFFF), "int16": (-0x8000, 0x7FFF)}
+
+
 def _expand(entry: dict, doc: dict, enums: Mapping, src: str, key: str) -> list[Register]:
     if entry.get("enum") is not None and entry["enum"] not in enums:
         raise SchemaError(src, f"{key}.enum", f"unknown enum {entry['enum']!r}")
+    lo, hi = entry.get("min"), entry.get("max")
+    type_lo, type_hi = _RANGE.get(entry["type"], (None, None))
+    for bound in ("min", "max"):
+        value = entry.get(bound)
+        if value is not None and type_lo is not None and not type_lo <= value <= type_hi:
+            raise SchemaError(src, f"{key}.{bound}", f"{value} is outside {entry['type']} ({type_lo}..{type_hi})")
+    if lo is not None and hi is not None and lo > hi:
+        raise SchemaError(src, f"{key}.min", f"{lo} is above max {hi}")
+    source = entry.get("source")
+    if source is not None and not all(_SOURCE_PART.fullmatch(part.replace("{i}", "0")) for part in source.split(".")):
+        raise SchemaError(src, f"{key}.source", f"{source!r} is not a path like a.b.teeth[{{i}}].c")
     if entry["type"] == "float32" and entry.get("scale") is None:
         raise SchemaError(src, f"{key}.scale", "float32 results need the scale of their int32 copy")
+    if entry["type"] == "float32" and not entry.get("source"):
+        raise SchemaError(src, f"{key}.source", "missing (a float32 result is a value of the result document)")
     if entry["access"] == "rw" and entry["type"] != "uint16":
         raise SchemaError(src, f"{key}.type", "command registers are uint16")
     if entry.get("null") is not None and (entry["type"] != "uint16" or entry["access"] != "r"):
