@@ -75,12 +75,12 @@ def rtu_device(nc_config, register_map, pty_pair):
             master.line.close()
 
 
-def test_rtu_exception_function_code_is_the_request_plus_0x80(rtu_device):
+def test_rtu_exception_function_code_is_the_request_plus_0x80(rtu_device, register_map):
     master, _ = rtu_device
     cases = [
         (read_pdu(3, 10, 0), b"\x83\x03"), (read_pdu(3, 10, 126), b"\x83\x03"),
         (read_pdu(4, 10, 0), b"\x84\x03"), (read_pdu(4, 10, 126), b"\x84\x03"),
-        (read_pdu(3, 497, 2), b"\x83\x02"), (read_pdu(4, 65535, 1), b"\x84\x02"),
+        (read_pdu(3, register_map.end - 1, 2), b"\x83\x02"), (read_pdu(4, 65535, 1), b"\x84\x02"),
         (struct.pack(">BHHB", 16, 0, 124, 0), b"\x90\x03"),                # quantity over 123
         (struct.pack(">BHHB", 16, 0, 2, 2) + bytes(2), b"\x90\x03"),         # byte count != 2 x quantity
         (struct.pack(">BHH", 6, 10, 1), b"\x86\x02"),                        # a status register
