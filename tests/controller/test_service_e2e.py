@@ -116,7 +116,10 @@ def test_drive_fault_mid_scan_is_a_fault_with_the_axis_code(station):
         await nc.command("start", profile_number=1)
         await nc.wait_state("scanning", timeout_s=20)
         world.drive.inject("fault_mid_move", code=0x2310)
-        st = await nc.wait_state("fault", timeout_s=20)
+        # the fault fires during the next move, which waits for this step's frames (rendered: slow on a
+        # loaded PC): what counts is how the scan ends, not how soon -- the long timeout only stops a hang
+        st = await nc.wait_state("fault", "analysing", "publishing", "done", "aborted", timeout_s=180)
+        assert st.state == "fault", st
         assert st.error_code == service.map.code("fault", "axis")
         assert "0x2310" in service.controller.error_message.lower() or "2310" in service.controller.error_message
         assert not world.head.laser_on
