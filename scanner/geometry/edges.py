@@ -618,7 +618,10 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
         res = b[m] - (c0 + c1 * t[m])
         sigma = max(float(np.sqrt(np.mean(res ** 2))), 0.3 * sigma0)
         first = float(t[m].min())
-        if f == "c" and first > gap + params.min_face_span_mm and span > params.max_worn_land_mm:
+        # worn: the rake face's straight run starts past a worn zone too (a chamfer has two legs);
+        # a sharp tooth's land may just be seen only from farther out (a partial turn)
+        worn = start.get("r", gap) - gap > params.min_face_span_mm
+        if f == "c" and worn and first > gap + params.min_face_span_mm and span > params.max_worn_land_mm:
             reasons.append(f"clearance face not told from the secondary clearance: straight over {span:.2f} mm "
                            f"from {first:.2f} mm past a worn corner, the land between too short to see")
             continue
