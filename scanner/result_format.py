@@ -88,7 +88,6 @@ def build_result(sections: list[dict], helix_deg: Mapping[int, float | None],
     then every value gets its ``NAME_u`` (:mod:`scanner.geometry.uncertainty`:
     an aggregate keeps the median of its parts'), null where the value is.
     """
-    from scanner.geometry.uncertainty import median_u
     measured = helix_u_deg is not None
     indices = sorted({t["index"] for s in sections for t in s["teeth"]})
     teeth = []
@@ -103,7 +102,7 @@ def build_result(sections: list[dict], helix_deg: Mapping[int, float | None],
         if measured:
             tooth["edge_angle_deg_u"] = first.get("edge_angle_deg_u") if first else None
             for k in (*TOOTH_KEYS[1:], "helix_deg"):
-                u = median_u(t.get(f"{k}_u") for t in per) if k != "helix_deg" else helix_u_deg.get(i)
+                u = _median(t.get(f"{k}_u") for t in per) if k != "helix_deg" else helix_u_deg.get(i)
                 tooth[f"{k}_u"] = u if tooth[k] is not None else None
         teeth.append(tooth)
     helices = [t["helix_deg"] for t in teeth if t["helix_deg"] is not None]
@@ -115,7 +114,7 @@ def build_result(sections: list[dict], helix_deg: Mapping[int, float | None],
     if measured:
         tool["diameter_mm_u"] = first_sec.get("diameter_mm_u")
         tool["runout_mm_u"] = first_sec.get("runout_mm_u")
-        tool["helix_deg_u"] = median_u(t.get("helix_deg_u") for t in teeth) if helices else None
+        tool["helix_deg_u"] = _median(t.get("helix_deg_u") for t in teeth) if helices else None
     doc = {"format": FORMAT,
            "tool": tool,
            "teeth": teeth,

@@ -298,13 +298,13 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
             tfs = per_z[z]
             teeth = [_tooth_entry(tf, params) for tf in tfs]
             sec = an.section(z)
-            sections_doc.append(section_summary(z, teeth, env[z], _envelope_u(tfs, env[z], params)))
+            sections_doc.append(section_summary(z, teeth, env[z], _envelope_u(teeth, env[z], params)))
             fits_out.append(SectionFit(z, sec.xy_mm, tfs, env[z], sec.closed))
         else:
             sec = an.section(z) if z in inside else None
             e = 2 * float(np.median(np.sort(sec.rho_mm)[-5:])) if sec is not None and len(sec) else None
             sections_doc.append(section_summary(z, [], e, None if e is None else
-                                                2 * params.uncertainty.one_face_edge_mm))
+                                                2 * params.uncertainty.envelope_points_mm))
             fits_out.append(SectionFit(z, sec.xy_mm if sec is not None else np.zeros((0, 2)), [], e,
                                        sec.closed if sec is not None else False))
     warnings += _consistency(sections_doc, params)
@@ -324,18 +324,17 @@ def fit_section(cloud: OrganisedCloud, z_mm: float, params: GeometryParams = Geo
     return analyse_geometry(cloud, [z_mm], params)[1][0]
 
 
-def _envelope_u(fits: list[ToothFit], envelope_mm: float | None, params: GeometryParams) -> float | None:
+def _envelope_u(teeth: list[dict], envelope_mm: float | None, params: GeometryParams) -> float | None:
     """1 sigma of the envelope diameter: twice its outermost edge's radial uncertainty when a sharp
-    edge set it, else twice the outermost points' (pulled in by up to ``envelope_blur_mm``)."""
+    edge set it (``teeth``: the section's entries), else twice the outermost points' (pulled in by up
+    to ``envelope_blur_mm``)."""
     if envelope_mm is None:
         return None
-    for tf in fits:
-        d = tf.values["edge_distance_mm"]
-        if d is not None and abs(2 * d - envelope_mm) < 1e-9:
-            u = tooth_u(tf, tf.values, params.edge.bin_mm, params.uncertainty)["edge_distance_mm_u"]
-            if u is not None:
-                return 2 * u
-    return 2 * params.uncertainty.one_face_edge_mm
+    for t in teeth:
+        d = t["edge_distance_mm"]
+        if d is not None and abs(2 * d - envelope_mm) < 1e-9 and t["edge_distance_mm_u"] is not None:
+            return 2 * t["edge_distance_mm_u"]
+    return 2 * params.uncertainty.envelope_points_mm
 
 
 def _edge_samples(fits_by_z: dict[float, list[ToothFit]]) -> dict[int, list[tuple[float, float, float]]]:

@@ -10,8 +10,9 @@ carry along the helix, the calibration), a floor per kind of value in
 analysed with one. One standard deviation, in the value's unit.
 
 Aggregates (a tooth's median over the sections, the tool's mean over the
-teeth) keep the median of their parts' uncertainties instead of dividing it by
-the square root of their number: a tooth's sections share most of their error
+teeth) keep the median of their parts' uncertainties
+(``scanner.result_format.build_result``) instead of dividing it by the square
+root of their number: a tooth's sections share most of their error
 (the same face, the same calibration, the same stripe bias), as the bench's
 per-class errors show.
 
@@ -21,13 +22,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Iterable, Mapping
+from typing import Mapping
 
 import numpy as np
 
 from scanner.geometry.edges import FaceFit, ToothFit
 
-__all__ = ["UncertaintyParams", "calibration_floor_mm", "edge_u_mm", "helix_u_deg", "median_u", "tooth_u"]
+__all__ = ["UncertaintyParams", "calibration_floor_mm", "edge_u_mm", "helix_u_deg", "tooth_u"]
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,7 @@ class UncertaintyParams:
     one_face_along_mm: float = 0.10    # how far beyond its last point, along its one seen face, an edge may
                                        # lie: the line's ends are trimmed in the image (docs/geometry.md,
                                        # "One-face edges"), 0.08-0.09 mm along the land on the bench's classes
-    one_face_edge_mm: float = 0.012    # an envelope from the outermost points, not an edge (pulled in by
+    envelope_points_mm: float = 0.012  # an envelope from the outermost points, not an edge (pulled in by
                                        # up to envelope_blur_mm = 0.02: a uniform spread's 1 sigma)
     calibration_mm: float = 0.0        # a point's position from the calibration's residuals (0: the
                                        # scan's own calibration, whose residuals it does not carry)
@@ -89,23 +90,19 @@ def edge_u_mm(tf: ToothFit, bin_mm: float, params: UncertaintyParams) -> tuple[f
         return None
     er = tf.edge_xy_mm / np.linalg.norm(tf.edge_xy_mm)
     et = np.array([-er[1], er[0]])
-    cal = params.calibration_mm
     if tf.rake is not None and tf.clearance is not None:
-        shift = []
+        shifts = []
         for face, other in ((tf.clearance, tf.rake), (tf.rake, tf.clearance)):
             n = np.array([-face.direction[1], face.direction[0]])
             cos = abs(float(n @ other.direction))
-            shift.append(_offset_u_mm(face, bin_mm) / max(cos, 0.05) * other.direction)
-        radial = math.sqrt(sum(float(s @ er) ** 2 for s in shift))
-        tangential = math.sqrt(sum(float(s @ et) ** 2 for s in shift))
-        return (math.sqrt(radial ** 2 + params.length_floor_mm ** 2 + cal ** 2),
-                math.sqrt(tangential ** 2 + params.length_floor_mm ** 2 + cal ** 2))
-    # one face: the edge lies on it, beyond its last point by up to the stripe's cut-off
-    face = tf.clearance if tf.clearance is not None else tf.rake
-    along = tf.edge_spread_mm if tf.edge_spread_mm is not None else params.one_face_along_mm
-    shift = along * face.direction
-    return (math.sqrt(float(shift @ er) ** 2 + params.length_floor_mm ** 2 + cal ** 2),
-            math.sqrt(float(shift @ et) ** 2 + params.length_floor_mm ** 2 + cal ** 2))
+            shifts.append(_offset_u_mm(face, bin_mm) / max(cos, 0.05) * other.direction)
+    else:
+        # one face: the edge lies on it, beyond its last point by up to the stripe's cut-off
+        face = tf.clearance if tf.clearance is not None else tf.rake
+        along = tf.edge_spread_mm if tf.edge_spread_mm is not None else params.one_face_along_mm
+        shifts = [along * face.direction]
+    floor2 = params.length_floor_mm ** 2 + params.calibration_mm ** 2
+    return tuple(math.sqrt(sum(float(s @ axis) ** 2 for s in shifts) + floor2) for axis in (er, et))
 
 
 def tooth_u(tf: ToothFit, values: Mapping, bin_mm: float, params: UncertaintyParams) -> dict:
@@ -134,8 +131,3 @@ def helix_u_deg(rate_rad_per_mm: float, rate_se: float, radius_mm: float, params
     x = radius_mm * rate_rad_per_mm
     return math.hypot(math.degrees(radius_mm * rate_se / (1.0 + x * x)), params.helix_floor_deg)
 
-
-def median_u(values: Iterable[float | None]) -> float | None:
-    """An aggregate's uncertainty: the median of its parts' (see the module's docstring)."""
-    v = [x for x in values if x is not None and math.isfinite(x)]
-    return float(np.median(v)) if v else None
