@@ -42,7 +42,7 @@ from scanner.tool_model import load_tool
 from scanner.trust import ScanNotTrusted, TrustLimits
 from scanner.twin import load_rig
 from scanner.twin.rig import offset_rig
-from scanner.twin.scan import render_scan
+from scanner.twin.scan import render_scan, with_missed_triggers
 from scanner.vision import build_cloud
 from scanner.vision.stray import StrayParams
 
@@ -64,8 +64,13 @@ CLASSES = [
     ("3f8h35 tilted missed", "endmill_3f_8_h35", "head_1280_tilted", {}, MISSED),
     ("2f10 straight", "endmill_2f_10_straight", "head_1280", {}, None),
     ("2f10 straight dark", "endmill_2f_10_straight", "head_1280", DARK, None),
+    ("2f10 straight shiny", "endmill_2f_10_straight", "head_1280_shiny", {}, None),
+    ("2f10 straight missed", "endmill_2f_10_straight", "head_1280", {}, MISSED),
+    ("3f8h35 tilted dark", "endmill_3f_8_h35", "head_1280_tilted", DARK, None),
     ("4f12 short lands", "endmill_4f_12_short_lands", "head_1280", {}, None),
     ("4f12 short lands shiny", "endmill_4f_12_short_lands", "head_1280_shiny", {}, None),
+    ("4f12 short lands dark", "endmill_4f_12_short_lands", "head_1280", DARK, None),
+    ("4f12 short lands missed", "endmill_4f_12_short_lands", "head_1280", {}, MISSED),
     ("5f16 clean", "endmill_5f_16", "head_1280", {}, None),
     ("5f16 shiny", "endmill_5f_16", "head_1280_shiny", {}, None),
     ("3f10 runout clean", "endmill_3f_10_runout", "head_1280", {}, None),
@@ -97,20 +102,7 @@ def scan_for(cache: Path, tool: str, rig: str | tuple, changes: dict, missed: di
 def _with_missed_triggers(folder: Path, every: dict) -> Path:
     """The same recording with steps lacking a camera's frame (``every``: camera -> one step in N)."""
     out = folder.with_name(folder.name + "__missed" + "".join(f"_{c}of{n}" for c, n in sorted(every.items())))
-    if (out / "scan.json").exists():
-        return out
-    doc = json.loads((folder / "scan.json").read_text())
-    for i, step in enumerate(doc["steps"]):
-        for cam, n in every.items():
-            if i % n == 3:
-                step["frames"].pop(cam, None)
-    out.mkdir(exist_ok=True)
-    for cam in doc["cameras"]:
-        if not (out / cam).exists():
-            (out / cam).symlink_to(folder / cam)
-    (out / "truth.json").write_text((folder / "truth.json").read_text())
-    (out / "scan.json").write_text(json.dumps(doc))
-    return out
+    return out if (out / "scan.json").exists() else with_missed_triggers(folder, out, every)
 
 
 def _wrap(a: float) -> float:

@@ -23,7 +23,7 @@ from scanner.geometry.edges import EdgeParams, ToothFit, fit_tooth, psi_deg
 from scanner.geometry.helix import edge_rate, helix_fit, unwrap_to
 from scanner.geometry.sections import CloudIndex, Section
 from scanner.geometry.teeth import CoarseEdge, Tracks, find_coarse_edges, track_teeth
-from scanner.geometry.uncertainty import UncertaintyParams, helix_u_deg, tooth_u
+from scanner.geometry.uncertainty import UncertaintyParams, helix_u_deg, tooth_u, withhold_beyond_floor
 from scanner.result_format import TOOTH_KEYS, build_result, section_summary
 
 __all__ = ["GeometryError", "GeometryParams", "SectionFit", "analyse_geometry", "fit_section"]
@@ -162,11 +162,13 @@ class _Analyser:
         return fits, (2 * max(env) if env else None)
 
 
-def _tooth_entry(tf: ToothFit, params: GeometryParams) -> dict:
+def _tooth_entry(tf: ToothFit, params: GeometryParams) -> tuple[dict, list[str]]:
+    """A section's tooth entry with its uncertainties, and why a value is withheld (beyond the floor)."""
     d = {"index": tf.index, **{k: tf.values.get(k) for k in TOOTH_KEYS}}
     d.update(tooth_u(tf, d, params.edge.bin_mm, params.uncertainty))
+    withheld = withhold_beyond_floor(d, params.uncertainty)
     d["n_rake_points"], d["n_clearance_points"] = tf.n_rake_points, tf.n_clearance_points
-    return d
+    return d, withheld
 
 
 def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None,
@@ -296,7 +298,11 @@ def analyse_geometry(cloud: OrganisedCloud, z_list_mm: list[float] | None = None
     for z in z_list:
         if tracks is not None and z in inside:
             tfs = per_z[z]
-            teeth = [_tooth_entry(tf, params) for tf in tfs]
+            teeth = []
+            for tf in tfs:
+                entry, withheld = _tooth_entry(tf, params)
+                teeth.append(entry)
+                warnings += [f"section z={z:g} mm, tooth {tf.index}: {w}" for w in withheld]
             sec = an.section(z)
             sections_doc.append(section_summary(z, teeth, env[z], _envelope_u(teeth, env[z], params)))
             fits_out.append(SectionFit(z, sec.xy_mm, tfs, env[z], sec.closed))

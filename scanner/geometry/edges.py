@@ -42,6 +42,8 @@ class EdgeParams:
     max_gap_mm: float = 0.2            # a wider corner zone than this: the faces are not resolved at the edge
     min_face_points: int = 4           # fewer points on a face: the face is not observable
     min_face_span_mm: float = 0.06     # face points must spread at least this far along the face
+    misfit_noise_ratio: float = 4.0    # a face's scatter up to this many times the points' noise is theirs (clean
+                                       # faces on the twin suite: 1.1-3x); beyond it, the excess is a misfit
     spline_degree: int = 1             # faces of a ground tool are planes; a cubic's end tangent is ~4x noisier
     iterations: int = 4
     straightness_sigmas: float = 4.0   # a bend must improve the fit by this many standard deviations
@@ -50,6 +52,8 @@ class EdgeParams:
     min_sag_mm: float = 0.002          # floor of the bin scatter when judging a bend
     bin_mm: float = 0.02               # straightness is judged on bin medians of this length along the face
     max_extrapolation_mm: float = 0.02  # a face extended to the edge must place it this well (else: not seen)
+    max_land_deg: float = 20.0         # the steepest primary clearance a land may have (lands 4-15 deg, secondaries
+                                       # steeper): bounds how far a worn edge lies outside the outermost point
     max_worn_land_mm: float = 1.2      # a clearance face straight this far from a worn corner is the secondary:
                                        # the land left between is shorter than min_window_mm (short-lands twin:
                                        # 2.1 mm runs read 16.8 deg for an 8 deg land, the edge 0.33 mm off)
@@ -115,7 +119,7 @@ class ToothFit:
     corner_mm: float = 0.0             # points this close to the edge were left out (blurred stripe)
     outermost_xy_mm: np.ndarray | None = None  # the outermost measured point near the edge (where the fit began)
     profile_xy_mm: np.ndarray | None = None  # the tooth's dense profile, in order along its boundary
-    edge_spread_mm: float | None = None  # 1 sigma of a one-face edge extended by the measured cut-off
+    edge_spread_mm: float | None = None  # 1 sigma along its face of a one-face edge placed beyond its points
     rake: FaceFit | None = None
     clearance: FaceFit | None = None
 
@@ -603,7 +607,17 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
         if n_pts < params.min_face_points or span < params.min_face_span_mm:
             reasons.append(f"{names[f]} face has too few well-spread points ({n_pts} over {span:.3f} mm)")
             continue
-        se = _slope_se_deg(t[m], b[m], params.bin_mm, sigma0)
+        c0, c1, _ = _line_fit(t[m], b[m])
+        # The smoothing target comes from the scatter about the face line: a
+        # straight face then stays one line, a bent one gets knots.
+        res = b[m] - (c0 + c1 * t[m])
+        sigma = max(float(np.sqrt(np.mean(res ** 2))), 0.3 * sigma0)
+        # Scatter beyond what the points' noise explains is a misfit (points of another face or
+        # height gathered with it), which the bin medians' scatter does not show: such a face's
+        # direction is uncertain by about that excess over its length (a uniform tilt's 1 sigma).
+        excess = np.sqrt(max(sigma ** 2 - (params.misfit_noise_ratio * sigma0) ** 2, 0.0))
+        se = float(np.hypot(_slope_se_deg(t[m], b[m], params.bin_mm, sigma0),
+                            np.degrees(np.arctan(np.sqrt(12.0) * excess / max(span, 1e-6)))))
         if se > params.max_angle_se_deg:
             reasons.append(f"{names[f]} face too short or scattered to measure its angle "
                            f"(+-{se:.2f} deg over {span:.3f} mm, at most +-{params.max_angle_se_deg:g})")
@@ -612,11 +626,6 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
             reasons.append(f"{names[f]} face too short to measure its angle ({span:.3f} mm of points, "
                            f"at least {params.min_angle_span_gaps * gap:.3f})")
             vague.add(f)
-        c0, c1, _ = _line_fit(t[m], b[m])
-        # The smoothing target comes from the scatter about the face line: a
-        # straight face then stays one line, a bent one gets knots.
-        res = b[m] - (c0 + c1 * t[m])
-        sigma = max(float(np.sqrt(np.mean(res ** 2))), 0.3 * sigma0)
         first = float(t[m].min())
         # worn: the rake face's straight run starts past a worn zone too (a chamfer has two legs);
         # a sharp tooth's land may just be seen only from farther out (a partial turn)
@@ -627,8 +636,25 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
             continue
         sp = _spline_face(t[m], b[m], sigma, edge, d, params.spline_degree)
         faces[f] = FaceFit(edge.copy(), d, n, sp, (float(t[m].min()), float(t[m].max())), n_pts, sigma, se)
+    # Worn: the rake face's straight run starts past a worn zone (a chamfer, a rounding), so its
+    # points do not reach the outermost point. A land too short to measure its angle there may be
+    # the chamfer's leg or its tail: it does not place the edge (short-lands twin: 0.1 mm off).
+    worn_rake = "r" in faces and corner is not None and start.get("r", gap) - gap > params.min_face_span_mm
+    if worn_rake and "c" in faces and "c" in vague:
+        del faces["c"]
+        reasons.append("clearance face next to a worn corner too short to tell from the wear: not used "
+                       "to place the edge")
+    edge_spread = None
     if "c" in faces and "r" in faces:
         edge = _intersect_faces(faces["c"], faces["r"], edge)
+    elif worn_rake and len(faces) == 1:
+        # The sharp edge lies on the rake face extended across the worn zone, and outside the
+        # outermost point by the land's drop from the edge to it (unseen: between none and that
+        # distance times the steepest land's slope).
+        edge, reach = _at_radius(faces["r"], edge, float(np.hypot(*corner)))
+        edge_spread = float(np.linalg.norm(edge - corner)) * np.sin(np.radians(params.max_land_deg)) / np.sqrt(3.0)
+        reasons.append(f"worn tooth, land not measured: edge taken where the rake face, extended "
+                       f"{1000 * reach:.0f} um across the wear, reaches the outermost point's radius")
     elif len(faces) == 1:
         # One face only: the edge is where its points end -- the outermost point,
         # measured, not extrapolated.
@@ -661,12 +687,24 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
                     n_clearance_points=faces["c"].n_points if "c" in faces else 0,
                     values=values, reasons=reasons,
                     worn_mm=max([start[f] - gap for f in faces] + [0.0]), corner_mm=gap,
-                    outermost_xy_mm=None if corner is None else corner.copy(),
+                    outermost_xy_mm=None if corner is None else corner.copy(), edge_spread_mm=edge_spread,
                     profile_xy_mm=_profile(q, key, dz, edge if faces else None,
                                            (faces["r"].direction, faces["c"].direction)
                                            if "r" in faces and "c" in faces else None, params)
                     if len(q) else None,
                     rake=faces.get("r"), clearance=faces.get("c"))
+
+
+def _at_radius(ff: FaceFit, guess: np.ndarray, radius_mm: float) -> tuple[np.ndarray, float]:
+    """The point of a fitted face, extended beyond its first point towards the edge, at ``radius_mm``
+    from the axis, and how far it lies beyond that first point (mm)."""
+    t_first = ff.window_mm[0]
+    p0, d = ff.point(t_first), -ff.tangent(t_first)    # leaving the face's points towards the edge
+    # |p0 + s d| = R: the root ahead (s >= 0); the face rises towards the edge, so one exists
+    b = float(p0 @ d)
+    disc = b * b - float(p0 @ p0) + radius_mm ** 2
+    s = max(-b + np.sqrt(max(disc, 0.0)), 0.0)
+    return p0 + s * d, s
 
 
 def _param_at(ff: FaceFit, p: np.ndarray) -> float:

@@ -28,7 +28,7 @@ import numpy as np
 
 from scanner.geometry.edges import FaceFit, ToothFit
 
-__all__ = ["UncertaintyParams", "calibration_floor_mm", "edge_u_mm", "helix_u_deg", "tooth_u"]
+__all__ = ["UncertaintyParams", "calibration_floor_mm", "edge_u_mm", "helix_u_deg", "tooth_u", "withhold_beyond_floor"]
 
 
 @dataclass(frozen=True)
@@ -45,6 +45,10 @@ class UncertaintyParams:
                                        # up to envelope_blur_mm = 0.02: a uniform spread's 1 sigma)
     calibration_mm: float = 0.0        # a point's position from the calibration's residuals (0: the
                                        # scan's own calibration, whose residuals it does not carry)
+    # The accuracy every reported value must have (the source papers' floor): a value whose expanded
+    # uncertainty (2 u) exceeds it is not reported, with the reason (never a value that may be that wrong).
+    withhold_length_mm: float = 0.050
+    withhold_angle_deg: float = 1.0
 
 
 def calibration_floor_mm(residuals: Mapping | None, pixel_mm: float) -> float:
@@ -107,6 +111,10 @@ def edge_u_mm(tf: ToothFit, bin_mm: float, params: UncertaintyParams) -> tuple[f
 
 def tooth_u(tf: ToothFit, values: Mapping, bin_mm: float, params: UncertaintyParams) -> dict:
     """``NAME_u`` for a section tooth's values (``values``: the entry's reported ones; null stays null)."""
+    e = edge_u_mm(tf, bin_mm, params)
+    # rake and clearance are measured from the radial direction at the edge: an edge placed off by an
+    # angle turns both by it (their difference, the wedge, not)
+    phi_u = math.degrees(e[1] / max(float(np.linalg.norm(tf.edge_xy_mm)), 1e-6)) if e is not None else 0.0
     face_se = {"rake_deg": tf.rake, "clearance_deg": tf.clearance}
     ang = {}
     for k, face in face_se.items():
@@ -114,14 +122,27 @@ def tooth_u(tf: ToothFit, values: Mapping, bin_mm: float, params: UncertaintyPar
         # the calibration's error tilts a face by about its size over the face's length
         cal = math.degrees(math.atan(params.calibration_mm / max(face.window_mm[1], 1e-3))) if face else 0.0
         ang[k] = math.sqrt(se ** 2 + params.angle_floor_deg ** 2 + cal ** 2)
-    out = {"rake_deg_u": ang["rake_deg"], "clearance_deg_u": ang["clearance_deg"],
+    out = {"rake_deg_u": math.hypot(ang["rake_deg"], phi_u), "clearance_deg_u": math.hypot(ang["clearance_deg"], phi_u),
            "wedge_deg_u": math.hypot(ang["rake_deg"], ang["clearance_deg"])}
-    e = edge_u_mm(tf, bin_mm, params)
     if e is not None:
         out["edge_distance_mm_u"] = e[0]
-        out["edge_angle_deg_u"] = math.degrees(e[1] / max(float(np.linalg.norm(tf.edge_xy_mm)), 1e-6))
+        out["edge_angle_deg_u"] = phi_u
     return {k: (out.get(k) if values.get(k[:-2]) is not None else None)
             for k in ("edge_angle_deg_u", "edge_distance_mm_u", "rake_deg_u", "clearance_deg_u", "wedge_deg_u")}
+
+
+def withhold_beyond_floor(entry: dict, params: UncertaintyParams) -> list[str]:
+    """Null (in place) a tooth entry's values whose 2 u exceeds the accuracy floor; why, per value."""
+    out = []
+    for k in ("edge_distance_mm", "rake_deg", "clearance_deg", "wedge_deg"):
+        u = entry.get(f"{k}_u")
+        floor, unit, scale = ((params.withhold_length_mm, "um", 1000.0) if k.endswith("_mm")
+                              else (params.withhold_angle_deg, "deg", 1.0))
+        if entry.get(k) is not None and u is not None and 2.0 * u > floor:
+            out.append(f"{k.rsplit('_', 1)[0].replace('_', ' ')} not reported: the scan backs it only to "
+                       f"+-{2 * u * scale:.{0 if scale > 1 else 2}f} {unit}, the floor is {floor * scale:g} {unit}")
+            entry[k] = entry[f"{k}_u"] = None
+    return out
 
 
 def helix_u_deg(rate_rad_per_mm: float, rate_se: float, radius_mm: float, params: UncertaintyParams) -> float:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import json
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -99,4 +99,25 @@ def render_scan(tool, rig: Rig, out_dir: str | Path, step_deg: float = 1.0, seed
         writer.set_background({cam: f.result() for cam, f in backgrounds.items()})
     writer.close()
     (out / "truth.json").write_text(json.dumps(truth(tool, z_list), indent=1), encoding="utf-8")
+    return out
+
+
+def with_missed_triggers(scan_dir: str | Path, out_dir: str | Path, every: Mapping[str, int],
+                         phase: int = 3) -> Path:
+    """The recording ``scan_dir`` with missed triggers: step ``i`` lacks camera ``c``'s frame where
+    ``i % every[c] == phase``. Written to ``out_dir`` (its ``scan.json`` and ``truth.json``; the camera
+    folders link to the original's frames, so the recording's frame paths stay valid). Returns it."""
+    src, out = Path(scan_dir), Path(out_dir)
+    doc = json.loads((src / "scan.json").read_text(encoding="utf-8"))
+    for i, step in enumerate(doc["steps"]):
+        for cam, n in every.items():
+            if i % n == phase:
+                step["frames"].pop(cam, None)
+    out.mkdir(parents=True, exist_ok=True)
+    for cam in doc["cameras"]:
+        if not (out / cam).exists():
+            (out / cam).symlink_to((src / cam).resolve())
+    if (src / "truth.json").exists():
+        (out / "truth.json").write_text((src / "truth.json").read_text(encoding="utf-8"), encoding="utf-8")
+    (out / "scan.json").write_text(json.dumps(doc), encoding="utf-8")
     return out

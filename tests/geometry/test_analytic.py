@@ -18,6 +18,7 @@ from synthetic import AnalyticMill, cast_cloud  # noqa: E402
 from scanner.cloud import LaserLine, OrganisedCloud
 from scanner.geometry import EdgeParams, GeometryError, GeometryParams, analyse_geometry, find_coarse_edges, fit_section, section_cloud
 from scanner.geometry.sections import CloudIndex
+from scanner.geometry.uncertainty import UncertaintyParams
 from scanner.result_format import TOOTH_KEYS
 
 
@@ -120,12 +121,21 @@ def test_angles_sum_to_ninety(helical):
 
 def test_positive_rake_is_null_with_a_sheet_through_the_axis_and_measured_with_an_offset_sheet():
     mill = AnalyticMill(rake_deg=10.0, helix_deg=25.0)
-    doc, _ = analyse_geometry(cast_cloud(mill, (0.0, 6.0), dz_mm=0.03), [3.0])
+    cloud = cast_cloud(mill, (0.0, 6.0), dz_mm=0.03)
+    doc, _ = analyse_geometry(cloud, [3.0])
     teeth = doc["sections"][0]["teeth"]
     assert all(t["rake_deg"] is None and t["wedge_deg"] is None for t in teeth)
-    assert all(t["clearance_deg"] is not None for t in teeth)
     assert any("rake face not seen" in w for w in doc["warnings"])
     assert _errors(doc, mill)["edge_distance_mm"] < 0.01
+    # The edge lies beyond the clearance face's last point by up to the stripe's cut-off (0.1 mm when the
+    # cloud does not say how its lines were trimmed, as this one does not): at R 10 mm the clearance,
+    # measured at the edge, is then known to +-1.2 deg, beyond the 1 deg floor, and withheld...
+    assert all(t["clearance_deg"] is None for t in teeth)
+    assert sum("clearance not reported" in w and "floor is 1 deg" in w for w in doc["warnings"]) == len(teeth)
+    # ... though it is measured, and within 2 u
+    measured, _ = analyse_geometry(cloud, [3.0], GeometryParams(uncertainty=UncertaintyParams(withhold_angle_deg=90.0)))
+    for t in measured["sections"][0]["teeth"]:
+        assert t["clearance_deg"] == pytest.approx(mill.clearance_deg, abs=min(2 * t["clearance_deg_u"], 0.25))
     doc, _ = analyse_geometry(cast_cloud(mill, (0.0, 6.0), dz_mm=0.03, offset_mm=-2.5), [3.0])
     err = _errors(doc, mill)
     assert err["rake_deg"] < 0.25 and err["wedge_deg"] < 0.35  # + sign: turned towards the tooth's body
@@ -230,3 +240,23 @@ def test_a_land_worn_too_short_to_see_is_not_taken_for_the_secondary_clearance()
             assert any("not told from the secondary clearance" in w for w in doc["warnings"])
         else:  # the rule is what keeps it out
             assert worn["clearance_deg"] == pytest.approx(mill.secondary_deg, abs=3.0)
+
+
+@pytest.mark.parametrize("chamfer", [(0.12, 0.47), (0.20, 0.44)])
+def test_a_worn_tooth_whose_land_is_not_measured_keeps_its_edge_on_the_rake_face(chamfer):
+    # Only the rake face of the worn tooth is fitted. Its edge used to be the outermost point, the far
+    # end of the chamfer: 0.3-0.5 mm along the circle from the sharp edge, the rake read 3-4 deg off.
+    # The sharp edge lies on the rake face extended across the wear, near the outermost radius.
+    mill = AnalyticMill(chamfer={1: chamfer}, land_mm=0.5, secondary_deg=20.0)
+    doc, _ = analyse_geometry(cast_cloud(mill, (2.5, 5.5), dz_mm=0.025), [4.0])
+    true = mill.truth(4.0)[1]
+    worn = min(doc["sections"][0]["teeth"], key=lambda t: abs(_wrap_deg(t["edge_angle_deg"] - true["edge_angle_deg"])))
+    assert abs(_wrap_deg(worn["edge_angle_deg"] - true["edge_angle_deg"])) < 2 * worn["edge_angle_deg_u"] + 0.05
+    assert worn["rake_deg"] == pytest.approx(true["rake_deg"], abs=max(2 * worn["rake_deg_u"], 0.3))
+    assert worn["clearance_deg"] is None
+    # its radius is known only to the land's unseen drop: reported within 2 u, or withheld beyond the floor
+    if worn["edge_distance_mm"] is None:
+        assert any("edge distance not reported" in w and "floor is 50 um" in w for w in doc["warnings"])
+    else:
+        assert abs(worn["edge_distance_mm"] - true["edge_distance_mm"]) <= 2 * worn["edge_distance_mm_u"]
+    assert any("worn tooth, land not measured" in w for w in doc["warnings"])

@@ -39,16 +39,32 @@ def read_pdu(fc: int, address: int, count: int) -> bytes:
 
 
 class RawMaster:
-    """One request, then the bytes the device sends until the line falls silent (or nothing)."""
+    """One request, then the answer frame the device sends (or nothing), and anything trailing it."""
 
     def __init__(self, port: str, baudrate: int):
-        self.line = serial.Serial(port, baudrate=baudrate, parity="N", timeout=1.0, inter_byte_timeout=0.05)
+        self.line = serial.Serial(port, baudrate=baudrate, parity="N", timeout=1.0)
+
+    def _read(self, n: int, timeout_s: float) -> bytes:
+        self.line.timeout = timeout_s
+        return self.line.read(n)
 
     def send(self, raw: bytes, quiet_s: float = 5.0) -> bytes:
+        """The answer, read as long as its own header says it is (a master knows the frame's end from
+        the function code: waiting for silence after every answer cost 5 s a request on a pty), then
+        whatever follows within 0.1 s, which a conforming device never sends."""
         self.line.reset_input_buffer()
-        self.line.timeout = quiet_s
         self.line.write(raw)
-        return self.line.read(512)
+        got = self._read(2, quiet_s)                      # unit id, function code
+        if len(got) == 2:
+            fc = got[1]
+            if fc & 0x80:
+                got += self._read(3, quiet_s)             # exception code, CRC
+            elif fc in (3, 4):
+                got += self._read(1, quiet_s)             # byte count
+                got += self._read(got[2] + 2, quiet_s) if len(got) == 3 else b""
+            elif fc in (6, 16):
+                got += self._read(6, quiet_s)             # address, value or quantity, CRC
+        return got + self._read(512, 0.1)
 
     def request(self, pdu: bytes, unit: int = UNIT) -> bytes:
         """The answer's PDU, its unit id and CRC checked."""

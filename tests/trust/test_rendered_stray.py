@@ -15,7 +15,7 @@ import pytest
 from scanner.paths import profiles_dir
 from scanner.tool_model import load_tool
 from scanner.twin import load_rig
-from scanner.twin.scan import render_scan
+from scanner.twin.scan import render_scan, with_missed_triggers
 
 FAMILY = str(profiles_dir() / "families" / "endmill-4f-d12.toml")
 
@@ -60,16 +60,7 @@ def test_a_shiny_tool_with_stray_light_measures_correctly(shiny, tmp_path, scanh
 
 def test_missed_triggers_do_not_make_the_neighbours_stray_light(shiny, tmp_path, scanhead_analyze):
     # the same frames with every 7th step lacking cam1's frame and every 11th cam0's (missed triggers)
-    doc = json.loads((shiny / "scan.json").read_text())
-    for i, step in enumerate(doc["steps"]):
-        for cam, every in (("cam1", 7), ("cam0", 11)):
-            if i % every == 3:
-                del step["frames"][cam]
-    gappy = tmp_path / "gappy"
-    gappy.mkdir()
-    for cam in ("cam0", "cam1"):      # the rendered frames themselves, the recording's paths unchanged
-        (gappy / cam).symlink_to(shiny / cam)
-    (gappy / "scan.json").write_text(json.dumps(doc))
+    gappy = with_missed_triggers(shiny, tmp_path / "gappy", {"cam1": 7, "cam0": 11})
     truth = json.loads((shiny / "truth.json").read_text())
     out = tmp_path / "r.json"
     assert scanhead_analyze([str(gappy), "--sections", ",".join(str(s["z_mm"]) for s in truth["sections"]),
