@@ -7,6 +7,8 @@ stale frame from an earlier exposure can never be taken for this one.
 
 - :class:`V4l2Camera` - a UVC/V4L2 machine-vision camera in external-trigger
   mode, through OpenCV's V4L2 capture.
+- :class:`GenicamCamera` - a GigE Vision / USB3 Vision camera through
+  Aravis (GenICam), on the head's hardware trigger line (docs/cameras.md).
 - :class:`TwinCamera` - renders the frame with the optical twin at the
   simulated drive's physical shaft angle when the emulated head fires.
 """
@@ -16,18 +18,13 @@ from typing import Protocol
 
 import numpy as np
 
+from firmware_host.cameras.errors import CameraError, CameraTimeout
+from firmware_host.cameras.genicam_camera import CameraLost, GenicamCamera, GenicamSettings
 from firmware_host.cameras.twin_camera import TwinCamera
 from firmware_host.cameras.v4l2_camera import V4l2Camera
 
-__all__ = ["CameraBackend", "CameraError", "CameraTimeout", "V4l2Camera", "TwinCamera"]
-
-
-class CameraError(RuntimeError):
-    """A camera could not be opened or delivered an unusable frame."""
-
-
-class CameraTimeout(CameraError):
-    """No frame arrived within the timeout after a trigger (missed trigger)."""
+__all__ = ["CameraBackend", "CameraError", "CameraTimeout", "CameraLost", "GenicamCamera", "GenicamSettings",
+           "V4l2Camera", "TwinCamera"]
 
 
 class CameraBackend(Protocol):

@@ -60,12 +60,17 @@ class TwinCamera:
         self._count = 0
         self._frames: queue.Queue[cf.Future] = queue.Queue()
 
-    def on_trigger(self, event) -> None:
+    def render(self, event) -> cf.Future | None:
+        """The frame this trigger exposes, rendering; None if the trigger is not for this camera."""
         if not event.camera_mask & (1 << self._bit):
-            return
+            return None
         self._count += 1
-        self._frames.put(self._pool.submit(self.name, self._angle(), bool(event.laser_on),
-                                           self._seed * 1_000_003 + self._count))
+        return self._pool.submit(self.name, self._angle(), bool(event.laser_on), self._seed * 1_000_003 + self._count)
+
+    def on_trigger(self, event) -> None:
+        fut = self.render(event)
+        if fut is not None:
+            self._frames.put(fut)
 
     def arm(self) -> None:
         while True:

@@ -52,13 +52,14 @@ def _load(args) -> "StationConfig":
 
 def _run_reporting(coro, command: str) -> int:
     """Run; a device that cannot be opened or fails is one line on stderr, exit 1."""
+    from firmware_host.cameras import CameraError
     from firmware_host.head import HeadError
     from machine_interface.axis import AxisError
     from machine_interface.nc import NcLinkError
 
     try:
         return asyncio.run(coro)
-    except (AxisError, HeadError, NcLinkError, OSError, SchemaError) as exc:
+    except (AxisError, CameraError, HeadError, NcLinkError, OSError, SchemaError) as exc:
         print(f"scanhead {command}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
 

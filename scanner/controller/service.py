@@ -14,7 +14,7 @@ from typing import AsyncIterator
 
 from machine_interface.axis import load_drive_profile, open_axis
 from machine_interface.nc import (Command, CommandRefused, NcServer, load_nc_config, load_register_map)
-from firmware_host.cameras import V4l2Camera
+from firmware_host.cameras import GenicamCamera, V4l2Camera
 from firmware_host.head import HeadLink
 from scanner.calibration import HeadCalibration
 from scanner.controller.machine import ScanController, ScanRequest, Timeouts, Work
@@ -59,8 +59,11 @@ def open_station(config: StationConfig, world=None):
         stack.callback(head.close)  # runs before axis.close: laser off first
         cameras = {}
         for name, cam in config.raw["cameras"].items():
+            genicam = config.genicam_settings(name) if cam["device"] == "genicam" else None
             if config.simulated:
-                cameras[name] = world.camera(name, cam["trigger_bit"])
+                cameras[name] = world.camera(name, cam["trigger_bit"], genicam)
+            elif genicam is not None:
+                cameras[name] = GenicamCamera(name, genicam, calibration.cameras[name].size_px)
             else:
                 cameras[name] = V4l2Camera(name, cam["device"], calibration.cameras[name].size_px)
             stack.callback(cameras[name].close)

@@ -7,22 +7,32 @@
   pseudo-terminal (the controller's ``HeadLink`` opens the device path),
 - the cameras: :class:`~firmware_host.cameras.TwinCamera`, rendering with the
   optical twin at the drive's *physical* shaft angle when the emulated head
-  fires, lit only if the emulated laser really is on.
+  fires, lit only if the emulated laser really is on. A ``device = "genicam"``
+  camera's frames then go out through Aravis' fake GigE Vision camera on
+  loopback (:mod:`firmware_host.cameras.gige_twin`) and the controller takes
+  them with :class:`~firmware_host.cameras.GenicamCamera`, GVCP and GVSP
+  included; without Aravis installed it falls back to the in-process twin,
+  saying so.
 
 Only the station opener asks this object for anything; the controller and the
 analysis see the same interfaces as on the grinder.
 """
 from __future__ import annotations
 
+import logging
 import tempfile
 from pathlib import Path
 
+from firmware_host.cameras.genicam_camera import AravisUnavailable, GenicamCamera, GenicamSettings
+from firmware_host.cameras.gige_twin import LOOPBACK, FakeGigECamera, GigETwinFeed
 from firmware_host.cameras.twin_camera import TwinCamera, TwinRenderPool
 from firmware_host.head import HeadEmulator
 from machine_interface.axis import SimulatedDrive, load_drive_profile
 from scanner.controller.station_config import StationConfig
 
 __all__ = ["SimulatedMachine"]
+
+log = logging.getLogger(__name__)
 
 
 class SimulatedMachine:
@@ -45,14 +55,32 @@ class SimulatedMachine:
         self.head = HeadEmulator(Path(self._tmp.name) / "head-flash.bin", seed=self._seed)
         self._pool = TwinRenderPool(self.tool, self.rig, workers=render_workers)
         self.head_port: str | None = None
+        self.gige_feeds: dict[str, GigETwinFeed] = {}  # camera name -> its GigE twin, for tests
 
-    def camera(self, name: str, trigger_bit: int) -> TwinCamera:
+    def camera(self, name: str, trigger_bit: int, genicam: GenicamSettings | None = None):
+        """The controller's backend for this twin camera: GenICam over loopback if ``genicam``, else in-process."""
         if name not in self.calibration.cameras:
             raise ValueError(f"rig has no camera {name!r} (has {sorted(self.calibration.cameras)})")
         cam = TwinCamera(name, trigger_bit, self._pool, lambda: self.drive.true_position_deg,
                          seed=self._seed * 31 + trigger_bit)
+        if genicam is not None:
+            try:
+                return self._gige_camera(name, cam, genicam)
+            except AravisUnavailable as exc:
+                log.warning("camera %s: GenICam twin transport unavailable (%s): its frames come from the "
+                            "in-process twin", name, exc)
         self.head.add_trigger_listener(cam.on_trigger)
         return cam
+
+    def _gige_camera(self, name: str, twin: TwinCamera, settings: GenicamSettings) -> GenicamCamera:
+        if settings.address != LOOPBACK or self.gige_feeds:
+            # GVCP's port is fixed: one GigE device per address, and the twin only serves on 127.0.0.1
+            raise ValueError(f"camera {name}: a simulated station has one GenICam camera, at {LOOPBACK}")
+        size = self.calibration.cameras[name].size_px
+        feed = GigETwinFeed(twin, FakeGigECamera(settings.id, sensor_px=size))
+        self.gige_feeds[name] = feed
+        self.head.add_trigger_listener(feed.on_trigger)
+        return GenicamCamera(name, settings, size)
 
     def __enter__(self) -> "SimulatedMachine":
         self.drive.start()
@@ -61,6 +89,8 @@ class SimulatedMachine:
 
     def __exit__(self, *exc) -> None:
         self.head.stop()
+        for feed in self.gige_feeds.values():
+            feed.close()
         self.drive.stop()
         self._pool.close()
         self._tmp.cleanup()

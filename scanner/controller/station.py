@@ -26,6 +26,7 @@ from typing import Any, Awaitable, Callable
 
 import numpy as np
 
+from firmware_host.cameras import CameraLost
 from firmware_host.head import InterlockOpen
 from scanner.calibration import HeadCalibration
 from scanner.controller.machine import ScanFailure, ScanRequest
@@ -156,6 +157,12 @@ class Station:
                 acc.add(*await asyncio.wrap_future(fut))
         if record:
             writer.close()
+        for name, cam in self.cameras.items():  # GenICam: resends, incomplete, late and extra frames
+            if hasattr(cam, "stats"):
+                counts = cam.stats()
+                log.info("camera %s: %s", name, ", ".join(f"{k} {v}" for k, v in counts.items()))
+                if any(counts.get(k) for k in ("extra_frames", "late_frames", "incomplete", "lost_frame_ids")):
+                    warnings.append(f"camera {name}: {counts}")
         if missed > len(thetas):  # more than half the frames of a two-camera head
             raise ScanFailure("camera", f"{missed} of {len(thetas) * len(self.cameras)} frames missing")
         rec = ScanRecord(folder, family, vision, acc.cloud(), len(thetas), missed, time.monotonic() - t0, warnings)
@@ -229,8 +236,11 @@ class Station:
             raise ScanFailure(code, f"{type(exc).__name__}: {exc}") from exc
 
     async def _exposure(self, exposure_us: int, power_pct: float, laser: bool) -> dict[str, np.ndarray | None]:
-        for cam in self.cameras.values():
-            cam.arm()
+        try:
+            for cam in self.cameras.values():
+                cam.arm()
+        except CameraLost as exc:  # no frame will come: fault (laser off, axis stopped)
+            raise ScanFailure("camera", str(exc)) from exc
         if laser:
             await self._device("head", self.head.expose, self.mask, exposure_us, power_pct)
         else:
@@ -239,6 +249,8 @@ class Station:
         for name, cam in self.cameras.items():
             try:
                 frames[name] = await asyncio.to_thread(cam.grab, self.frame_timeout_s)
+            except CameraLost as exc:  # no frame will come: fault (laser off, axis stopped)
+                raise ScanFailure("camera", str(exc)) from exc
             except Exception as exc:  # a missed trigger costs one frame, not the scan
                 log.warning("camera %s: %s", name, exc)
                 frames[name] = None

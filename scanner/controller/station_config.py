@@ -29,7 +29,7 @@ _SCHEMA = Table({
         "port": Field(str, doc="serial device or pyserial URL of the head MCU; 'sim' in a simulated station"),
         "baudrate": Field(int, default=115200, min=9600, max=4_000_000),
     }),
-    "cameras": Table({}, allow_extra=True, doc="one table per camera: device, trigger_bit"),
+    "cameras": Table({}, allow_extra=True, doc="one table per camera: device, trigger_bit[, genicam]"),
     "calibration": Field(str, doc="head calibration profile (cameras + laser plane)"),
     "nc": Field(str, doc="NC link configuration TOML"),
     "scan": Table({
@@ -50,7 +50,30 @@ _SCHEMA = Table({
     }, required=False),
 })
 
-_CAMERA = Table({"device": Field(str), "trigger_bit": Field(int, min=0, max=7)})
+# [cameras.NAME.genicam]: a GenICam camera through Aravis (docs/cameras.md); omitted keys keep the camera's value.
+_GENICAM = Table({
+    "id": Field(str, doc="serial number or user-defined name (DeviceUserID) of the camera"),
+    "address": Field(str, default="", doc="GigE: the camera's fixed IP, opened without discovery"),
+    "pixel_format": Field(str, default="Mono8", choices=("Mono8", "Mono10", "Mono12", "Mono16")),
+    "exposure_us": Field(float, required=False, gt=0, max=1_000_000, doc="default: scan.exposure_us"),
+    "gain_db": Field(float, required=False, min=0, max=48),
+    "trigger_source": Field(str, default="Line0", doc="the input the head's trigger wire is on; 'Software' "
+                                                      "only for a simulated camera"),
+    "trigger_activation": Field(str, default="RisingEdge",
+                                choices=("RisingEdge", "FallingEdge", "AnyEdge", "LevelHigh", "LevelLow")),
+    "roi_px": Field(list, item=int, length=4, required=False, doc="x, y, width, height; default: the "
+                                                                  "calibrated size at 0, 0"),
+    "packet_size_bytes": Field(int, required=False, min=576, max=16_384, doc="GigE: 9000 with jumbo frames"),
+    "packet_delay_ns": Field(int, required=False, min=0, max=1_000_000, doc="GigE inter-packet delay"),
+    "packet_resend": Field(bool, default=True),
+    "buffers": Field(int, default=8, min=2, max=64),
+}, required=False)
+_CAMERA = Table({
+    "device": Field(str, doc="'genicam' ([cameras.NAME.genicam] then says which), a V4L2 device path, or "
+                             "'twin' (simulated station)"),
+    "trigger_bit": Field(int, min=0, max=7),
+    "genicam": _GENICAM,
+})
 
 
 @dataclass(frozen=True)
@@ -67,6 +90,16 @@ class StationConfig:
     @property
     def simulated(self) -> bool:
         return "sim" in self.raw
+
+    def genicam_settings(self, camera: str):
+        """The GenicamSettings of a ``device = "genicam"`` camera (exposure: the scan's unless given)."""
+        from firmware_host.cameras.genicam_camera import GenicamSettings
+
+        g = dict(self.raw["cameras"][camera]["genicam"])
+        g.setdefault("exposure_us", float(self.raw["scan"]["exposure_us"]))
+        if "roi_px" in g:
+            g["roi_px"] = tuple(g["roi_px"])
+        return GenicamSettings(**g)
 
     def corner_response_for(self, step_deg: float) -> Path | None:
         """The head's corner response calibrated at this scan step; None if the station has none."""
@@ -88,6 +121,9 @@ def load_station(path: str | Path) -> StationConfig:
     if not raw["cameras"]:
         raise SchemaError(str(path), "cameras", "at least one camera is needed")
     raw["cameras"] = {name: _CAMERA.check(c, str(path), f"cameras.{name}") for name, c in raw["cameras"].items()}
+    for name, c in raw["cameras"].items():
+        if (c["device"] == "genicam") != ("genicam" in c):
+            raise SchemaError(str(path), f"cameras.{name}", "device = 'genicam' and a [genicam] table go together")
     bits = [c["trigger_bit"] for c in raw["cameras"].values()]
     if len(set(bits)) != len(bits):
         raise SchemaError(str(path), "cameras", "two cameras share a trigger_bit")
