@@ -24,7 +24,8 @@ fi
 # venv DIR LOCK: (re)create DIR with exactly LOCK's packages (hash-checked, nothing resolved), then the
 # project itself, editable and without build isolation (its build backend is in the lock too).
 venv() {
-  local dir=$1 lock=$2 stamp
+  local dir=$1 lock stamp
+  lock=$(genicam_lock "$2")
   stamp=$dir/.installed-$(cat "$lock" pyproject.toml | sha1sum | cut -c1-12)
   [ -f "$stamp" ] && return
   rm -rf "$dir"
@@ -32,6 +33,18 @@ venv() {
   "$dir/bin/python" -m pip install --quiet --no-deps --require-hashes -r "$lock"
   "$dir/bin/python" -m pip install --quiet --no-deps --no-build-isolation -e .
   touch "$stamp"
+}
+
+# genicam_lock LOCK: LOCK, or a copy without the genicam extra (PyGObject, pycairo) where PyGObject cannot be
+# built (Debian's GObject-introspection and cairo headers missing): everything else installs, the sim's
+# GenICam camera falls back to the in-process twin and the camera tests skip, each saying why (docs/cameras.md).
+genicam_lock() {
+  if pkg-config --exists gobject-introspection-1.0 cairo 2>/dev/null; then echo "$1"; return; fi
+  echo "dev.sh: GenICam cameras off (PyGObject cannot be built here); to have them:" \
+       "apt-get install libgirepository1.0-dev libcairo2-dev pkg-config gir1.2-aravis-0.8 aravis-tools" >&2
+  local out=.venv-$(basename "${1%.lock}")-without-genicam.lock  # untracked (.gitignore)
+  awk '/^(pygobject|pycairo)==/ {skip = 1; next} skip && /^    / {next} {skip = 0; print}' "$1" > "$out"
+  echo "$out"
 }
 
 # A lock resolved today at one end of the ranges, into a scratch file (the tracked locks are not touched).

@@ -9,6 +9,11 @@ id scanhead >/dev/null 2>&1 || useradd --system --home /var/lib/scanhead --shell
 install -d -o scanhead -g scanhead /var/lib/scanhead
 install -d "$prefix" /etc/scanhead
 
+# GenICam cameras: Aravis (its GObject typelib) at run time; PyGObject (in the runtime lock) builds from
+# source against the GObject-introspection and cairo headers. docs/cameras.md.
+DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gir1.2-aravis-0.8 aravis-tools \
+  libgirepository1.0-dev libcairo2-dev pkg-config
+
 rsync -a --delete --exclude .venv --exclude .git --exclude out "$src/" "$prefix/src/"
 [ -x "$prefix/.venv/bin/python" ] || python3.11 -m venv "$prefix/.venv"
 # Exactly the locked, hash-checked versions (requirements/README.md), then the product itself built
@@ -22,7 +27,11 @@ rsync -a --delete --exclude .venv --exclude .git --exclude out "$src/" "$prefix/
 
 install -m 0644 "$src/deploy/udev/90-scanhead.rules" /etc/udev/rules.d/
 udevadm control --reload-rules && udevadm trigger || true
-for unit in "$src"/deploy/systemd/*.service "$src"/deploy/can/*.service; do
+# GigE: socket buffers now and at boot; the cameras' NIC (edit its name first); the unit that waits for it.
+install -m 0644 "$src/deploy/gige/90-scanhead-gige.conf" /etc/sysctl.d/ && sysctl -q --system || true
+[ -f /etc/systemd/network/10-scanhead-cameras.network ] ||
+  install -m 0644 "$src/deploy/gige/10-scanhead-cameras.network" /etc/systemd/network/
+for unit in "$src"/deploy/systemd/*.service "$src"/deploy/can/*.service "$src"/deploy/gige/*.service; do
   [ -f "$unit" ] && install -m 0644 "$unit" /etc/systemd/system/
 done
 systemctl daemon-reload

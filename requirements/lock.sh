@@ -11,6 +11,6 @@ common=(--python-version 3.11 --python-platform x86_64-unknown-linux-gnu --gener
         --no-emit-package scanhead --custom-compile-command "requirements/lock.sh" "$@")
 # requirements-runtime.lock: what deploy/install.sh puts on the industrial PC; requirements-dev.lock: that
 # plus the tests' and the tools'.
-"$UV" pip compile pyproject.toml requirements/build.in -o requirements/requirements-runtime.lock "${common[@]}"
-"$UV" pip compile pyproject.toml requirements/build.in requirements/tools.in --extra test \
+"$UV" pip compile pyproject.toml requirements/build.in --extra genicam -o requirements/requirements-runtime.lock "${common[@]}"
+"$UV" pip compile pyproject.toml requirements/build.in requirements/tools.in --extra test --extra genicam \
   -c requirements/requirements-runtime.lock -o requirements/requirements-dev.lock "${common[@]}"

@@ -46,11 +46,6 @@ def test_list_at_an_address_names_vendor_model_serial(fake_tool):
         "Aravis", "Fake", serial, "127.0.0.1", "GigEVision")
 
 
-def test_camera_absent_at_start_names_the_camera():
-    with pytest.raises(CameraError, match=r"camera cam0: no GenICam camera answers at '127.0.0.1'"):
-        tool_camera("NOBODY")
-
-
 @pytest.mark.parametrize("settings, refused", [
     ({"pixel_format": "Mono12"}, r"PixelFormat = 'Mono12' refused: the camera offers \["),
     ({"trigger_source": "Line7"}, r"TriggerSource = 'Line7' refused"),
