@@ -1,7 +1,7 @@
 """Benchmark of the GenICam camera path over loopback: Aravis' fake GigE Vision camera, the head's format.
 
     .venv/bin/python bench/bench_cameras.py [--frames 100] [--width 2560 --height 1920] [--lost 0]
-                                            [--scan-steps 0]
+                                            [--packet-size B] [--scan-steps 0]
 
 Transport: the in-process fake camera (firmware_host.cameras.gige_twin) sends a prepared Mono8 frame over
 GVSP on each trigger, the controller's GenicamCamera takes it. Trigger-to-frame latency (median, p99) is
@@ -32,10 +32,10 @@ def cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def transport(frames: int, size: tuple[int, int], lost_per_mille: float) -> None:
+def transport(frames: int, size: tuple[int, int], lost_per_mille: float, packet_size: int | None) -> None:
     fake = FakeGigECamera("BENCH-CAM", sensor_px=size, lost_packet_ratio=lost_per_mille / 1000)
-    cam = GenicamCamera("bench", GenicamSettings(id="BENCH-CAM", address="127.0.0.1", trigger_source="Software"),
-                        size)
+    cam = GenicamCamera("bench", GenicamSettings(id="BENCH-CAM", address="127.0.0.1", trigger_source="Software",
+                                                 packet_size_bytes=packet_size), size)
     frame = np.random.default_rng(1).integers(0, 255, size[::-1], dtype=np.uint8)
     lat, failed = [], 0
     try:
@@ -58,7 +58,8 @@ def transport(frames: int, size: tuple[int, int], lost_per_mille: float) -> None
         fake.close()
     lat.sort()
     mb = size[0] * size[1] / 1e6
-    print(f"transport {size[0]}x{size[1]} Mono8 ({mb:.1f} MB), {frames} triggers, lost {lost_per_mille:g}/1000:")
+    print(f"transport {size[0]}x{size[1]} Mono8 ({mb:.1f} MB), {frames} triggers, packets of "
+          f"{packet_size or 'the camera default'} B, lost {lost_per_mille:g}/1000:")
     if lat:
         print(f"  trigger to frame: median {statistics.median(lat) * 1e3:.1f} ms, "
               f"p99 {lat[int(0.99 * (len(lat) - 1))] * 1e3:.1f} ms")
@@ -85,7 +86,7 @@ def scan(steps: int) -> None:
     for transport_name in ("gige", "in-process"):
         with tempfile.TemporaryDirectory() as tmp:
             fam = Path(tmp) / "family.toml"
-            fam.write_text(family.replace("step_deg = 2.0", f"step_deg = {360 / steps}"))
+            fam.write_text(family.replace("step_deg = 2.0", f"step_deg = 10.0\nsweep_deg = {10.0 * steps}"))
             cfg = load_station("sim")
             cfg.raw.update(families={"1": str(fam)})
             cfg.raw["scan"]["data_dir"] = tmp
@@ -115,10 +116,11 @@ def main() -> int:
     ap.add_argument("--width", type=int, default=2560)
     ap.add_argument("--height", type=int, default=1920)
     ap.add_argument("--lost", type=float, default=0.0, help="GVSP packets the fake camera drops, per thousand")
+    ap.add_argument("--packet-size", type=int, help="GevSCPSPacketSize (default: the camera's, 1400 B)")
     ap.add_argument("--scan-steps", type=int, default=0)
     args = ap.parse_args()
     logging.basicConfig(level=logging.ERROR)
-    transport(args.frames, (args.width, args.height), args.lost)
+    transport(args.frames, (args.width, args.height), args.lost, args.packet_size)
     if args.scan_steps:
         scan(args.scan_steps)
     return 0

@@ -31,6 +31,7 @@ __all__ = ["AravisUnavailable", "CameraLost", "CameraIncomplete", "SettingRefuse
 # exposed for an earlier trigger. Loopback and a dedicated NIC carry a frame in well under a millisecond;
 # the margin only absorbs the host clock's own jitter.
 STALE_MARGIN_NS = 2_000_000
+LOST_POLL_S = 0.5  # how often a waiting grab looks whether the camera was lost
 OFFSET_WINDOW = 32  # frames over which the camera-to-host clock offset is taken (its minimum)
 
 
@@ -136,9 +137,13 @@ class FrameCounters:
 class GenicamCamera:
     """Real backend of :class:`~firmware_host.cameras.CameraBackend` over Aravis; see the module docstring."""
 
-    def __init__(self, name: str, settings: GenicamSettings, size_px: tuple[int, int] | None = None):
+    def __init__(self, name: str, settings: GenicamSettings, size_px: tuple[int, int] | None = None,
+                 latency_allowance_s: float = 0.0):
+        """``latency_allowance_s`` is added to every grab's timeout: what the camera may take from trigger to
+        frame beyond the station's ``frame_timeout_s`` (a simulated camera renders the frame first)."""
         self.name = name
         self.settings = settings
+        self._allowance_s = latency_allowance_s
         Ar = aravis()
         self._Ar = Ar
         self._cam = self._open(Ar, settings)
@@ -289,14 +294,19 @@ class GenicamCamera:
         raises :class:`CameraIncomplete`; no frame within ``timeout_s``
         :class:`CameraTimeout`, or :class:`CameraLost` if the camera no longer
         answers."""
-        deadline = time.monotonic() + timeout_s
+        deadline = time.monotonic() + timeout_s + self._allowance_s
         while True:
-            left_us = int(max(0.0, deadline - time.monotonic()) * 1e6)
-            buf = self._stream.timeout_pop_buffer(left_us) if left_us else self._stream.try_pop_buffer()
+            left_s = deadline - time.monotonic()
+            # in slices: a lost camera (the heartbeat's control-lost) ends the wait before the timeout
+            buf = self._stream.timeout_pop_buffer(int(min(left_s, LOST_POLL_S) * 1e6)) if left_s > 0 else \
+                self._stream.try_pop_buffer()
+            if buf is None and left_s > LOST_POLL_S and not self._lost.is_set():
+                continue
             if buf is None:
                 self._check_alive()
                 self.counters.timeouts += 1
-                raise CameraTimeout(f"camera {self.name}: no frame within {timeout_s} s of the trigger")
+                raise CameraTimeout(f"camera {self.name}: no frame within {timeout_s + self._allowance_s:g} s "
+                                    "of the trigger")
             try:
                 frame = self._take(buf)
             finally:
@@ -309,6 +319,8 @@ class GenicamCamera:
         fid = buf.get_frame_id()
         if self._last_id is not None:
             skipped = (fid - self._last_id - 1) % 65536  # GVSP block ids are 16 bit on the wire
+            if self._last_id == 65535 and fid == 1:  # GigE Vision 1.x skips block id 0 when it wraps
+                skipped = 0
             if 0 < skipped < 32768:
                 self.counters.lost_frame_ids += skipped
                 self._note(f"frame ids {self._last_id + 1}..{fid - 1} never arrived")

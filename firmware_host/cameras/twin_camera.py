@@ -14,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 
+RENDER_ALLOWANCE_S = 120.0  # what rendering a frame may take on a loaded PC: slower than a real camera
 _worker_scene: tuple = ()
 
 
@@ -86,7 +87,7 @@ class TwinCamera:
             fut = self._frames.get(timeout=timeout_s)
         except queue.Empty:
             raise CameraTimeout(f"camera {self.name}: no trigger within {timeout_s} s") from None
-        return fut.result(timeout=max(timeout_s, 120.0))  # rendering is slower than a real camera
+        return fut.result(timeout=max(timeout_s, RENDER_ALLOWANCE_S))
 
     def close(self) -> None:
         self.arm()

@@ -25,7 +25,7 @@ from pathlib import Path
 
 from firmware_host.cameras.genicam_camera import AravisUnavailable, GenicamCamera, GenicamSettings
 from firmware_host.cameras.gige_twin import LOOPBACK, FakeGigECamera, GigETwinFeed
-from firmware_host.cameras.twin_camera import TwinCamera, TwinRenderPool
+from firmware_host.cameras.twin_camera import RENDER_ALLOWANCE_S, TwinCamera, TwinRenderPool
 from firmware_host.head import HeadEmulator
 from machine_interface.axis import SimulatedDrive, load_drive_profile
 from scanner.controller.station_config import StationConfig
@@ -80,7 +80,7 @@ class SimulatedMachine:
         feed = GigETwinFeed(twin, FakeGigECamera(settings.id, sensor_px=size))
         self.gige_feeds[name] = feed
         self.head.add_trigger_listener(feed.on_trigger)
-        return GenicamCamera(name, settings, size)
+        return GenicamCamera(name, settings, size, latency_allowance_s=RENDER_ALLOWANCE_S)
 
     def __enter__(self) -> "SimulatedMachine":
         self.drive.start()

@@ -26,9 +26,12 @@ def aravis_module():
     from firmware_host.cameras.genicam_camera import AravisUnavailable, aravis
 
     try:
-        return aravis()
+        module = aravis()
     except AravisUnavailable as exc:
         _unavailable(str(exc))
+    if not gvcp_port_free():  # these tests start GigE cameras there
+        _unavailable("127.0.0.1:3956 (GVCP) is held by another process, e.g. a simulated station running")
+    return module
 
 
 @pytest.fixture

@@ -206,3 +206,16 @@ def test_late_frame_of_an_earlier_trigger_is_never_paired_with_this_step(fed):
     fake.serve(frame_of(2))
     assert cam.grab(5.0)[0, 0] == 2
     assert cam.stats()["late_frames"] == 1
+
+
+def test_frame_ids_wrapping_past_65535_lose_no_frame(fed):
+    # GVSP's 16-bit block id skips 0 when it wraps (65535 -> 1): counted as a lost frame before
+    fake, cam = fed
+    ids = []
+    while len(ids) < 2 or ids[-1] > ids[-2]:
+        assert len(ids) < 1000, "no wrap"
+        cam.arm()
+        fake.serve(frame_of(len(ids) % 256))
+        assert cam.grab(5.0)[0, 0] == len(ids) % 256
+        ids.append(cam.last_frame_id)
+    assert ids[-2:] == [65535, 1] and cam.stats()["lost_frame_ids"] == 0

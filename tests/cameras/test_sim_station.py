@@ -35,6 +35,11 @@ def station(tmp_path: Path, request):
 
 
 def test_camera_vanishing_mid_scan_is_a_camera_fault_with_laser_off_and_axis_stopped(station):
+    # Far shorter than any rendering: the GigE twin's frames come after it, as they did on a loaded PC (load
+    # 21 on 2 cores), where a 5 s timeout lost cam0's frames that the in-process twin waited for. The twin's
+    # rendering allowance covers them now, as it does the in-process twin's.
+    station.raw["scan"]["frame_timeout_s"] = 0.01
+
     async def run():
         with SimulatedMachine(station, render_workers=1) as world:
             async with running_service(station, world, nc_port=free_port()) as service:
@@ -55,7 +60,8 @@ def test_camera_vanishing_mid_scan_is_a_camera_fault_with_laser_off_and_axis_sto
                     angle = world.drive.true_position_deg
                     await asyncio.sleep(0.3)
                     assert abs(world.drive.true_position_deg - angle) < 1e-3, "axis still moving"
-                    assert cams["cam0"].stats()["frames"] >= 3
+                    stats = cams["cam0"].stats()
+                    assert stats["frames"] >= 3 and stats["timeouts"] == 0, stats
     asyncio.run(run())
 
 
