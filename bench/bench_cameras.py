@@ -103,10 +103,11 @@ def scan(steps: int) -> None:
                             await nc.wait_state("scanning", timeout_s=60)
                             t = time.perf_counter()
                             await nc.wait_state("analysing", "fault", "done", timeout_s=1800)
-                            return time.perf_counter() - t, service.station.cameras["cam0"]
+                            cam0 = service.station.cameras["cam0"]  # its counters while the stream is open
+                            return time.perf_counter() - t, cam0.stats() if hasattr(cam0, "stats") else None
 
-            seconds, cam0 = asyncio.run(run())
-            extra = f", cam0 {cam0.stats()}" if hasattr(cam0, "stats") else ""
+            seconds, counts = asyncio.run(run())
+            extra = f", cam0 {counts}" if counts else ""
             print(f"scan, {steps} steps, cam0 {transport_name}: scanning {seconds:.1f} s{extra}")
 
 
