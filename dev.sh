@@ -50,7 +50,7 @@ genicam_lock() {
 # A lock resolved today at one end of the ranges, into a scratch file (the tracked locks are not touched).
 lane_lock() {
   local out=.venv-$1.lock resolution=$2
-  .venv/bin/uv pip compile pyproject.toml requirements/build.in requirements/tools.in --extra test --quiet --generate-hashes \
+  .venv/bin/uv pip compile pyproject.toml requirements/build.in requirements/tools.in --extra test --extra genicam --quiet --generate-hashes \
     --no-emit-package scanhead --python-version 3.11 --resolution "$resolution" -o "$out"
   echo "$out"
 }
