@@ -14,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 
+RENDER_ALLOWANCE_S = 120.0  # what rendering a frame may take on a loaded PC: slower than a real camera
 _worker_scene: tuple = ()
 
 
@@ -60,12 +61,17 @@ class TwinCamera:
         self._count = 0
         self._frames: queue.Queue[cf.Future] = queue.Queue()
 
-    def on_trigger(self, event) -> None:
+    def render(self, event) -> cf.Future | None:
+        """The frame this trigger exposes, rendering; None if the trigger is not for this camera."""
         if not event.camera_mask & (1 << self._bit):
-            return
+            return None
         self._count += 1
-        self._frames.put(self._pool.submit(self.name, self._angle(), bool(event.laser_on),
-                                           self._seed * 1_000_003 + self._count))
+        return self._pool.submit(self.name, self._angle(), bool(event.laser_on), self._seed * 1_000_003 + self._count)
+
+    def on_trigger(self, event) -> None:
+        fut = self.render(event)
+        if fut is not None:
+            self._frames.put(fut)
 
     def arm(self) -> None:
         while True:
@@ -81,7 +87,7 @@ class TwinCamera:
             fut = self._frames.get(timeout=timeout_s)
         except queue.Empty:
             raise CameraTimeout(f"camera {self.name}: no trigger within {timeout_s} s") from None
-        return fut.result(timeout=max(timeout_s, 120.0))  # rendering is slower than a real camera
+        return fut.result(timeout=max(timeout_s, RENDER_ALLOWANCE_S))
 
     def close(self) -> None:
         self.arm()
