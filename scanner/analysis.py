@@ -17,7 +17,8 @@ from typing import Callable
 from scanner.geometry import GeometryParams, analyse_geometry
 from scanner.cloud import OrganisedCloud
 from scanner.result_format import json_safe
-from scanner.scan_format import open_scan
+from scanner.calibration import HeadCalibration
+from scanner.scan_format import Scan, open_scan
 from scanner.trust import QualityLimits, ScanNotTrusted, TrustLimits, distrust, tooth_quality
 from scanner.vision import VisionParams, build_cloud, write_ply
 
@@ -30,12 +31,27 @@ class AnalysisError(ValueError):
     """The scan cannot be analysed as asked (one clear line)."""
 
 
+def _recalibrated(scan: Scan, calibration: HeadCalibration) -> HeadCalibration:
+    """The scan's cameras as ``calibration`` has them, with its laser plane; a camera it lacks is refused."""
+    cams = {}
+    for name, own in scan.cameras.items():
+        cam = calibration.cameras.get(name)
+        if cam is None:
+            raise AnalysisError(f"the calibration has no camera {name!r}, which the scan uses "
+                                f"(it has {', '.join(sorted(calibration.cameras))})")
+        if cam.size_px != own.size_px:
+            raise AnalysisError(f"the calibration's camera {name!r} is {cam.size_px[0]}x{cam.size_px[1]} px, "
+                                f"the scan's {own.size_px[0]}x{own.size_px[1]} px")
+        cams[name] = cam
+    return HeadCalibration(cams, calibration.laser)
+
+
 def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = None, reference: str | Path | None = None,
                  plots_dir: str | Path | None = None, progress: Progress | None = None,
                  ply_path: str | Path | None = None, vision_params: VisionParams | None = None,
                  geometry_params: GeometryParams = GeometryParams(), cloud: OrganisedCloud | None = None,
                  corner_response: str | Path | None = None, trust: TrustLimits = TrustLimits(),
-                 quality: QualityLimits = QualityLimits()) -> dict:
+                 quality: QualityLimits = QualityLimits(), calibration: HeadCalibration | None = None) -> dict:
     """Analyse the ``regrind-scan/1`` folder ``scan_folder``; returns the result document.
 
     ``sections``: heights (mm, tool frame) in the order wanted, None to let
@@ -53,10 +69,16 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
     bounds of the trust gate (:mod:`scanner.trust`); the reference, when given, is
     also the family the gate checks flutes, diameter and helix against. ``quality``: the
     bounds of each tooth's quality word (``teeth[i].quality``, :func:`scanner.trust.tooth_quality`).
+    ``calibration``: cameras and laser plane to analyse with in place of the scan's own
+    (``scanhead analyze --calibration``); every camera of the scan must be in it, at the scan's size.
     """
     say = progress or (lambda stage, frac: None)
     t0 = time.perf_counter()
     scan = open_scan(scan_folder) if cloud is None else None  # a live cloud needs no recorded frames
+    if calibration is not None:
+        if scan is None:
+            raise AnalysisError("a calibration cannot be applied to a cloud already built")
+        scan.calibration = _recalibrated(scan, calibration)
     ref = None
     if reference is not None:
         from scanner.wear import load_reference  # only analyses with a reference need wear

@@ -1,6 +1,7 @@
 """``scanhead analyze``: a recorded scan in, a ``regrind-result/1`` document out (formats.md).
 
-    scanhead analyze SCAN [--sections Z1,Z2,...] [--reference RESULT_OR_PROFILE] [--out RESULT.json]
+    scanhead analyze SCAN [--sections Z1,Z2,...] [--reference RESULT_OR_PROFILE] [--calibration CAL.json]
+                          [--out RESULT.json]
                           [--ply OUT.ply] [--plots DIR] [--corner-response RESPONSE.toml]
 
 The result goes to standard output without ``--out``; progress goes to
@@ -33,6 +34,9 @@ def add_commands(subparsers) -> None:
                         "the measured fluted length)")
     p.add_argument("--reference", metavar="RESULT_OR_PROFILE",
                    help="a regrind-result/1 JSON, a tool-family TOML or a family name in profiles/families")
+    p.add_argument("--calibration", type=Path, metavar="CAL.json",
+                   help="analyse with this regrind-calibration/1 file's cameras and laser plane instead of the "
+                        "scan's own (scanhead calibrate writes it)")
     p.add_argument("--out", type=Path, metavar="RESULT.json", help="write the result here (default: stdout)")
     p.add_argument("--ply", type=Path, metavar="OUT.ply", help="also write the fused point cloud as PLY")
     p.add_argument("--plots", type=Path, metavar="DIR",
@@ -85,7 +89,7 @@ def _write(doc: dict, out: Path | None) -> None:
 def _run(args) -> int:
     # Imported here: `scanhead --help` must not pay for OpenCV and SciPy.
     from scanner.analysis import AnalysisError, analyse_scan
-    from scanner.calibration import CalibrationError
+    from scanner.calibration import CalibrationError, load_calibration
     from scanner.geometry import GeometryError
     from scanner.result_format import ResultFormatError
     from scanner.scan_format import ScanFormatError
@@ -102,8 +106,9 @@ def _run(args) -> int:
         return _fail(f"{args.out}: the folder for --out does not exist")
     try:
         progress = _Progress() if sys.stderr.isatty() else None  # a log or a pipe gets only the outcome
+        calibration = load_calibration(args.calibration) if args.calibration is not None else None
         doc = analyse_scan(args.scan, sections, args.reference, args.plots, progress, ply_path=args.ply,
-                           corner_response=args.corner_response)
+                           corner_response=args.corner_response, calibration=calibration)
     except ScanNotTrusted as exc:
         return _fail(f"{args.scan}: {exc}", 3)
     except (AnalysisError, CalibrationError, GeometryError, ResultFormatError, ScanFormatError, SchemaError,
@@ -111,5 +116,7 @@ def _run(args) -> int:
         return _fail(str(exc))
     except OSError as exc:
         return _fail(f"{exc.filename or ''}: {exc.strerror or exc}".lstrip(": "))
+    if args.calibration is not None:
+        doc.setdefault("analysis", {})["calibration"] = str(args.calibration)  # the result names what measured it
     _write(doc, args.out)
     return 0

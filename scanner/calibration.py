@@ -14,7 +14,8 @@ from typing import Any, Mapping
 import cv2
 import numpy as np
 
-__all__ = ["CalibrationError", "Camera", "LaserPlane", "HeadCalibration"]
+__all__ = ["CalibrationError", "CalibrationFileError", "Camera", "LaserPlane", "HeadCalibration", "load_calibration",
+           "CALIBRATION_FORMAT"]
 
 _ORTHO_TOL = 1e-6
 _UNIT_TOL = 1e-6
@@ -162,3 +163,40 @@ class HeadCalibration:
     def to_dict(self) -> dict:
         return {"laser": {"plane": self.laser.to_list()},
                 "cameras": {n: c.to_dict() for n, c in self.cameras.items()}}
+
+
+#: The head calibration file ``scanhead calibrate`` writes (``../shared/spec/formats.md``).
+CALIBRATION_FORMAT = "regrind-calibration/1"
+
+
+class CalibrationFileError(CalibrationError):
+    """A ``regrind-calibration/1`` file breaks the contract: ``file: key: problem``."""
+
+    def __init__(self, file, key: str, problem: str):
+        from scanner.toml_schema import one_line
+
+        self.file = str(file)
+        ValueError.__init__(self, f"{file}: {one_line(key)}: {one_line(problem)}")
+        self.key, self.problem = key, problem
+
+
+def load_calibration(path) -> HeadCalibration:
+    """The cameras and laser plane of a ``regrind-calibration/1`` file (its residuals are the fit's record)."""
+    from pathlib import Path
+
+    from scanner.result_format import read_json
+    from scanner.toml_schema import short_repr
+
+    path = Path(path)
+    doc = read_json(path, CalibrationFileError)
+    if not isinstance(doc, dict):
+        raise CalibrationFileError(path, "<top>", "must be a JSON object")
+    for k in ("format", "laser", "cameras"):
+        if k not in doc:
+            raise CalibrationFileError(path, k, "missing")
+    if doc["format"] != CALIBRATION_FORMAT:
+        raise CalibrationFileError(path, "format", f"must be {CALIBRATION_FORMAT!r}, got {short_repr(doc['format'])}")
+    try:
+        return HeadCalibration.from_dict(doc["laser"], doc["cameras"])
+    except CalibrationError as exc:
+        raise CalibrationFileError(path, exc.key, exc.problem) from None

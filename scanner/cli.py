@@ -15,6 +15,7 @@ COMMAND_MODULES = (
     "scanner.controller.cli",     # scan, serve
     "scanner.analyze_cli",        # analyze
     "scanner.wear.calibrate_cli",  # calibrate-corners
+    "scanner.calibrate.cli",      # calibrate, capture-calibration
     "scanner.twin.cli",           # sim
     "firmware_host.cli",          # profile, firmware
 )

@@ -50,7 +50,7 @@ from scanner.calibration import Camera
 from scanner.twin.rig import Rig
 from scanner.twin.trace import Surface, cylinder_span, first_hit, normals, unblocked
 
-__all__ = ["LitCurve", "lit_curve", "render_frame", "true_stripe_px", "rz"]
+__all__ = ["LitCurve", "lit_curve", "laser_signal", "render_frame", "sensor", "speckle", "true_stripe_px", "rz"]
 
 _BAND_SIGMAS = 4.0      # the band is cast out to 4 sheet sigmas (exp(-8) = 3e-4 of the peak)
 _MAX_HALF_WIDTH_PX = 32  # cap of the cast half-width where the sheet grazes a face
@@ -348,16 +348,10 @@ def render_frame(tool, rig: Rig, camera: str, theta_deg: float, seed: int,
     rng = np.random.default_rng(seed)
     signal = _ambient(cam.size_px, opt.ambient_e, opt.vignetting).copy()
     if laser_on:
-        surface = _surface(tool)
-        curve = lit_curve(surface, rig, theta_deg)
-        ss_u, ss_v = _cast_map(*_band_in_image(curve, rig, cam, theta_deg), cam.size_px, roi_px)
-        if ss_u.any():
-            laser, (u0, v0) = _laser_image(surface, rig, cam, theta_deg, ss_u, ss_v)
-            if opt.speckle_contrast > 0:
-                grain = cv2.GaussianBlur(rng.standard_normal(laser.shape, dtype=np.float32), (0, 0),
-                                         opt.psf_sigma_px)
-                grain *= opt.speckle_contrast * 2 * np.sqrt(np.pi) * opt.psf_sigma_px  # unit std after the blur
-                laser *= np.maximum(1 + grain, 0)
+        lit = laser_signal(tool, rig, camera, theta_deg, roi_px)
+        if lit is not None:
+            laser, (u0, v0) = lit
+            speckle(laser, rng, opt)
             _add(signal, laser, u0, v0)
             if opt.false_reflection_gain > 0:
                 du, dv = np.round(opt.false_reflection_offset_px).astype(int)
@@ -365,6 +359,37 @@ def render_frame(tool, rig: Rig, camera: str, theta_deg: float, seed: int,
         if opt.stray_peak_e > 0 and (opt.stray_streaks_per_frame > 0 or opt.stray_glints_per_frame > 0):
             # its own generator: stray light on or off leaves the rest of the frame's noise as it was
             signal += _stray_light(cam.size_px, opt, np.random.default_rng([seed, 0x57A7]))
+    return sensor(signal, rng, opt)
+
+
+def laser_signal(tool, rig: Rig, camera: str, theta_deg: float,
+                 roi_px: tuple[int, int, int, int] | None = None) -> tuple[np.ndarray, tuple[int, int]] | None:
+    """The laser light camera ``camera`` collects at axis angle ``theta_deg``, before speckle and noise.
+
+    ``(patch, (u0, v0))``: electrons (float32) over a box of the frame whose
+    top-left pixel is ``(u0, v0)``; None where the camera sees no lit point.
+    Steps 1 to 4 of the module's image formation; ``tool`` is an end mill or
+    any :class:`Surface` (the calibration target, ``scanner.twin.calib_render``).
+    """
+    cam = rig.calibration.cameras[camera]
+    surface = _surface(tool)
+    curve = lit_curve(surface, rig, theta_deg)
+    ss_u, ss_v = _cast_map(*_band_in_image(curve, rig, cam, theta_deg), cam.size_px, roi_px)
+    if not ss_u.any():
+        return None
+    return _laser_image(surface, rig, cam, theta_deg, ss_u, ss_v)
+
+
+def speckle(laser: np.ndarray, rng: np.random.Generator, opt) -> None:
+    """Multiplicative speckle (grain ~ the PSF) on the laser signal ``laser``, in place."""
+    if opt.speckle_contrast > 0:
+        grain = cv2.GaussianBlur(rng.standard_normal(laser.shape, dtype=np.float32), (0, 0), opt.psf_sigma_px)
+        grain *= opt.speckle_contrast * 2 * np.sqrt(np.pi) * opt.psf_sigma_px  # unit std after the blur
+        laser *= np.maximum(1 + grain, 0)
+
+
+def sensor(signal: np.ndarray, rng: np.random.Generator, opt) -> np.ndarray:
+    """The frame the sensor reads out of ``signal`` (electrons, float32 (H, W), overwritten)."""
     return _sensor(signal, rng.standard_normal(signal.shape, dtype=np.float32), opt)
 
 
