@@ -60,7 +60,8 @@ def _calibrate(args) -> int:
         return _fail("calibrate", f"{args.out}: the folder for --out does not exist")
     try:
         capture = open_capture(args.capture)
-        doc = calibrate_capture(capture, say=lambda msg: print(f"scanhead calibrate: {msg}", file=sys.stderr))
+        say = (lambda msg: print(f"scanhead calibrate: {msg}", file=sys.stderr)) if sys.stderr.isatty() else None
+        doc = calibrate_capture(capture, say=say)  # progress on a terminal only: a log gets the outcome
     except CalibrationRefused as exc:
         return _fail("calibrate", f"{args.capture}: {exc}")
     except (CaptureFormatError, VisionError) as exc:

@@ -40,9 +40,9 @@ def rotvec(R: np.ndarray) -> np.ndarray:
 def project(X_cam: np.ndarray, intr: np.ndarray) -> np.ndarray:
     """Camera-frame points (N, 3) to distorted pixels (N, 2).
 
-    ``intr = [fx, fy, cx, cy, k1, k2, p1, p2, k3]``.
+    ``intr = [fx, fy, cx, cy, k1, k2, p1, p2, k3]``, one (9,) for all points or one row (N, 9) per point.
     """
-    fx, fy, cx, cy, k1, k2, p1, p2, k3 = intr
+    fx, fy, cx, cy, k1, k2, p1, p2, k3 = np.moveaxis(np.asarray(intr), -1, 0)
     x = X_cam[:, 0] / X_cam[:, 2]
     y = X_cam[:, 1] / X_cam[:, 2]
     r2 = x * x + y * y

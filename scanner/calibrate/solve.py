@@ -109,7 +109,8 @@ def calibrate_capture(capture: Capture, limits: Limits = Limits(),
         if rms[c] > limits.max_rms_px:
             raise CalibrationRefused(f"camera {c} disagrees with the others: its corners are {rms[c]:.2f} px rms "
                                      f"off the joint fit (at most {limits.max_rms_px} px)")
-    say("joint fit: " + ", ".join(f"{c} {rms[c]:.3f} px over {counts[c]} views" for c in cams))
+    say(f"joint fit ({state['evaluations']} evaluations): "
+        + ", ".join(f"{c} {rms[c]:.3f} px over {counts[c]} views" for c in cams))
     points, plane_cams = _laser_points(capture, state, limits, report)
     plane, inliers = _fit_plane(points, plane_cams, limits)
     provisional = HeadCalibration(state["cameras"], plane)
@@ -366,32 +367,38 @@ def _bundle_adjust(capture: Capture, views: list[_View], start: dict, cams: list
             sparsity[r, off_free[v.index]:off_free[v.index] + 6] = 1
         row += 2 * len(v.det.ids)
 
+    # every corner of every view stacked: which view, camera and pose it belongs to
+    obj = np.vstack([v.det.object_mm for v in views])
+    img = np.vstack([v.det.image_px for v in views])
+    n_pts = [len(v.det.ids) for v in views]
+    view_of = np.repeat(np.arange(len(views)), n_pts)
+    cam_of = np.repeat([cams.index(v.camera) for v in views], n_pts)
+    axis_views = np.array([v.kind == "axis" for v in views])
+    q_axis = np.array([rz[v.theta_deg] if v.kind == "axis" else np.eye(3) for v in views])
+    free_of_view = np.array([free_ids.index(v.index) if v.kind == "free" else 0 for v in views])
+
     def unpack(x):
-        out = {}
-        for c in cams:
-            p = x[off_cam[c]:off_cam[c] + n_cam]
-            out[c] = (np.concatenate([p[:8], [0.0]]), rotation(p[8:11]), p[11:14])
+        intr = np.array([np.concatenate([x[off_cam[c]:off_cam[c] + 8], [0.0]]) for c in cams])
+        Rc = np.array([rotation(x[off_cam[c] + 8:off_cam[c] + 11]) for c in cams])
+        tc = np.array([x[off_cam[c] + 11:off_cam[c] + 14] for c in cams])
         mount = (rotation(x[off_mount:off_mount + 3]), np.array([x[off_mount + 3], 0.0, z0]))
         free = {f: (rotation(x[off_free[f]:off_free[f] + 3]), x[off_free[f] + 3:off_free[f] + 6]) for f in free_ids}
-        return out, mount, free
+        return intr, Rc, tc, mount, free
 
     def residuals(x):
-        cam_p, (mR_, mt_), free = unpack(x)
-        out = []
-        for v in views:
-            if v.kind == "axis":
-                q = rz[v.theta_deg]
-                X = v.det.object_mm @ (q @ mR_).T + q @ mt_
-            else:
-                Rf, tf = free[v.index]
-                X = v.det.object_mm @ Rf.T + tf
-            intr_, Rc, tc = cam_p[v.camera]
-            out.append((project(X @ Rc.T + tc, intr_) - v.det.image_px).ravel())
-        return np.concatenate(out)
+        intr, Rc, tc, (mR_, mt_), free = unpack(x)
+        Rf = np.array([free[f][0] for f in free_ids]) if free_ids else np.zeros((1, 3, 3))
+        tf = np.array([free[f][1] for f in free_ids]) if free_ids else np.zeros((1, 3))
+        # each view's target pose in the machine frame: Rz(-theta) of the mount, or its own
+        A = np.where(axis_views[:, None, None], q_axis @ mR_, Rf[free_of_view])
+        b = np.where(axis_views[:, None], q_axis @ mt_, tf[free_of_view])
+        X = np.einsum("pij,pj->pi", A[view_of], obj) + b[view_of]
+        Xc = np.einsum("pij,pj->pi", Rc[cam_of], X) + tc[cam_of]
+        return (project(Xc, intr[cam_of]) - img).ravel()
 
-    sol = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", xtol=1e-12,
-                        ftol=1e-12, gtol=1e-12, max_nfev=200)
-    cam_p, (mR_, mt_), free = unpack(sol.x)
+    sol = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", xtol=1e-10,
+                        ftol=1e-10, gtol=1e-10, max_nfev=100, tr_options={"atol": 1e-14, "btol": 1e-14, "maxiter": 2000})
+    intr, Rc_all, tc_all, (mR_, mt_), free = unpack(sol.x)
     res = sol.fun.reshape(-1, 2)
     err = np.linalg.norm(res, axis=1)
     rms, counts, row = {}, {}, 0
@@ -404,11 +411,11 @@ def _bundle_adjust(capture: Capture, views: list[_View], start: dict, cams: list
         rms[c] = float(np.sqrt(np.mean(e ** 2)))
         counts[c] = len(per_cam[c])
     cameras = {}
-    for c in cams:
-        intr_, Rc, tc = cam_p[c]
+    for k, c in enumerate(cams):
+        intr_ = intr[k]
         K = np.array([[intr_[0], 0, intr_[2]], [0, intr_[1], intr_[3]], [0, 0, 1]])
-        cameras[c] = Camera(c, capture.sizes_px[c], K, intr_[4:9].copy(), Rc, tc.copy())
-    return {"cameras": cameras, "mount": (mR_, mt_), "free": free}, rms, counts
+        cameras[c] = Camera(c, capture.sizes_px[c], K, intr_[4:9].copy(), Rc_all[k], tc_all[k].copy())
+    return {"cameras": cameras, "mount": (mR_, mt_), "free": free, "evaluations": int(sol.nfev)}, rms, counts
 
 
 def _axis_residual(views: list[_View], state: dict) -> float:

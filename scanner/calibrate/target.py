@@ -63,23 +63,29 @@ class Target:
             return 0.0, 0.0, self.grid[0] * s, self.grid[1] * s
         return -s, -s, self.grid[0] * s, self.grid[1] * s
 
-    def reflectance(self, xy_mm: np.ndarray, pixels_per_mm: float = 40.0) -> np.ndarray:
+    def reflectance(self, xy_mm: np.ndarray, footprint_mm: np.ndarray | None = None) -> np.ndarray:
         """1 on white print, 0 on black, at object points (N, 2); NaN outside the pattern.
 
-        The pattern as printed: a chessboard exactly, a ChArUco board from
-        OpenCV's own ``generateImage`` at ``pixels_per_mm`` (nearest texel).
+        The squares are exact: with ``footprint_mm`` (N, 2), the widths of a
+        box about each point along object x and y, their average over that
+        box (what an area sample sees; the twin renders with it). A ChArUco
+        marker's cells come from OpenCV's own ``generateImage`` (nearest texel).
         """
         x, y = xy_mm[:, 0], xy_mm[:, 1]
         x0, y0, x1, y1 = self.extent_mm
         inside = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
         s = self.square_mm
-        if self.kind == "chessboard":
-            white = ((np.floor(x / s) + np.floor(y / s)) % 2 != 0).astype(float)
-        else:
-            tex = self._texture(pixels_per_mm)
-            c = np.clip((x * pixels_per_mm).astype(int), 0, tex.shape[1] - 1)
-            r = np.clip((y * pixels_per_mm).astype(int), 0, tex.shape[0] - 1)
-            white = tex[r, c]
+        w = np.zeros_like(xy_mm) if footprint_mm is None else footprint_mm
+        # squares: white where floor(x/s) + floor(y/s) is odd, i.e. where the two square waves differ
+        white = 0.5 * (1.0 - _box_square_wave(x, s, w[:, 0]) * _box_square_wave(y, s, w[:, 1]))
+        if self.kind == "charuco":
+            # markers sit centred in the white squares
+            cx, cy = (np.floor(x / s) + 0.5) * s, (np.floor(y / s) + 0.5) * s
+            in_marker = (np.abs(x - cx) < 0.5 * self.marker_mm) & (np.abs(y - cy) < 0.5 * self.marker_mm)
+            tex = self._texture(40.0 * max(1.0, 2.5 / s))
+            c = np.clip((x * tex.shape[1] / (self.grid[0] * s)).astype(int), 0, tex.shape[1] - 1)
+            r = np.clip((y * tex.shape[0] / (self.grid[1] * s)).astype(int), 0, tex.shape[0] - 1)
+            white = np.where(in_marker & (white > 0.5), tex[r, c], white)
         return np.where(inside, white, np.nan)
 
     def white_mask(self, xy_mm: np.ndarray, margin_mm: float) -> np.ndarray:
@@ -123,9 +129,14 @@ class Target:
 
         The detectors' own corners are ~0.2 px rms off on the twin's frames;
         the saddle-point refinement brings them to the noise's ~0.05 px. The
-        window stays inside the four squares about the corner.
+        window stays inside the four squares about the corner and, on a
+        ChArUco board, off the markers (their edges would pull the saddle).
         """
-        win = max(2, int(0.3 * self._square_px(uv, ids)))
+        square_px = self._square_px(uv, ids)
+        half = 0.3 * square_px
+        if self.kind == "charuco":
+            half = min(half, 0.8 * 0.5 * (self.square_mm - self.marker_mm) / self.square_mm * square_px)
+        win = max(2, int(half))
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
         out = cv2.cornerSubPix(img, np.ascontiguousarray(uv, np.float32).reshape(-1, 1, 2), (win, win), (-1, -1),
                                crit)
@@ -170,6 +181,19 @@ class Target:
             if v_in < v_out:  # the first quad's square is the darker one: black
                 return cand
         return None
+
+
+def _box_square_wave(x: np.ndarray, period_half: float, width: np.ndarray) -> np.ndarray:
+    """``+1`` on even squares, ``-1`` on odd ones along one axis, averaged over a box of ``width`` about ``x``.
+
+    Exact for a box narrower than a square: only the nearest edge is in it, and
+    a step averaged over a box is a linear ramp.
+    """
+    edge = np.round(x / period_half) * period_half
+    right = 1.0 - 2.0 * (np.round(x / period_half) % 2)  # the value just right of that edge
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ramp = np.where(width > 0, np.clip(2.0 * (x - edge) / width, -1.0, 1.0), np.where(x >= edge, 1.0, -1.0))
+    return right * ramp
 
 
 def _sample(img: np.ndarray, uv: np.ndarray) -> float:

@@ -181,7 +181,12 @@ def _reflectance_image(target: Target, cam: Camera, R: np.ndarray, t: np.ndarray
     obj = (X - t) @ R
     inside = (s > 0) & (obj[:, 0] >= x0 - b) & (obj[:, 0] < x1 + b) & (obj[:, 1] >= y0 - b) & (obj[:, 1] < y1 + b)
     if front:
-        white = target.reflectance(obj[:, :2])
+        # each sample's box on the face: the bounding box of its footprint, from its grid neighbours
+        grid = obj[:, :2].reshape(v1 - v0, u1 - u0, ss, ss, 2).transpose(0, 2, 1, 3, 4).reshape(
+            (v1 - v0) * ss, (u1 - u0) * ss, 2)
+        d_v, d_u = np.gradient(np.nan_to_num(grid), axis=(0, 1))
+        foot = (np.abs(d_u) + np.abs(d_v)).reshape(v1 - v0, ss, u1 - u0, ss, 2).transpose(0, 2, 1, 3, 4).reshape(-1, 2)
+        white = target.reflectance(obj[:, :2], foot)
         refl = np.where(np.isnan(white), WHITE, BLACK + (WHITE - BLACK) * np.nan_to_num(white))
     else:
         refl = np.full(len(obj), BACK)
