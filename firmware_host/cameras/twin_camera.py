@@ -22,10 +22,13 @@ def _init_worker(tool, rig) -> None:
     _worker_scene = (tool, rig)
 
 
-def _render(camera: str, theta_deg: float, laser_on: bool, seed: int) -> np.ndarray:
+def _render(camera: str, theta_deg: float, laser_on: bool, seed: int, illuminated: bool = False,
+            held=None) -> np.ndarray:
     from scanner.twin import render_frame
 
     tool, rig = _worker_scene
+    if hasattr(tool, "frame"):  # a calibration target, not a tool (scanner.twin.calib_render.CalibrationScene)
+        return tool.frame(rig, camera, theta_deg, laser_on, illuminated, held, seed)
     return render_frame(tool, rig, camera, theta_deg, seed=seed, laser_on=laser_on)
 
 
@@ -35,8 +38,9 @@ class TwinRenderPool:
     def __init__(self, tool, rig, workers: int = 2):
         self._pool = cf.ProcessPoolExecutor(workers, initializer=_init_worker, initargs=(tool, rig))
 
-    def submit(self, camera: str, theta_deg: float, laser_on: bool, seed: int) -> cf.Future:
-        return self._pool.submit(_render, camera, theta_deg, laser_on, seed)
+    def submit(self, camera: str, theta_deg: float, laser_on: bool, seed: int, illuminated: bool = False,
+               held=None) -> cf.Future:
+        return self._pool.submit(_render, camera, theta_deg, laser_on, seed, illuminated, held)
 
     def close(self) -> None:
         self._pool.shutdown(cancel_futures=True)
@@ -51,8 +55,9 @@ class TwinCamera:
     """
 
     def __init__(self, name: str, trigger_bit: int, pool: TwinRenderPool,
-                 shaft_angle_deg: Callable[[], float], seed: int = 0):
+                 shaft_angle_deg: Callable[[], float], seed: int = 0, held: Callable[[], object] | None = None):
         self.name = name
+        self._held = held  # what the engineer holds in front of the cameras (calibration), read per trigger
         self._bit = trigger_bit
         self._pool = pool
         self._angle = shaft_angle_deg
@@ -65,7 +70,8 @@ class TwinCamera:
             return
         self._count += 1
         self._frames.put(self._pool.submit(self.name, self._angle(), bool(event.laser_on),
-                                           self._seed * 1_000_003 + self._count))
+                                           self._seed * 1_000_003 + self._count, bool(event.illuminated),
+                                           self._held() if self._held else None))
 
     def arm(self) -> None:
         while True:

@@ -34,7 +34,8 @@ from ..dfu.sim import SimDfuDevice
 from ..profiles.signing import SignatureError, TrustedKeys, load_public_keys, verify_profile
 from ..flash import Flash, FlashStore, Kind, PowerCut, StoreError
 from .protocol import (
-    Cmd, ErrorCode, Fault, Frame, FrameError, FrameType, Deframer, encode_frame, has_boot_id, pack_str,
+    ILLUMINATION_VERSION, Cmd, ErrorCode, Fault, Frame, FrameError, FrameType, Deframer, encode_frame, has_boot_id,
+    pack_str,
 )
 
 __all__ = ["HeadEmulator", "TriggerEvent"]
@@ -54,6 +55,7 @@ class TriggerEvent:
     laser_on: bool
     laser_power_pct: float
     t_monotonic: float
+    illuminated: bool = False  # the head's illumination lit for the exposure (protocol 3)
 
 
 class HeadEmulator:
@@ -79,6 +81,7 @@ class HeadEmulator:
         self.model, self.serial, self.hardware_id = model, serial, hardware_id
         self.rom_version = firmware_version
         self.protocol_versions = protocol_versions
+        self._request_version = protocol_versions[1]
         self.watchdog_s = watchdog_s
         # Variants a firmware written by others may show: answers in another protocol version than the
         # request's, a chunk size beyond what a frame carries, STATUS with fields appended by a newer version.
@@ -398,6 +401,7 @@ class HeadEmulator:
             self._write_raw(self._dedupe[1])  # retransmission: answer again, do not execute again
             return
         try:
+            self._request_version = item.version  # what a payload's reserved bits mean depends on it
             payload = self._execute(Cmd(item.cmd), item.payload)
         except PowerCut:
             self._laser_off()
@@ -507,6 +511,7 @@ class HeadEmulator:
         if not 0 < mask < 16 or not 0 < exposure_us <= 1_000_000:
             raise _Nak(ErrorCode.BAD_ARG, "camera mask 1..15, exposure 1..1e6 us")
         strobe = bool(flags & 1)
+        illuminate = bool(flags & 2) and self._request_version >= ILLUMINATION_VERSION  # bit 1 reserved before 3
         if power > 10000:
             raise _Nak(ErrorCode.BAD_ARG, "power above 100 %")
         if strobe:
@@ -517,7 +522,7 @@ class HeadEmulator:
         try:
             if strobe and not self._laser:
                 self._laser_on_now(power / 100, exposure_us * 1e-6 + 0.1, continuous=False)
-            event = TriggerEvent(mask, exposure_us, self._laser, self._power_pct, t0)
+            event = TriggerEvent(mask, exposure_us, self._laser, self._power_pct, t0, illuminate)
             self._triggers += 1
             for fn in list(self._listeners):
                 try:

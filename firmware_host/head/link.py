@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import serial
 
 from .protocol import (
-    MAX_CHUNK, PROTOCOL_VERSIONS, Cmd, Deframer, ErrorCode, Fault, Frame, FrameError, FrameType, encode_frame,
+    ILLUMINATION_VERSION, MAX_CHUNK, PROTOCOL_VERSIONS, Cmd, Deframer, ErrorCode, Fault, Frame, FrameError, FrameType, encode_frame,
     has_boot_id, unpack_str,
 )
 
@@ -192,14 +192,21 @@ class HeadLink:
         scanning use :meth:`expose`, which lights it only during the exposure."""
         self.request(Cmd.LASER, struct.pack("<BHI", bool(on), _centi_pct(power_pct), round(max_on_s * 1000)))
 
-    def fire(self, camera_mask: int, exposure_us: int, strobe: bool = True, power_pct: float = 100.0) -> int:
+    def fire(self, camera_mask: int, exposure_us: int, strobe: bool = True, power_pct: float = 100.0,
+             illuminate: bool = False) -> int:
         """Arm and fire the camera trigger for ``exposure_us``; with ``strobe`` the
-        firmware lights the laser at ``power_pct`` for exactly the exposure.
+        firmware lights the laser at ``power_pct`` for exactly the exposure, with
+        ``illuminate`` its illumination (protocol 3; a head speaking 2 has none:
+        :class:`HeadProtocolError` before anything is sent).
         Returns the head's trigger count after the exposure has ended; raises
         :class:`ExposureCut` when the strobe was lit for less than the exposure."""
         if not 0 < camera_mask < 16 or not 0 < exposure_us <= 1_000_000:
             raise ValueError(f"camera_mask {camera_mask} must be 1..15, exposure_us {exposure_us} 1..1e6")
-        p = self.request(Cmd.FIRE, struct.pack("<BIBH", camera_mask, exposure_us, bool(strobe), _centi_pct(power_pct)),
+        if illuminate and self._version < ILLUMINATION_VERSION:
+            raise HeadProtocolError(f"the head speaks protocol {self._version}, which has no illumination "
+                                    f"(FIRE flag illuminate needs version {ILLUMINATION_VERSION})")
+        flags = int(bool(strobe)) | int(bool(illuminate)) << 1
+        p = self.request(Cmd.FIRE, struct.pack("<BIBH", camera_mask, exposure_us, flags, _centi_pct(power_pct)),
                          extra_wait_s=exposure_us * 1e-6)
         try:  # a newer firmware may append fields
             triggers, given_us, cut = struct.unpack_from("<IIB", p)

@@ -19,15 +19,17 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 __all__ = [
-    "PROTOCOL_VERSIONS", "BOOT_ID_VERSIONS", "MAX_PAYLOAD", "MAX_CHUNK", "Cmd", "FrameType", "ErrorCode", "Fault",
+    "PROTOCOL_VERSIONS", "BOOT_ID_VERSIONS", "ILLUMINATION_VERSION", "MAX_PAYLOAD", "MAX_CHUNK", "Cmd", "FrameType", "ErrorCode", "Fault",
     "Frame", "FrameError", "encode_frame", "decode_frame", "cobs_encode", "cobs_decode",
     "Deframer", "pack_str", "unpack_str", "has_boot_id",
 ]
 
 #: Protocol versions this host implementation speaks (inclusive range).
-PROTOCOL_VERSIONS = (2, 2)
+PROTOCOL_VERSIONS = (2, 3)
 #: Versions whose frames (IDENTIFY's excepted) carry the boot id after ``cmd``.
-BOOT_ID_VERSIONS = frozenset({2})
+BOOT_ID_VERSIONS = frozenset({2, 3})
+#: The first version whose FIRE ``flags`` bit 1 lights the head's illumination (docs/head_protocol.md).
+ILLUMINATION_VERSION = 3
 #: Largest payload either side sends; firmware buffers are sized for it.
 MAX_PAYLOAD = 512
 #: Profile bytes one PROFILE_WRITE can carry: its payload is kind u8, slot u8, offset u32le, then the bytes.

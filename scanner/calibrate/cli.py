@@ -16,6 +16,9 @@ from pathlib import Path
 
 __all__ = ["add_commands"]
 
+#: The sim station's target when none is given: a 11 x 8 inner-corner chessboard of 2 mm squares.
+SIM_TARGET = {"type": "chessboard", "inner_corners": [11, 8], "square_mm": 2.0}
+
 
 def add_commands(subparsers) -> None:
     p = subparsers.add_parser(
@@ -26,6 +29,24 @@ def add_commands(subparsers) -> None:
     p.add_argument("capture", type=Path, help="the capture folder (or its capture.json)")
     p.add_argument("--out", type=Path, required=True, metavar="CAL.json", help="the calibration file to write")
     p.set_defaults(func=_calibrate)
+
+    c = subparsers.add_parser(
+        "capture-calibration", help="record a regrind-calib/1 capture on the station (sim: from the twin)",
+        description="Home the axis, record the free views the engineer presents (asked on the terminal; on "
+                    "the sim station a simulated engineer), then step the target clamped on the axis, one "
+                    "frame with the head's illumination and one with the laser per step (docs/calibration.md).")
+    c.add_argument("--station", required=True, help="station configuration (name in profiles/stations or TOML)")
+    c.add_argument("--out", type=Path, required=True, metavar="CAPTURE", help="capture folder to write (new)")
+    c.add_argument("--target", type=Path, metavar="TARGET.json",
+                   help="the target as capture.json's 'target' object (default on the sim station: "
+                        f"{json.dumps(SIM_TARGET)})")
+    c.add_argument("--target-origin-z-mm", type=float,
+                   help="z of the target's origin from the holder's face, from its fixture (sim: the twin's)")
+    c.add_argument("--free-views", type=int, default=10, help="free views to record (default 10)")
+    c.add_argument("--steps-deg", default="-45:45:7.5", metavar="FIRST:LAST:STEP",
+                   help="axis readings of the clamped target (default -45:45:7.5)")
+    c.add_argument("--exposure-us", type=int, help="exposure (default: the station's scan exposure)")
+    c.set_defaults(func=_capture)
 
 
 def _fail(command: str, message: str, code: int = 2) -> int:
@@ -72,3 +93,88 @@ def _calibrate(args) -> int:
     for line in residual_lines(doc):
         print(line)
     return 0
+
+
+def _readings(text: str) -> list[float]:
+    import numpy as np
+
+    try:
+        first, last, step = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise ValueError(f"--steps-deg must be FIRST:LAST:STEP in degrees, got {text!r}") from None
+    if step <= 0 or last < first:
+        raise ValueError(f"--steps-deg {text!r}: the step must be > 0 and LAST >= FIRST")
+    return [float(v) for v in np.arange(first, last + 0.5 * step, step)]
+
+
+def _capture(args) -> int:
+    import asyncio
+    import contextlib
+
+    from scanner.calibrate.acquire import record_capture
+    from scanner.calibrate.capture import CaptureFormatError
+    from scanner.calibrate.target import target_from_doc
+    from scanner.controller.cli import _run_reporting
+    from scanner.controller.service import open_station
+    from scanner.controller.station_config import load_station
+    from scanner.toml_schema import SchemaError
+
+    try:
+        cfg = load_station(args.station)
+        thetas = _readings(args.steps_deg)
+        if args.target is not None:
+            target_doc = json.loads(args.target.read_text(encoding="utf-8"))
+        elif cfg.simulated:
+            target_doc = SIM_TARGET
+        else:
+            raise ValueError("--target is needed on a real station (the printed target's description)")
+
+        def fail(key, problem):
+            raise CaptureFormatError(args.target or "target", key, problem)
+
+        target_from_doc(target_doc, fail)
+        if args.out.exists() and any(args.out.iterdir()):
+            raise ValueError(f"{args.out}: the capture folder must not exist or be empty")
+        if not cfg.simulated and args.target_origin_z_mm is None:
+            raise ValueError("--target-origin-z-mm is needed on a real station (from the target's fixture)")
+    except (SchemaError, ValueError, OSError) as exc:
+        return _fail("capture-calibration", str(exc))
+    exposure_us = args.exposure_us or cfg.raw["scan"]["exposure_us"]
+    power = cfg.raw["scan"]["laser_power_pct"]
+
+    def say(msg: str) -> None:
+        print(f"scanhead capture-calibration: {msg}", file=sys.stderr, flush=True)
+
+    async def run() -> int:
+        with contextlib.ExitStack() as stack:
+            world, z0 = None, args.target_origin_z_mm
+            if cfg.simulated:
+                from scanner.controller.sim_machine import SimulatedMachine
+                from scanner.twin import load_rig
+                from scanner.twin.calib_render import CalibrationScene
+
+                rig = load_rig(cfg.raw["sim"]["rig"])
+                scene = CalibrationScene.make(rig, target_doc, n_free=args.free_views, seed=cfg.raw["sim"]["seed"])
+                world = stack.enter_context(SimulatedMachine(cfg, scene=scene))
+                z0 = float(scene.mount.t[2]) if z0 is None else z0
+
+                def present(k):
+                    world.held = k  # the simulated engineer holds free view k up (None: puts it down)
+            else:
+                def present(k):
+                    if k is not None:
+                        input(f"present the target for free view {k + 1}/{args.free_views}, tilted another way, "
+                              "in both cameras' view; then press Enter ")
+                    else:
+                        input("clamp the target on the axis (printed face 3 to 5 mm off it, x towards the tip); "
+                              "then press Enter ")
+            station = stack.enter_context(open_station(cfg, world))
+            folder = await record_capture(station, args.out, target_doc, z0, thetas, args.free_views, present,
+                                          exposure_us, power, say)
+            if world is not None:
+                from scanner.twin.calib_render import write_truth
+                write_truth(folder, world.rig, scene.mount)
+        say(f"capture written: {folder}")
+        return 0
+
+    return _run_reporting(run(), "capture-calibration")

@@ -26,7 +26,9 @@ __all__ = ["SimulatedMachine"]
 
 
 class SimulatedMachine:
-    def __init__(self, config: StationConfig, render_workers: int = 2):
+    def __init__(self, config: StationConfig, render_workers: int = 2, scene=None):
+        """``scene``: what the cameras see instead of the station's tool (a
+        :class:`scanner.twin.calib_render.CalibrationScene` for ``capture-calibration``)."""
         from scanner.tool_model import load_tool
         from scanner.twin import load_rig
 
@@ -42,15 +44,17 @@ class SimulatedMachine:
         self._tmp = tempfile.TemporaryDirectory(prefix="scanhead-sim-")
         self.drive = SimulatedDrive(ax["channel"], load_drive_profile(config.path(ax["drive_profile"])),
                                     seed=self._seed)
-        self.head = HeadEmulator(Path(self._tmp.name) / "head-flash.bin", seed=self._seed)
-        self._pool = TwinRenderPool(self.tool, self.rig, workers=render_workers)
+        # protocol 3: the head's illumination for calibration frames (docs/head_protocol.md)
+        self.head = HeadEmulator(Path(self._tmp.name) / "head-flash.bin", seed=self._seed, protocol_versions=(2, 3))
+        self._pool = TwinRenderPool(scene if scene is not None else self.tool, self.rig, workers=render_workers)
+        self.held = None  # the free view the simulated engineer holds up (scene's index), None: nothing held
         self.head_port: str | None = None
 
     def camera(self, name: str, trigger_bit: int) -> TwinCamera:
         if name not in self.calibration.cameras:
             raise ValueError(f"rig has no camera {name!r} (has {sorted(self.calibration.cameras)})")
         cam = TwinCamera(name, trigger_bit, self._pool, lambda: self.drive.true_position_deg,
-                         seed=self._seed * 31 + trigger_bit)
+                         seed=self._seed * 31 + trigger_bit, held=lambda: self.held)
         self.head.add_trigger_listener(cam.on_trigger)
         return cam
 

@@ -228,13 +228,15 @@ class Station:
                 code = "interlock"
             raise ScanFailure(code, f"{type(exc).__name__}: {exc}") from exc
 
-    async def _exposure(self, exposure_us: int, power_pct: float, laser: bool) -> dict[str, np.ndarray | None]:
+    async def _exposure(self, exposure_us: int, power_pct: float, laser: bool,
+                        illuminate: bool = False) -> dict[str, np.ndarray | None]:
+        """One exposure of every camera; ``illuminate``: the head's illumination lit (calibration frames)."""
         for cam in self.cameras.values():
             cam.arm()
         if laser:
             await self._device("head", self.head.expose, self.mask, exposure_us, power_pct)
         else:
-            await self._device("head", self.head.fire, self.mask, exposure_us, False)
+            await self._device("head", self.head.fire, self.mask, exposure_us, False, 100.0, illuminate)
         frames: dict[str, np.ndarray | None] = {}
         for name, cam in self.cameras.items():
             try:

@@ -43,8 +43,8 @@ from scanner.twin.render import _ambient, laser_signal, sensor, speckle
 from scanner.twin.rig import Rig
 from scanner.twin.trace import Surface
 
-__all__ = ["Mount", "clamped_mount", "free_poses", "axis_pose", "render_target_frame", "render_capture",
-           "scaled_rig", "WHITE", "BLACK", "BACK"]
+__all__ = ["Mount", "CalibrationScene", "clamped_mount", "free_poses", "axis_pose", "render_target_frame",
+           "render_capture", "write_truth", "scaled_rig", "WHITE", "BLACK", "BACK"]
 
 WHITE, BLACK, BACK = 0.9, 0.05, 0.3
 _BORDER_MM = 1.5       # white border printed round the pattern
@@ -275,8 +275,54 @@ def render_capture(rig: Rig, target: Target, target_doc: dict, out: str | Path, 
                                          laser=(mount, float(theta), laser_gain)) if keep() else None for c in cams}
         writer.add_step(float(theta), frames, lasers)
     folder = writer.close()
-    truth, beta = contract_frame(rig.calibration)
-    (folder / "truth.json").write_text(json.dumps({
-        "rig": rig.name, "calibration": truth.to_dict(), "beta_deg": beta,
-        "mount": {"R": mount.R.tolist(), "t": mount.t.tolist()}}, indent=1) + "\n", encoding="utf-8")
+    write_truth(folder, rig, mount)
     return folder
+
+
+def write_truth(folder: Path, rig: Rig, mount: Mount) -> None:
+    """``truth.json`` beside a capture: the rig's calibration in the contract's frame, the turn there, the mount."""
+    calib, beta = contract_frame(rig.calibration)
+    (Path(folder) / "truth.json").write_text(json.dumps({
+        "rig": rig.name, "calibration": calib.to_dict(), "beta_deg": beta,
+        "mount": {"R": mount.R.tolist(), "t": mount.t.tolist()}}, indent=1) + "\n", encoding="utf-8")
+
+
+@dataclass(frozen=True)
+class CalibrationScene:
+    """What the sim station's cameras see during ``scanhead capture-calibration``.
+
+    The target clamped on the axis (at the drive's physical angle), or, while
+    the simulated engineer holds free view ``k`` up (``held = k``), at
+    ``free[k]``; lit by the head's illumination when the trigger asks for it,
+    by the laser when the strobe is on (the clamped target only), else dark.
+    """
+
+    target_doc: dict
+    mount: Mount
+    free: tuple
+    illumination_e: float
+    laser_gain: float = 1.0
+    ss: int = 2
+
+    @classmethod
+    def make(cls, rig: Rig, target_doc: dict, n_free: int = 8, seed: int = 0, **kw) -> "CalibrationScene":
+        from scanner.calibrate.target import target_from_doc
+
+        def fail(key, problem):
+            raise ValueError(f"target: {key}: {problem}")
+
+        target = target_from_doc(target_doc, fail)
+        return cls(target_doc, clamped_mount(target), tuple(free_poses(rig, target, n_free, seed)),
+                   0.6 * rig.optics.full_well_e / WHITE, **kw)
+
+    def frame(self, rig: Rig, camera: str, theta_deg: float, laser_on: bool, illuminated: bool, held,
+              seed: int) -> np.ndarray:
+        from scanner.calibrate.target import target_from_doc
+
+        target = target_from_doc(self.target_doc, None)
+        pose = self.free[held] if held is not None else axis_pose(self.mount, theta_deg)
+        if laser_on and held is None:
+            return render_target_frame(rig, camera, target, pose, seed, 0.0, self.ss,
+                                       laser=(self.mount, theta_deg, self.laser_gain))
+        return render_target_frame(rig, camera, target, pose, seed, self.illumination_e if illuminated else 0.0,
+                                   self.ss)

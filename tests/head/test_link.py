@@ -32,10 +32,10 @@ def test_identify_and_status(link, emu):
 
 
 def test_version_negotiation(make_emulator):
-    newer = make_emulator("a.bin", protocol_versions=(1, 3))
+    newer = make_emulator("a.bin", protocol_versions=(1, 4))
     with HeadLink(newer.start()) as head:
-        assert head.identity.protocol_version == 2 and head.identity.firmware_protocols == (1, 3)
-    for name, versions in (("b.bin", (3, 4)), ("c.bin", (1, 1))):  # too new; version 1 (no boot id)
+        assert head.identity.protocol_version == 3 and head.identity.firmware_protocols == (1, 4)
+    for name, versions in (("b.bin", (4, 5)), ("c.bin", (1, 1))):  # too new; version 1 (no boot id)
         with pytest.raises(HeadProtocolError, match="no common version"):
             HeadLink(make_emulator(name, protocol_versions=versions).start())
 
