@@ -108,7 +108,7 @@ def _suite(cache: Path, label: str, scan: Path, capture: Path, cal: Path) -> dic
     docs = {}
     for name, c in (("true", true_cal), ("recovered", cal)):
         out = cache / f"{label}.{name}.result.json"
-        if not out.exists():
+        if name == "recovered" or not out.exists():  # the recovered calibration is new every run
             run = _scanhead("analyze", str(scan), "--sections", sections, "--calibration", str(c), "--out", str(out))
             if run.returncode != 0:
                 return {"error": f"{name}: {run.stderr.strip()}"}

@@ -46,6 +46,7 @@ def add_commands(subparsers) -> None:
     c.add_argument("--steps-deg", default="-45:45:7.5", metavar="FIRST:LAST:STEP",
                    help="axis readings of the clamped target (default -45:45:7.5)")
     c.add_argument("--exposure-us", type=int, help="exposure (default: the station's scan exposure)")
+    c.add_argument("--rig", help="twin rig preset (simulated station only)")
     c.set_defaults(func=_capture)
 
 
@@ -121,6 +122,10 @@ def _capture(args) -> int:
 
     try:
         cfg = load_station(args.station)
+        if args.rig is not None:
+            if not cfg.simulated:
+                raise ValueError("--rig needs a simulated station")
+            cfg.raw["sim"]["rig"] = args.rig
         thetas = _readings(args.steps_deg)
         if args.target is not None:
             target_doc = json.loads(args.target.read_text(encoding="utf-8"))

@@ -66,7 +66,9 @@ class Limits:
     plane_disagree_mm: float = 0.05    # per-camera laser planes over the field seen
     min_laser_points: int = 50
     min_laser_steps: int = 2
-    white_margin_px: float = 4.0       # laser points this far (image px) from black print are used
+    white_margin_px: float = 4.0       # laser points this far (image px) from black print are used; nearer, the
+    #                                    line's profile is cut (2 px costs a chessboard 1 um of plane and 0.1 deg)
+    charuco_white_margin_px: float = 2.0  # ... on ChArUco, whose white borders are ~5 px wide at 1280 x 960
 
 
 @dataclass
@@ -463,7 +465,8 @@ def _laser_points(capture: Capture, state: dict, limits: Limits, report: _Report
             X = C + s[:, None] * dirs
             obj = (X - t) @ R
             depth = np.linalg.norm(X - C, axis=1)
-            margin = limits.white_margin_px * float(np.median(depth)) / cam.K[0, 0]
+            margin_px = limits.charuco_white_margin_px if target.kind == "charuco" else limits.white_margin_px
+            margin = margin_px * float(np.median(depth)) / cam.K[0, 0]
             ok = target.white_mask(obj[:, :2], margin) & (s > 0)
             if ok.sum() < 5:
                 report.leave_out(c, "laser", i, "no laser line on the target's white print")
