@@ -107,6 +107,21 @@ def calibrate_capture(capture: Capture, limits: Limits = Limits(),
     _check_agreement(views, intr, axes, ref, limits)
     start = _initial_state(capture, views, intr, axes, ref)
     state, rms, counts = _bundle_adjust(capture, views, start, cams)
+    views_rms = state["view_rms"]
+    med = float(np.median(views_rms))
+    bad = (views_rms > limits.outlier_view_factor * med) & (views_rms > limits.outlier_view_px)
+    if bad.any():  # views the cameras do not agree on (a free view's frames of different poses): out, refit
+        for v, e in zip(views, views_rms):
+            if e > limits.outlier_view_factor * med and e > limits.outlier_view_px:
+                report.leave_out(v.camera, v.kind, v.index, f"outlier in the joint fit: {e:.2f} px rms "
+                                                            f"(median {med:.2f} px)")
+        views = [v for v, b in zip(views, bad) if not b]
+        for c in cams:
+            mine = [v for v in views if v.camera == c]
+            if len(mine) < limits.min_views or sum(v.kind == "axis" for v in mine) < limits.min_axis_views:
+                raise CalibrationRefused(f"target not found in enough views of camera {c} once "
+                                         f"{int(bad.sum())} outlier view(s) of the joint fit are left out")
+        state, rms, counts = _bundle_adjust(capture, views, _initial_state(capture, views, intr, axes, ref), cams)
     for c in cams:
         if rms[c] > limits.max_rms_px:
             raise CalibrationRefused(f"camera {c} disagrees with the others: its corners are {rms[c]:.2f} px rms "
@@ -295,8 +310,10 @@ def _check_agreement(views: list[_View], intr, axes: dict[str, _Axis], ref: str,
             a, b = free[(ref, i)], free[(c, i)]
             Ra, Rb = cv2.Rodrigues(a.rvec)[0], cv2.Rodrigues(b.rvec)[0]
             rel.append((Rb @ Ra.T, b.tvec - Rb @ Ra.T @ a.tvec))
-        R_cr = _mean_rotation([r for r, _ in rel])
-        t_cr = np.median([t for _, t in rel], axis=0)
+        # the medoid of the shared views' relative poses: a view whose two frames show different poses
+        # (left out by the joint fit later) must not move it
+        angles = np.array([[np.linalg.norm(rotvec(a @ b.T)) for b, _ in rel] for a, _ in rel])
+        R_cr, t_cr = rel[int(np.argmin(np.median(angles, axis=1)))]
         mine, theirs = axes[c], axes[ref]
         R0_in_ref = R_cr.T @ mine.R0
         o0_in_ref = R_cr.T @ (mine.o0 - t_cr)
@@ -398,15 +415,21 @@ def _bundle_adjust(capture: Capture, views: list[_View], start: dict, cams: list
         Xc = np.einsum("pij,pj->pi", Rc[cam_of], X) + tc[cam_of]
         return (project(Xc, intr[cam_of]) - img).ravel()
 
+    # LSMR's default tolerances leave the steps inexact on this ill-conditioned problem (a principal point
+    # trades against the poses): 100 evaluations without converging; tight ones converge in ~15
     sol = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", xtol=1e-10,
-                        ftol=1e-10, gtol=1e-10, max_nfev=100, tr_options={"atol": 1e-14, "btol": 1e-14, "maxiter": 2000})
+                        ftol=1e-10, gtol=1e-10, max_nfev=100,
+                        tr_options={"atol": 1e-14, "btol": 1e-14, "maxiter": 2000})
     intr, Rc_all, tc_all, (mR_, mt_), free = unpack(sol.x)
     res = sol.fun.reshape(-1, 2)
     err = np.linalg.norm(res, axis=1)
     rms, counts, row = {}, {}, 0
     per_cam: dict[str, list] = {c: [] for c in cams}
+    view_rms = []
     for v in views:
-        per_cam[v.camera].append(err[row:row + len(v.det.ids)])
+        e = err[row:row + len(v.det.ids)]
+        per_cam[v.camera].append(e)
+        view_rms.append(np.sqrt(np.mean(e ** 2)))
         row += len(v.det.ids)
     for c in cams:
         e = np.concatenate(per_cam[c])
@@ -417,7 +440,8 @@ def _bundle_adjust(capture: Capture, views: list[_View], start: dict, cams: list
         intr_ = intr[k]
         K = np.array([[intr_[0], 0, intr_[2]], [0, intr_[1], intr_[3]], [0, 0, 1]])
         cameras[c] = Camera(c, capture.sizes_px[c], K, intr_[4:9].copy(), Rc_all[k], tc_all[k].copy())
-    return {"cameras": cameras, "mount": (mR_, mt_), "free": free, "evaluations": int(sol.nfev)}, rms, counts
+    return ({"cameras": cameras, "mount": (mR_, mt_), "free": free, "evaluations": int(sol.nfev),
+             "view_rms": np.array(view_rms)}, rms, counts)
 
 
 def _axis_residual(views: list[_View], state: dict) -> float:

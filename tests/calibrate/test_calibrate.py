@@ -109,3 +109,47 @@ def test_cameras_that_disagree_on_the_laser_plane(scanhead, capsys, edited, tmp_
         for a, b in zip(steps, steps[1:]):
             a["laser_frames"]["cam1"] = b["laser_frames"].get("cam1", a["laser_frames"].get("cam1"))
     _refused(scanhead, capsys, edited(shift), tmp_path, "cameras disagree on the laser plane")
+
+
+def test_free_views_all_tilted_about_one_line_are_degenerate(scanhead, capsys, edited, tmp_path):
+    """Hand-held views turned only about the machine z: with the axis views every plane is parallel to z."""
+    from scanner.calibrate.target import target_from_doc
+    from scanner.twin.calib_render import WHITE, free_poses, render_target_frame, scaled_rig
+    from scanner.twin.rig import load_rig
+
+    import cv2
+
+    from tests.calibrate.conftest import CHESS, _fail
+
+    rig = scaled_rig(load_rig("head_1280_tilted"), 0.5)
+    target = target_from_doc(CHESS, _fail)
+    poses = free_poses(rig, target, 4, seed=2, about_one_line=True)
+
+    def one_line(d):
+        d["free"] = [{"frames": {c: f"{c}/line_{k}.png" for c in ("cam0", "cam1")}} for k in range(len(poses))]
+
+    folder = edited(one_line)
+    for k, pose in enumerate(poses):
+        for c in ("cam0", "cam1"):
+            img = render_target_frame(rig, c, target, pose, k, 0.6 * rig.optics.full_well_e / WHITE, ss=2)
+            cv2.imwrite(str(folder / c / f"line_{k}.png"), img)
+    _refused(scanhead, capsys, folder, tmp_path, "views too alike for the intrinsics")
+
+
+def test_a_free_view_whose_frames_show_two_poses_is_left_out(scanhead, edited, tmp_path, capture_dir):
+    from scanner.calibrate.capture import open_capture
+
+    cap = open_capture(capture_dir)
+    both = [k for k, v in enumerate(cap.free)
+            if all(c in v and cap.target.detect(cap.read(v[c], c, "free")) is not None for c in ("cam0", "cam1"))]
+
+    assert len(both) >= 3
+
+    def swap(d):  # cam1's frame of one free view taken of another pose: both see a target, not the same one
+        d["free"][both[0]]["frames"]["cam1"] = d["axis"]["steps"][4]["frames"]["cam1"]
+    out = tmp_path / "cal.json"
+    assert scanhead(["calibrate", str(edited(swap)), "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    outliers = [e for e in doc["residuals"]["left_out"] if e["reason"].startswith("outlier in the joint fit")]
+    assert outliers and all(e["kind"] == "free" and e["index"] == both[0] for e in outliers)
+    assert doc["residuals"]["cam1"]["reprojection_px"] < 0.2  # the rest fits as before
