@@ -22,10 +22,14 @@ __all__ = ["record_capture"]
 
 async def record_capture(station, out: Path, target_doc: dict, target_origin_z_mm: float, thetas_deg,
                          free_views: int, present: Callable[[int | None], None], exposure_us: int,
-                         power_pct: float, say: Callable[[str], None] = lambda msg: None) -> Path:
-    """Record the capture into ``out`` with ``station``; ``present(k)`` shows free view ``k`` (None: done)."""
+                         power_pct: float, say: Callable[[str], None] = lambda msg: None,
+                         intrinsics: dict | None = None) -> Path:
+    """Record the capture into ``out`` with ``station``; ``present(k)`` shows free view ``k`` (None: done).
+
+    ``intrinsics``: known ``K``/``dist`` written into the capture (``--intrinsics-from``).
+    """
     sizes = {name: station.calibration.cameras[name].size_px for name in station.cameras}
-    writer = CaptureWriter(out, target_doc, sizes, target_origin_z_mm)
+    writer = CaptureWriter(out, target_doc, sizes, target_origin_z_mm, intrinsics)
     try:
         await station.home(None)
         for k in range(free_views):

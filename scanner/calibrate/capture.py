@@ -54,6 +54,9 @@ class Capture:
     target_origin_z_mm: float
     steps: list[AxisStep]
     raw: dict = field(default_factory=dict)
+    #: camera -> (K, dist) known from an earlier calibration (the project's key ``intrinsics``,
+    #: ``capture-calibration --intrinsics-from``): held fixed, no free views needed for that camera
+    known_intrinsics: dict = field(default_factory=dict)
 
     def read(self, rel: str, camera: str, key: str) -> np.ndarray:
         """A frame as 8 bit (a 16-bit value ``v`` means ``v / 257``), checked against the camera's size."""
@@ -160,14 +163,40 @@ def open_capture(folder: str | Path) -> Capture:
         frames = _frames(st.get("frames", {}), f"{key}.frames", sizes, folder, file)
         laser = _frames(st.get("laser_frames", {}), f"{key}.laser_frames", sizes, folder, file)
         steps.append(AxisStep(theta, frames, laser))
-    return Capture(folder, target, sizes, free, z0, steps, doc)
+    known = _known_intrinsics(doc.get("intrinsics"), sizes, file)
+    return Capture(folder, target, sizes, free, z0, steps, doc, known)
+
+
+def _known_intrinsics(doc: Any, sizes: Mapping[str, tuple[int, int]], file: Path) -> dict:
+    """``intrinsics`` (the project's own key): ``{"from": str, "cameras": {name: {"K": .., "dist": ..}}}``."""
+    from scanner.calibration import Camera, CalibrationError
+
+    if doc is None:
+        return {}
+    if not isinstance(doc, dict) or not isinstance(doc.get("cameras"), dict):
+        raise CaptureFormatError(file, "intrinsics.cameras", "must be an object camera -> {K, dist}")
+    out = {}
+    for name, c in doc["cameras"].items():
+        if name not in sizes:
+            raise CaptureFormatError(file, f"intrinsics.cameras.{name}", "names a camera not in 'cameras'")
+        if not isinstance(c, dict):
+            raise CaptureFormatError(file, f"intrinsics.cameras.{name}", "must be an object {K, dist}")
+        try:  # the scan's own checks of K and dist (the pose is not part of it)
+            cam = Camera.from_dict(name, {"size": list(sizes[name]), "K": c.get("K"), "dist": c.get("dist"),
+                                          "R": np.eye(3).tolist(), "t": [0.0, 0.0, 0.0]},
+                                   key=f"intrinsics.cameras.{name}")
+        except CalibrationError as exc:
+            raise CaptureFormatError(file, exc.key, exc.problem) from None
+        out[name] = (cam.K, cam.dist)
+    return out
 
 
 class CaptureWriter:
     """Write a capture frame by frame; ``capture.json`` appears (atomically) on :meth:`close`."""
 
     def __init__(self, folder: str | Path, target_doc: dict, sizes_px: Mapping[str, tuple[int, int]],
-                 target_origin_z_mm: float):
+                 target_origin_z_mm: float, intrinsics: dict | None = None):
+        """``intrinsics``: the project's ``intrinsics`` key (known ``K``/``dist`` per camera and where from)."""
         self.folder = Path(folder)
         if self.folder.exists() and any(self.folder.iterdir()):
             raise FileExistsError(f"{self.folder}: the capture folder must not exist or be empty")
@@ -176,6 +205,8 @@ class CaptureWriter:
         self.doc = {"format": FORMAT, "target": dict(target_doc),
                     "cameras": {c: {"size": list(s)} for c, s in sizes_px.items()},
                     "free": [], "axis": {"target_origin_z_mm": float(target_origin_z_mm), "steps": []}}
+        if intrinsics is not None:
+            self.doc["intrinsics"] = intrinsics
 
     def _write(self, kind: str, index: int, frames: Mapping[str, np.ndarray | None]) -> dict[str, str]:
         out = {}

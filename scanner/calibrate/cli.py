@@ -42,7 +42,10 @@ def add_commands(subparsers) -> None:
                         f"{json.dumps(SIM_TARGET)})")
     c.add_argument("--target-origin-z-mm", type=float,
                    help="z of the target's origin from the holder's face, from its fixture (sim: the twin's)")
-    c.add_argument("--free-views", type=int, default=10, help="free views to record (default 10)")
+    c.add_argument("--free-views", type=int, help="free views to record (default 10, 0 with --intrinsics-from)")
+    c.add_argument("--intrinsics-from", type=Path, metavar="CAL.json",
+                   help="take every camera's K and dist from this earlier regrind-calibration/1 file (held "
+                        "fixed by calibrate): no free views needed")
     c.add_argument("--steps-deg", default="-45:45:7.5", metavar="FIRST:LAST:STEP",
                    help="axis readings of the clamped target (default -45:45:7.5)")
     c.add_argument("--exposure-us", type=int, help="exposure (default: the station's scan exposure)")
@@ -140,9 +143,21 @@ def _capture(args) -> int:
         target_from_doc(target_doc, fail)
         if args.out.exists() and any(args.out.iterdir()):
             raise ValueError(f"{args.out}: the capture folder must not exist or be empty")
+        intrinsics = None
+        if args.intrinsics_from is not None:
+            from scanner.calibration import load_calibration
+
+            known = load_calibration(args.intrinsics_from)
+            missing = sorted(set(cfg.raw["cameras"]) - set(known.cameras))
+            if missing:
+                raise ValueError(f"{args.intrinsics_from}: no camera {', '.join(missing)} of the station")
+            intrinsics = {"from": str(args.intrinsics_from),
+                          "cameras": {n: {"K": c.K.tolist(), "dist": c.dist.tolist()} for n, c in known.cameras.items()
+                                      if n in cfg.raw["cameras"]}}
+        free_views = args.free_views if args.free_views is not None else (0 if intrinsics else 10)
         if not cfg.simulated and args.target_origin_z_mm is None:
             raise ValueError("--target-origin-z-mm is needed on a real station (from the target's fixture)")
-    except (SchemaError, ValueError, OSError) as exc:
+    except (SchemaError, ValueError, OSError) as exc:  # CalibrationFileError is a ValueError
         return _fail("capture-calibration", str(exc))
     exposure_us = args.exposure_us or cfg.raw["scan"]["exposure_us"]
     power = cfg.raw["scan"]["laser_power_pct"]
@@ -159,7 +174,7 @@ def _capture(args) -> int:
                 from scanner.twin.calib_render import CalibrationScene
 
                 rig = load_rig(cfg.raw["sim"]["rig"])
-                scene = CalibrationScene.make(rig, target_doc, n_free=args.free_views, seed=cfg.raw["sim"]["seed"])
+                scene = CalibrationScene.make(rig, target_doc, n_free=max(free_views, 1), seed=cfg.raw["sim"]["seed"])
                 world = stack.enter_context(SimulatedMachine(cfg, scene=scene))
                 z0 = float(scene.mount.t[2]) if z0 is None else z0
 
@@ -168,14 +183,14 @@ def _capture(args) -> int:
             else:
                 def present(k):
                     if k is not None:
-                        input(f"present the target for free view {k + 1}/{args.free_views}, tilted another way, "
+                        input(f"present the target for free view {k + 1}/{free_views}, tilted another way, "
                               "in both cameras' view; then press Enter ")
                     else:
                         input("clamp the target on the axis (printed face 3 to 5 mm off it, x towards the tip); "
                               "then press Enter ")
             station = stack.enter_context(open_station(cfg, world))
-            folder = await record_capture(station, args.out, target_doc, z0, thetas, args.free_views, present,
-                                          exposure_us, power, say)
+            folder = await record_capture(station, args.out, target_doc, z0, thetas, free_views, present,
+                                          exposure_us, power, say, intrinsics)
             if world is not None:
                 from scanner.twin.calib_render import write_truth
                 write_truth(folder, world.rig, scene.mount)

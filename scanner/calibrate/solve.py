@@ -106,7 +106,7 @@ def calibrate_capture(capture: Capture, limits: Limits = Limits(),
     ref = max(cams, key=lambda c: sum(v.camera == c and v.kind == "axis" for v in views))
     _check_agreement(views, intr, axes, ref, limits)
     start = _initial_state(capture, views, intr, axes, ref)
-    state, rms, counts = _bundle_adjust(capture, views, start, cams)
+    state, rms, counts = _bundle_adjust(capture, views, start, cams)  # known intrinsics held
     views_rms = state["view_rms"]
     med = float(np.median(views_rms))
     bad = (views_rms > limits.outlier_view_factor * med) & (views_rms > limits.outlier_view_px)
@@ -165,9 +165,20 @@ def _detect(capture: Capture, report: _Report) -> list[_View]:
 
 # ---------------------------------------------------------------------------------------------- intrinsics
 
-def _zhang(views: list[_View], size: tuple[int, int]):
+def _zhang(views: list[_View], size: tuple[int, int], known=None):
+    """Zhang's fit of one camera's views; with ``known = (K, dist)`` only each view's pose (PnP)."""
     obj = [v.det.object_mm.astype(np.float32) for v in views]
     img = [v.det.image_px.astype(np.float32) for v in views]
+    if known is not None:
+        K, dist = known
+        rvecs, tvecs, per_view = [], [], []
+        for o, i in zip(obj, img):
+            _, r, t = cv2.solvePnP(o, i, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
+            uv, _ = cv2.projectPoints(o, r, t, K, dist)
+            rvecs.append(r)
+            tvecs.append(t)
+            per_view.append(np.sqrt(np.mean(np.sum((uv.reshape(-1, 2) - i) ** 2, axis=1))))
+        return K, dist, rvecs, tvecs, np.array(per_view)
     flags = cv2.CALIB_FIX_K3
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
     rms, K, dist, rvecs, tvecs, _, _, per_view = cv2.calibrateCameraExtended(obj, img, size, None, None,
@@ -184,12 +195,14 @@ def _intrinsics(capture: Capture, views: list[_View], cams: list[str], limits: L
             raise CalibrationRefused(
                 f"target not found in enough views of camera {c}: {len(mine)} views "
                 f"({n_axis} on the axis), at least {limits.min_views} ({limits.min_axis_views} on the axis) needed")
+        known = capture.known_intrinsics.get(c)
         try:
-            K, dist, rvecs, tvecs, per_view = _zhang(mine, capture.sizes_px[c])
+            K, dist, rvecs, tvecs, per_view = _zhang(mine, capture.sizes_px[c], known)
         except cv2.error as exc:
             raise CalibrationRefused(f"camera {c}: the intrinsics cannot be fitted from its views "
                                      f"({str(exc).strip().splitlines()[-1]})") from None
-        _check_degenerate(c, rvecs, limits)
+        if known is None:
+            _check_degenerate(c, rvecs, limits)
         med = float(np.median(per_view))
         bad = (per_view > limits.outlier_view_factor * med) & (per_view > limits.outlier_view_px)
         if bad.any():
@@ -200,8 +213,9 @@ def _intrinsics(capture: Capture, views: list[_View], cams: list[str], limits: L
             if len(mine) < limits.min_views or sum(v.kind == "axis" for v in mine) < limits.min_axis_views:
                 raise CalibrationRefused(f"target not found in enough views of camera {c} once "
                                          f"{int(bad.sum())} outlier view(s) are left out")
-            K, dist, rvecs, tvecs, per_view = _zhang(mine, capture.sizes_px[c])
-            _check_degenerate(c, rvecs, limits)
+            K, dist, rvecs, tvecs, per_view = _zhang(mine, capture.sizes_px[c], known)
+            if known is None:
+                _check_degenerate(c, rvecs, limits)
         for v, r, t in zip(mine, rvecs, tvecs):
             v.rvec, v.tvec = r.ravel(), t.ravel()
         intr[c] = (K, dist)
@@ -396,8 +410,11 @@ def _bundle_adjust(capture: Capture, views: list[_View], start: dict, cams: list
     q_axis = np.array([rz[v.theta_deg] if v.kind == "axis" else np.eye(3) for v in views])
     free_of_view = np.array([free_ids.index(v.index) if v.kind == "free" else 0 for v in views])
 
+    # k3 is not fitted (0), except as known from an earlier calibration
+    k3 = {c: float(capture.known_intrinsics[c][1][4]) if c in capture.known_intrinsics else 0.0 for c in cams}
+
     def unpack(x):
-        intr = np.array([np.concatenate([x[off_cam[c]:off_cam[c] + 8], [0.0]]) for c in cams])
+        intr = np.array([np.concatenate([x[off_cam[c]:off_cam[c] + 8], [k3[c]]]) for c in cams])
         Rc = np.array([rotation(x[off_cam[c] + 8:off_cam[c] + 11]) for c in cams])
         tc = np.array([x[off_cam[c] + 11:off_cam[c] + 14] for c in cams])
         mount = (rotation(x[off_mount:off_mount + 3]), np.array([x[off_mount + 3], 0.0, z0]))
@@ -417,10 +434,23 @@ def _bundle_adjust(capture: Capture, views: list[_View], start: dict, cams: list
 
     # LSMR's default tolerances leave the steps inexact on this ill-conditioned problem (a principal point
     # trades against the poses): 100 evaluations without converging; tight ones converge in ~15
-    sol = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", xtol=1e-10,
-                        ftol=1e-10, gtol=1e-10, max_nfev=100,
+    # intrinsics known from an earlier calibration are held: only the other parameters are fitted
+    fit = np.ones(len(x0), bool)
+    for c in capture.known_intrinsics:
+        if c in off_cam:
+            fit[off_cam[c]:off_cam[c] + 8] = False
+
+    def fitted(xv):
+        x = x0.copy()
+        x[fit] = xv
+        return residuals(x)
+
+    sol = least_squares(fitted, x0[fit], jac_sparsity=sparsity.tocsc()[:, fit], method="trf", x_scale="jac",
+                        xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=100,
                         tr_options={"atol": 1e-14, "btol": 1e-14, "maxiter": 2000})
-    intr, Rc_all, tc_all, (mR_, mt_), free = unpack(sol.x)
+    x_best = x0.copy()
+    x_best[fit] = sol.x
+    intr, Rc_all, tc_all, (mR_, mt_), free = unpack(x_best)
     res = sol.fun.reshape(-1, 2)
     err = np.linalg.norm(res, axis=1)
     rms, counts, row = {}, {}, 0

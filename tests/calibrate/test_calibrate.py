@@ -153,3 +153,28 @@ def test_a_free_view_whose_frames_show_two_poses_is_left_out(scanhead, edited, t
     outliers = [e for e in doc["residuals"]["left_out"] if e["reason"].startswith("outlier in the joint fit")]
     assert outliers and all(e["kind"] == "free" and e["index"] == both[0] for e in outliers)
     assert doc["residuals"]["cam1"]["reprojection_px"] < 0.2  # the rest fits as before
+
+
+def test_intrinsics_from_an_earlier_calibration_need_no_free_views(scanhead, edited, tmp_path, capture_dir):
+    true = json.loads((capture_dir / "truth.json").read_text())["calibration"]["cameras"]
+
+    def known(d):  # no free views at all: refused as degenerate without the known intrinsics (test above)
+        d["free"] = []
+        d["intrinsics"] = {"from": "truth.json", "cameras": {c: {"K": true[c]["K"], "dist": true[c]["dist"]}
+                                                             for c in true}}
+    out = tmp_path / "cal.json"
+    assert scanhead(["calibrate", str(edited(known)), "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    for c in true:
+        assert doc["cameras"][c]["K"] == true[c]["K"] and doc["cameras"][c]["dist"] == true[c]["dist"]
+    got = compare_calibrations(load_calibration(out), _truth(capture_dir), z_mm=(35.0, 58.0), across_mm=(-2.0, 8.0))
+    assert got["sheet_um"] < 60 and got["axis_um"] < 40
+
+
+def test_known_intrinsics_are_checked(edited):
+    from scanner.calibrate.capture import CaptureFormatError, open_capture
+
+    folder = edited(lambda d: d.update(intrinsics={"cameras": {"cam0": {"K": [[1, 0, 0], [0, 1, 0], [0, 0, 2]],
+                                                                          "dist": [0] * 5}}}))
+    with pytest.raises(CaptureFormatError, match="intrinsics.cameras.cam0.K"):
+        open_capture(folder)
