@@ -1,6 +1,6 @@
 """Benchmark: calibrations recovered from twin captures against the rigs' truth, and what they measure.
 
-    .venv/bin/python bench/bench_calibration.py [--cache DIR] [--only LABEL ...] [--no-suite]
+    .venv/bin/python bench/bench_calibration.py [--cache DIR] [--only LABEL ...] [--no-suite] [--budget]
 
 Per case (rig x target): a ``regrind-calib/1`` capture rendered by the twin
 (``scanner.twin.calib_render``; 12 free views, the target clamped with a
@@ -14,7 +14,10 @@ it is there, else rendered), analysed twice, with the true calibration (in
 the contract's frame) and with the recovered one; the largest difference per
 value. Targets (issue 22): reprojection <= 0.1 px; sheet <= 2 um; axis
 0.005 deg, 2 um; plane 0.01 deg, 2 um; suite within 2 um and 0.05 deg;
-a calibration in under a minute.
+a calibration in under a minute. ``--budget``: the error budget instead, the
+first case's scan analysed with the true calibration and with one quantity
+of it off at a time (focal length, principal point, k1, axis tilt and
+offset, plane tilt and offset), the largest change per value.
 """
 from __future__ import annotations
 
@@ -124,6 +127,89 @@ def _suite(cache: Path, label: str, scan: Path, capture: Path, cal: Path) -> dic
     return {"values": len(set(a) & set(b)), "worst_um": 1000 * worst_mm, "worst_deg": worst_deg}
 
 
+def _budget(cache: Path, rig_name: str, tool: str, bench_name: str) -> list[dict]:
+    """Error budget: the suite's scan analysed with the true calibration and with one quantity of it off."""
+    import dataclasses
+
+    from scanner.calibrate.compare import compare_calibrations
+    from scanner.calibrate.frame import contract_frame
+    from scanner.calibrate.model import rotation
+    from scanner.calibration import HeadCalibration, LaserPlane
+    from scanner.twin.rig import load_rig
+
+    true, _ = contract_frame(load_rig(rig_name).calibration)
+    scan = _scan(cache, tool, rig_name, bench_name)
+
+    def moved(R, t):  # the machine frame moved (X' = R X + t): what a wrong axis does
+        return HeadCalibration({n: dataclasses.replace(c, R=c.R @ R.T, t=c.t - c.R @ R.T @ t)
+                                for n, c in true.cameras.items()}, true.laser)
+
+    def cams(f):
+        return HeadCalibration({n: f(c) for n, c in true.cameras.items()}, true.laser)
+
+    cases = {
+        # (0.1 % of focal length already makes the two cameras contradict each other: the trust gate refuses)
+        "focal length +0.01 %": cams(lambda c: dataclasses.replace(c, K=np.diag([1.0001, 1.0001, 1.0]) @ c.K)),
+        "principal point +0.2 px (u)": cams(
+            lambda c: dataclasses.replace(c, K=c.K + [[0, 0, 0.2], [0, 0, 0], [0, 0, 0]])),
+        "k1 +0.001": cams(lambda c: dataclasses.replace(c, dist=c.dist + [0.001, 0, 0, 0, 0])),
+        "axis tilt 0.01 deg (about x)": moved(rotation(np.radians([0.01, 0.0, 0.0])), np.zeros(3)),
+        "axis offset 10 um (along y)": moved(np.eye(3), np.array([0.0, 0.01, 0.0])),
+        "plane tilt 0.01 deg (about z)": HeadCalibration(true.cameras, LaserPlane(
+            rotation(np.radians([0.0, 0.0, 0.01])) @ true.laser.normal, true.laser.d_mm)),
+        "plane offset 10 um": HeadCalibration(true.cameras, LaserPlane(true.laser.normal, true.laser.d_mm + 0.01)),
+    }
+    sections = ",".join(str(s["z_mm"]) for s in json.loads((scan / "truth.json").read_text())["sections"])
+
+    def analysed(name: str, calib: HeadCalibration) -> dict:
+        cal = cache / f"budget.{rig_name}.{name}.cal.json"
+        out = cache / f"budget.{rig_name}.{name}.result.json"
+        cal.write_text(json.dumps({"format": "regrind-calibration/1", **calib.to_dict(), "residuals": {}}))
+        if not out.exists():
+            run = _scanhead("analyze", str(scan), "--sections", sections, "--calibration", str(cal), "--out", str(out))
+            if run.returncode != 0:
+                raise RuntimeError(run.stderr.strip())
+        return json.loads(out.read_text())
+
+    base = analysed("true", true)
+    rows = []
+    for k, (label, calib) in enumerate(cases.items()):
+        row = {"error": label, "sheet_um": compare_calibrations(calib, true, Z_FIELD_MM, ACROSS_MM)["sheet_um"]}
+        try:
+            doc = analysed(f"case{k}", calib)
+        except RuntimeError as exc:
+            rows.append({**row, "refused": str(exc)})
+            print(json.dumps(rows[-1]), flush=True)
+            continue
+        for key in ("diameter_mm", "edge_distance_mm", "rake_deg", "clearance_deg", "wedge_deg", "helix_deg"):
+            worst = 0.0
+            for sa, sb in zip(base["sections"], doc["sections"]):
+                if key == "diameter_mm":
+                    if sa.get(key) is not None and sb.get(key) is not None:
+                        worst = max(worst, abs(sa[key] - sb[key]))
+                    continue
+                for ta, tb in zip(sa["teeth"], sb["teeth"]):
+                    if ta.get(key) is not None and tb.get(key) is not None:
+                        worst = max(worst, abs(ta[key] - tb[key]))
+            if key == "helix_deg":
+                worst = max([abs(a.get(key, 0) - b.get(key, 0)) for a, b in zip(base["teeth"], doc["teeth"])
+                             if a.get(key) is not None and b.get(key) is not None], default=0.0)
+            row[key] = worst
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    print()
+    print("| error | sheet um | diameter um | edge distance um | rake deg | clearance deg | wedge deg | helix deg |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        if "refused" in r:
+            print(f"| {r['error']} | {r['sheet_um']:.1f} | refused: {r['refused']} |")
+            continue
+        print(f"| {r['error']} | {r['sheet_um']:.1f} | {1000 * r['diameter_mm']:.1f} | "
+              f"{1000 * r['edge_distance_mm']:.1f} | {r['rake_deg']:.3f} | {r['clearance_deg']:.3f} | "
+              f"{r['wedge_deg']:.3f} | {r['helix_deg']:.3f} |")
+    return rows
+
+
 def main() -> int:
     from scanner.calibrate.compare import compare_calibrations
     from scanner.calibration import HeadCalibration, load_calibration
@@ -133,8 +219,14 @@ def main() -> int:
                     ("calibration" if "SCANHEAD_BENCH_DIR" in os.environ else "scanhead_calib_bench"))
     ap.add_argument("--only", nargs="*", help="case labels to run")
     ap.add_argument("--no-suite", action="store_true", help="skip the analyses with both calibrations")
+    ap.add_argument("--budget", action="store_true",
+                    help="instead: the error budget (the first case's scan analysed with single errors)")
     args = ap.parse_args()
     args.cache.mkdir(parents=True, exist_ok=True)
+    if args.budget:
+        label, rig, target, tool, bench_scan = CASES[0]
+        _budget(args.cache, rig, tool, bench_scan)
+        return 0
     rows = []
     for label, rig, target, tool, bench_scan in CASES:
         if args.only and label not in args.only:

@@ -22,7 +22,7 @@ from scanner.scan_format import Scan, open_scan
 from scanner.trust import QualityLimits, ScanNotTrusted, TrustLimits, distrust, tooth_quality
 from scanner.vision import VisionParams, build_cloud, write_ply
 
-__all__ = ["AnalysisError", "analyse_scan"]
+__all__ = ["AnalysisError", "analyse_scan", "recalibrated"]
 
 Progress = Callable[[str, float], None]
 
@@ -31,7 +31,7 @@ class AnalysisError(ValueError):
     """The scan cannot be analysed as asked (one clear line)."""
 
 
-def _recalibrated(scan: Scan, calibration: HeadCalibration) -> HeadCalibration:
+def recalibrated(scan: Scan, calibration: HeadCalibration) -> HeadCalibration:
     """The scan's cameras as ``calibration`` has them, with its laser plane; a camera it lacks is refused."""
     cams = {}
     for name, own in scan.cameras.items():
@@ -78,7 +78,7 @@ def analyse_scan(scan_folder: str | Path | None, sections: list[float] | None = 
     if calibration is not None:
         if scan is None:
             raise AnalysisError("a calibration cannot be applied to a cloud already built")
-        scan.calibration = _recalibrated(scan, calibration)
+        scan.calibration = recalibrated(scan, calibration)
     ref = None
     if reference is not None:
         from scanner.wear import load_reference  # only analyses with a reference need wear

@@ -52,6 +52,20 @@ def add_commands(subparsers) -> None:
     c.add_argument("--rig", help="twin rig preset (simulated station only)")
     c.set_defaults(func=_capture)
 
+    v = subparsers.add_parser(
+        "verify", help="check the head's calibration on a scan of a gauge pin (a calibrated cylinder)",
+        description="Fit circles to slabs of a gauge pin's scan: diameter error, roundness, taper along z (an "
+                    "axis or plane tilt shows there) and straightness, each against its tolerance. Exit 0 when "
+                    "all hold, 4 when one does not (docs/calibration.md).")
+    v.add_argument("scan", type=Path, help="the scan folder of the gauge pin")
+    v.add_argument("--gauge-diameter", type=float, required=True, metavar="MM", help="the pin's certified diameter")
+    v.add_argument("--calibration", type=Path, metavar="CAL.json",
+                   help="check this regrind-calibration/1 file instead of the scan's own calibration")
+    v.add_argument("--tolerance-um", type=float, default=5.0,
+                   help="tolerance of every check, um (default 5)")
+    v.add_argument("--out", type=Path, metavar="REPORT.json", help="also write the report as JSON")
+    v.set_defaults(func=_verify)
+
 
 def _fail(command: str, message: str, code: int = 2) -> int:
     print(f"scanhead {command}: {message}", file=sys.stderr)
@@ -198,3 +212,33 @@ def _capture(args) -> int:
         return 0
 
     return _run_reporting(run(), "capture-calibration")
+
+
+def _verify(args) -> int:
+    from scanner.analysis import AnalysisError, recalibrated
+    from scanner.calibrate.verify import Tolerances, VerifyError, verify_cylinder
+    from scanner.calibration import CalibrationError, load_calibration
+    from scanner.scan_format import ScanFormatError, open_scan
+    from scanner.vision import VisionError, build_cloud
+
+    if not args.gauge_diameter > 0:
+        return _fail("verify", f"--gauge-diameter must be > 0 mm, got {args.gauge_diameter}")
+    try:
+        scan = open_scan(args.scan)
+        if args.calibration is not None:
+            scan.calibration = recalibrated(scan, load_calibration(args.calibration))
+        cloud = build_cloud(scan)
+        t = args.tolerance_um
+        report = verify_cylinder(cloud.points_mm(), args.gauge_diameter, Tolerances(t, t, t, t))
+    except (AnalysisError, CalibrationError, ScanFormatError, VisionError, VerifyError) as exc:
+        return _fail("verify", str(exc))
+    report["calibration"] = str(args.calibration) if args.calibration is not None else "the scan's own"
+    if args.out is not None:
+        _write_json(report, args.out)
+    ok = report["pass"]
+    for key, name in (("diameter_error_um", "diameter"), ("roundness_um", "roundness"), ("taper_um", "taper"),
+                      ("straightness_um", "straightness")):
+        print(f"{name}: {report[key]:+.1f} um ({'ok' if ok[name] else 'OUT OF TOLERANCE'}, +-{args.tolerance_um} um)")
+    print(f"gauge pin {args.gauge_diameter} mm measured {report['diameter_mm']:.4f} mm over {report['length_mm']:.1f} mm: "
+          + ("pass" if ok["all"] else "FAIL"))
+    return 0 if ok["all"] else 4
