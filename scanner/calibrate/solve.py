@@ -25,6 +25,7 @@
 """
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -148,6 +149,28 @@ def calibrate_capture(capture: Capture, limits: Limits = Limits(),
 
 # ---------------------------------------------------------------------------------------------- corners
 
+#: Corners found per (frame bytes, target): a capture calibrated again in the same process (a service
+#: engineer's retries, the tests' edited copies of one capture) is not searched again.
+_DETECTIONS: dict = {}
+_DETECTIONS_MAX = 4096
+
+
+def _detect_frame(capture: Capture, rel: str, camera: str, key: str) -> Detection | None:
+    try:
+        digest = hashlib.sha1((capture.folder / rel).read_bytes()).digest()
+    except OSError:
+        digest = None  # capture.read names the file and the problem
+    memo = (digest, capture.target)
+    if digest is not None and memo in _DETECTIONS:
+        return _DETECTIONS[memo]
+    det = capture.target.detect(capture.read(rel, camera, key))
+    if digest is not None:
+        if len(_DETECTIONS) >= _DETECTIONS_MAX:
+            _DETECTIONS.clear()
+        _DETECTIONS[memo] = det
+    return det
+
+
 def _detect(capture: Capture, report: _Report) -> list[_View]:
     views = []
     jobs = [("free", i, None, frames) for i, frames in enumerate(capture.free)]
@@ -155,7 +178,7 @@ def _detect(capture: Capture, report: _Report) -> list[_View]:
     for kind, i, theta, frames in jobs:
         for cam, rel in sorted(frames.items()):
             key = f"{kind}[{i}].frames.{cam}" if kind == "free" else f"axis.steps[{i}].frames.{cam}"
-            det = capture.target.detect(capture.read(rel, cam, key))
+            det = _detect_frame(capture, rel, cam, key)
             if det is None:
                 report.leave_out(cam, kind, i, "target not found")
             else:

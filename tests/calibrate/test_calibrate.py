@@ -136,12 +136,12 @@ def test_free_views_all_tilted_about_one_line_are_degenerate(scanhead, capsys, e
     _refused(scanhead, capsys, folder, tmp_path, "views too alike for the intrinsics")
 
 
-def test_a_free_view_whose_frames_show_two_poses_is_left_out(scanhead, edited, tmp_path, capture_dir):
-    from scanner.calibrate.capture import open_capture
-
-    cap = open_capture(capture_dir)
-    both = [k for k, v in enumerate(cap.free)
-            if all(c in v and cap.target.detect(cap.read(v[c], c, "free")) is not None for c in ("cam0", "cam1"))]
+def test_a_free_view_whose_frames_show_two_poses_is_left_out(scanhead, edited, tmp_path, capture_dir, calibrated):
+    doc = json.loads((capture_dir / "capture.json").read_text())
+    lost = {(e["camera"], e["index"]) for e in json.loads(calibrated.read_text())["residuals"]["left_out"]
+            if e["kind"] == "free"}
+    both = [k for k, v in enumerate(doc["free"])
+            if all(c in v["frames"] and (c, k) not in lost for c in ("cam0", "cam1"))]
 
     assert len(both) >= 3
 
