@@ -6,8 +6,8 @@ circle is fitted (geometric least squares, from the algebraic fit):
 
 - ``diameter_error_um``: mean fitted diameter minus the pin's certified one;
 - ``roundness_um``: the largest peak-to-valley radial deviation of a slab's
-  points from its circle, between their 1st and 99th percentiles (single
-  points' noise is not form); the median over slabs beside it;
+  points from its circle, of the median deviation per 10-degree sector
+  (single points' noise is not form); the median over slabs beside it;
 - ``taper_um``: the change of the fitted diameter along the measured length
   (slope times length): a tilt of the calibrated axis against the true one,
   or of the laser plane about ``x``, makes a cylinder look conical;
@@ -69,12 +69,15 @@ def verify_cylinder(points_mm: np.ndarray, diameter_mm: float, tolerances: Toler
         if len(sel) < min_points:
             continue
         c, r = _circle(sel[:, :2])
-        dev = np.linalg.norm(sel[:, :2] - c, axis=1) - r
+        d = sel[:, :2] - c
+        dev = np.linalg.norm(d, axis=1) - r
         zc.append(0.5 * (a + b))
         centres.append(c)
         radii.append(r)
-        lo, hi = np.quantile(dev, [0.01, 0.99])  # a point's noise is no form error
-        pv.append(float(hi - lo))
+        # the form, not a point's noise: the median deviation per 10-degree sector, peak to valley
+        sector = (np.degrees(np.arctan2(d[:, 1], d[:, 0])) // 10).astype(int)
+        medians = [np.median(dev[sector == k]) for k in np.unique(sector) if np.sum(sector == k) >= 5]
+        pv.append(float(max(medians) - min(medians)))
     if len(zc) < 3:
         raise VerifyError(f"only {len(zc)} slabs with {min_points} points: not a cylinder scan")
     zc, centres, radii = np.array(zc), np.array(centres), np.array(radii)

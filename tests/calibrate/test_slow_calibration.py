@@ -40,3 +40,26 @@ def test_a_charuco_capture_calibrates(scanhead, tmp_path):
     assert res["cam0"]["reprojection_px"] < 0.15 and res["cam1"]["reprojection_px"] < 0.15
     got = compare_calibrations(load_calibration(cal), _truth(cap), z_mm=(32.0, 62.0), across_mm=(-2.0, 10.0))
     assert got["sheet_um"] < 10 and got["axis_um"] < 5
+
+
+def test_the_gauge_pin_passes_with_the_true_calibration_and_fails_with_a_tilted_axis(scanhead, tmp_path):
+    import dataclasses
+
+    from scanner.calibrate.model import rotation
+    from scanner.tool_model import load_tool
+    from scanner.twin.rig import load_rig
+    from scanner.twin.scan import render_scan
+
+    rig = load_rig("head_1280_tilted")
+    scan = render_scan(load_tool("cylinder_10"), rig, tmp_path / "pin", step_deg=4.0, seed=2)
+    assert scanhead(["verify", str(scan), "--gauge-diameter", "10.0"]) == 0
+    R = rotation(np.radians([0.0, 0.01, 0.0]))  # the axis tilted 0.01 deg in the sheet
+    tilted = HeadCalibration({n: dataclasses.replace(c, R=c.R @ R.T) for n, c in rig.calibration.cameras.items()},
+                             rig.calibration.laser)
+    cal = tmp_path / "tilted.json"
+    cal.write_text(json.dumps({"format": "regrind-calibration/1", **tilted.to_dict(), "residuals": {}}))
+    report = tmp_path / "report.json"
+    assert scanhead(["verify", str(scan), "--gauge-diameter", "10.0", "--calibration", str(cal),
+                     "--out", str(report)]) == 4
+    got = json.loads(report.read_text())
+    assert not got["pass"]["taper"] and got["taper_um"] > 5
