@@ -81,7 +81,7 @@ def verify_cylinder(points_mm: np.ndarray, diameter_mm: float, tolerances: Toler
     if len(zc) < 3:
         raise VerifyError(f"only {len(zc)} slabs with {min_points} points: not a cylinder scan")
     zc, centres, radii = np.array(zc), np.array(centres), np.array(radii)
-    slope = np.polyfit(zc, 2 * radii, 1)[0]
+    slope = float(np.polyfit(zc, 2 * radii, 1)[0])
     length = float(zc[-1] - zc[0])
     fit = np.column_stack([np.polyval(np.polyfit(zc, centres[:, k], 1), zc) for k in range(2)])
     straight = float(np.linalg.norm(centres - fit, axis=1).max())
@@ -96,10 +96,10 @@ def verify_cylinder(points_mm: np.ndarray, diameter_mm: float, tolerances: Toler
         "length_mm": length,
         "slabs": int(len(zc)),
     }
-    checks = {
-        "diameter": abs(values["diameter_error_um"]) <= tolerances.diameter_um,
-        "roundness": values["roundness_um"] <= tolerances.roundness_um,
-        "taper": abs(values["taper_um"]) <= tolerances.taper_um,
-        "straightness": values["straightness_um"] <= tolerances.straightness_um,
+    checks = {  # plain bools: the report is JSON
+        "diameter": bool(abs(values["diameter_error_um"]) <= tolerances.diameter_um),
+        "roundness": bool(values["roundness_um"] <= tolerances.roundness_um),
+        "taper": bool(abs(values["taper_um"]) <= tolerances.taper_um),
+        "straightness": bool(values["straightness_um"] <= tolerances.straightness_um),
     }
     return {**values, "tolerances_um": vars(tolerances), "pass": {**checks, "all": all(checks.values())}}

@@ -1,4 +1,6 @@
 """The gauge-pin check on analytic clouds: each error shows in its own figure, and fails its tolerance."""
+import json
+
 import numpy as np
 import pytest
 
@@ -17,6 +19,7 @@ def _pin(radius_of_z=lambda z: 5.0, centre_of_z=lambda z: (0.0, 0.0), noise_mm=0
 def test_a_true_pin_passes():
     got = verify_cylinder(_pin(), 10.0)
     assert got["pass"]["all"] and abs(got["diameter_error_um"]) < 0.5 and got["roundness_um"] < 3
+    json.dumps(got)  # the report verify --out writes
 
 
 @pytest.mark.parametrize("pin, failing, key, expect", [
