@@ -126,7 +126,6 @@ def _readings(text: str) -> list[float]:
 
 
 def _capture(args) -> int:
-    import asyncio
     import contextlib
 
     from scanner.calibrate.acquire import record_capture

@@ -86,7 +86,6 @@ class _View:
 @dataclass
 class _Report:
     left_out: list[dict] = field(default_factory=list)
-    notes: list[str] = field(default_factory=list)
 
     def leave_out(self, camera: str, kind: str, index: int, reason: str) -> None:
         self.left_out.append({"camera": camera, "kind": kind, "index": index, "reason": reason})

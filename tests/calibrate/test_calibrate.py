@@ -1,7 +1,6 @@
 """``scanhead calibrate`` on a twin capture: the contract's file, the truth through the pixels, the refusals."""
 import json
 
-import numpy as np
 import pytest
 
 from scanner.calibrate.compare import compare_calibrations
