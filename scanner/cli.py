@@ -17,6 +17,7 @@ COMMAND_MODULES = (
     "scanner.wear.calibrate_cli",  # calibrate-corners
     "scanner.twin.cli",           # sim
     "firmware_host.cli",          # profile, firmware
+    "scanner.web.cli",            # web-user
 )
 
 

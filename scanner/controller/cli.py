@@ -72,7 +72,7 @@ def _free_port() -> int:
 def _logging() -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s",
                         stream=sys.stderr)
-    for chatty in ("transitions", "canopen", "pymodbus", "can"):  # their INFO is per message/callback
+    for chatty in ("transitions", "canopen", "pymodbus", "can", "alembic"):  # their INFO is per message/callback/step
         logging.getLogger(chatty).setLevel(logging.WARNING)
 
 
@@ -176,6 +176,13 @@ async def _serve_async(cfg) -> int:
         async with running_service(cfg, world) as service:
             log.info("scanhead serving %s: NC link on %s %s", cfg.raw["name"], service.nc.config.transport,
                      f"{service.nc.config.host}:{service.nc.config.port}")
-            await stop.wait()
+            async with contextlib.AsyncExitStack() as web_stack:
+                if cfg.raw["web"]["enabled"]:
+                    from scanner.web import running_web
+
+                    web = await web_stack.enter_async_context(running_web(service))
+                    print(f"scanhead serve: pages on {web.url}/ (service pages: {web.url}/service)", flush=True)
+                    log.info("web pages on %s, history in %s", web.url, service.history.engine.url.render_as_string())
+                await stop.wait()
             log.info("stopping: laser off, axis stopped")
     return 0

@@ -123,6 +123,9 @@ class ScanController:
         self._payload: Any = None
         self._task: asyncio.Task | None = None
         self.history: list[tuple[float, str]] = []
+        # called (synchronously, so keep them short) after every state change and progress report: the web
+        # pages' live view and the scan history watch the machine through these
+        self.listeners: list[Callable[["ScanController"], None]] = []
 
     # -- triggers' helpers -------------------------------------------------
     def can_start(self) -> bool:
@@ -147,6 +150,14 @@ class ScanController:
     async def _report(self, *_: Any) -> None:
         self.history.append((time.monotonic(), self.state))
         await self.status.set_status(self.state, self.error_code, self.progress_pct, self.scan_seq)
+        self._notify()
+
+    def _notify(self) -> None:
+        for listener in list(self.listeners):
+            try:
+                listener(self)
+            except Exception:  # a watcher's bug must not stop the scan
+                log.exception("controller listener %r failed", listener)
 
     # -- state entries: start the work as a task, come back with a trigger --
     async def on_enter_homing(self, *_: Any) -> None:
@@ -195,6 +206,7 @@ class ScanController:
     async def _progress(self, pct: float) -> None:
         self.progress_pct = pct
         await self.status.set_status(self.state, 0, pct, self.scan_seq)
+        self._notify()
 
     async def _publish(self, result: dict) -> None:
         try:

@@ -142,10 +142,17 @@ async def running_service(config: StationConfig, world=None, nc_port: int | None
         from dataclasses import replace
 
         nc_config = replace(nc_config, port=nc_port)
+    from scanner.history import History
+    from scanner.history.recorder import Recorder
+
     with open_station(config, world) as station:
         service = Service(station, nc_config, timeouts=timeouts)
+        history = await asyncio.to_thread(History, config.history_url)  # migrated to the newest schema
+        service.history, service.recorder = history, Recorder(history, station, service.controller)
         await service.start()
         try:
             yield service
         finally:
             await service.stop()
+            await service.recorder.drain()
+            history.close()

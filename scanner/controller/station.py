@@ -30,6 +30,7 @@ from firmware_host.head import InterlockOpen
 from scanner.calibration import HeadCalibration
 from scanner.controller.machine import ScanFailure, ScanRequest
 from scanner.controller.station_config import StationConfig
+from scanner.history.retention import DiskTooFull, RetentionPolicy, check_free_space, folder_bytes
 from scanner.cloud import OrganisedCloud
 from scanner.result_format import json_safe
 from scanner.scan_format import ScanWriter
@@ -38,7 +39,7 @@ from scanner.vision import CloudAccumulator, VisionParams, keep_frame_memory, st
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Station", "ScanRecord", "FamilyProfile", "load_family_profile"]
+__all__ = ["Station", "ScanRecord", "FamilyProfile", "load_family_profile", "LiveStep"]
 
 AXIS_WATCH_S = 0.02  # how often the station looks at the axis' latched fault between axis calls
 
@@ -61,6 +62,17 @@ def load_family_profile(path: Path) -> FamilyProfile:
     from firmware_host.profiles.schemas import load_family
 
     return FamilyProfile(path, load_family(path))
+
+
+@dataclass(frozen=True)
+class LiveStep:
+    """The newest step whose lines are extracted: what the machine page shows while a scan runs."""
+
+    index: int
+    steps: int
+    theta_deg: float
+    frames: dict[str, np.ndarray]
+    lines: list  # LaserLine per camera (uv_px: where the line was found in that camera's frame)
 
 
 @dataclass
@@ -93,11 +105,43 @@ class Station:
         s = config.raw["scan"]
         self.frame_timeout_s = s["frame_timeout_s"]
         self.data_dir = Path(s["data_dir"])
+        self.write_plots = s["plots"]
+        self.retention = RetentionPolicy.from_station(config.raw["retention"])
         self.last_record: ScanRecord | None = None
+        # the scan under way (or the last one): its name (recording folder and result stem), result file and
+        # newest extracted step, for the history and the web pages
+        self.scan_name: str | None = None
+        self.result_path: Path | None = None
+        self.live: LiveStep | None = None
+        self._recorded_bytes_per_step: float | None = None  # of the last recording: the disk guard's estimate
 
     # -- Work --------------------------------------------------------------
     async def home(self, request: ScanRequest) -> None:
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
+        self.scan_name, self.result_path, self.live = f"{stamp}-{request.profile_number}", None, None
+        self._check_disk(request)  # before anything moves
         await self._device("axis", self.axis.home)
+
+    def recording_bytes(self, steps: int) -> int:
+        """What one recording of ``steps`` steps (and the background) will take: 1.25 times the bytes per step
+        of the last recording, or before the first, every camera's frame raw at 2 bytes a pixel (Y16; the
+        PNGs are written with light compression, never much larger than raw)."""
+        if not self.config.raw["scan"]["record_frames"]:
+            return 0
+        per_step = self._recorded_bytes_per_step * 1.25 if self._recorded_bytes_per_step else \
+            sum(2 * c.size_px[0] * c.size_px[1] for c in self.calibration.cameras.values())
+        return int((steps + 1) * per_step)
+
+    def _check_disk(self, request: ScanRequest) -> None:
+        path = self.config.family_for(request.profile_number)
+        try:
+            steps = len(load_family_profile(path).thetas_deg) if path is not None else 0
+        except (ValueError, OSError):
+            return  # the scan itself reports the bad profile
+        try:
+            check_free_space(self.data_dir, self.recording_bytes(steps), self.retention)
+        except DiskTooFull as exc:
+            raise ScanFailure("disk", str(exc)) from None
 
     async def scan(self, request: ScanRequest, progress: Callable[[float], Awaitable[None]]) -> ScanRecord:
         path = self.config.family_for(request.profile_number)
@@ -114,8 +158,8 @@ class Station:
             vision = vision_params(family.data.get("vision"), str(family.source))
         except ValueError as exc:
             raise ScanFailure("profile", str(exc)) from None
-        stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
-        folder = self.data_dir / "scans" / f"{stamp}-{request.profile_number}"
+        folder = self.data_dir / "scans" / self.scan_name
+        stamp = self.scan_name.split("-")[0]
         record = self.config.raw["scan"]["record_frames"]
         writer = ScanWriter(folder, self.calibration, tool_id=self.tool_id,
                             extra={"scanhead": {"family": str(family.source), "profile_number": request.profile_number,
@@ -124,6 +168,7 @@ class Station:
         missed = 0
         warnings: list[str] = []
 
+        thetas = family.thetas_deg
         # A laser-off exposure first: the background the extraction subtracts.
         background = {c: f for c, f in (await self._watching_axis(
             self._exposure(exposure_us, power, laser=False))).items() if f is not None}
@@ -132,11 +177,12 @@ class Station:
 
         def extract(i: int, theta: float, frames: dict) -> tuple[list, dict]:
             timing = {"extract": 0.0, "triangulate": 0.0}
-            return step_lines(i, theta, frames, self.calibration, vision, background, timing), timing
+            lines = step_lines(i, theta, frames, self.calibration, vision, background, timing)
+            self.live = LiveStep(i, len(thetas), theta, frames, lines)
+            return lines, timing
 
         acc = CloudAccumulator(vision)
         pending = []
-        thetas = family.thetas_deg
         with ThreadPoolExecutor(1, thread_name_prefix="extract") as pool:
             for i, theta in enumerate(thetas):
                 measured = await self._device("axis", self.axis.move_to, float(theta))
@@ -156,6 +202,7 @@ class Station:
                 acc.add(*await asyncio.wrap_future(fut))
         if record:
             writer.close()
+            self._recorded_bytes_per_step = folder_bytes(folder) / (len(thetas) + 1)
         if missed > len(thetas):  # more than half the frames of a two-camera head
             raise ScanFailure("camera", f"{missed} of {len(thetas) * len(self.cameras)} frames missing")
         rec = ScanRecord(folder, family, vision, acc.cloud(), len(thetas), missed, time.monotonic() - t0, warnings)
@@ -166,8 +213,13 @@ class Station:
 
     async def analyse(self, request: ScanRequest, record: ScanRecord) -> dict:
         fam = record.family
+        stem = self.data_dir / "results" / record.folder.name
+        # plots and cloud beside the result, for the web pages (scanhead analyze --plots/--ply's code)
+        outputs = {"plots_dir": stem.with_suffix(".plots"), "ply_path": stem.with_suffix(".ply")} \
+            if self.write_plots else {}
         try:
             result = await asyncio.to_thread(self._analyse_folder, None, sections=fam.data["sections"]["z_mm"],
+                                             **outputs,
                                              reference=fam.source, vision_params=record.vision, cloud=record.cloud,
                                              corner_response=self.config.corner_response_for(
                                                  fam.data["scan"]["step_deg"]))
@@ -189,6 +241,7 @@ class Station:
         out = self.data_dir / "results" / f"{record.folder.name}{suffix}.json"  # named after the scan, recorded or not
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(json.dumps(json_safe(doc), indent=1))
+        self.result_path = out
         log.info("%s written: %s", "refusal" if suffix else "result", out)
 
     async def make_safe(self) -> None:

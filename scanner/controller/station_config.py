@@ -38,11 +38,36 @@ _SCHEMA = Table({
         "frame_timeout_s": Field(float, gt=0, max=60),
         "data_dir": Field(str, doc="where scans and results are kept (relative: to the working directory)"),
         "record_frames": Field(bool, default=True, doc="keep raw frames as a regrind-scan/1 folder"),
+        "plots": Field(bool, default=True, doc="write the result's plots (PNG) and point cloud (PLY) beside it, "
+                                              "for the web pages"),
     }),
     "families": Table({}, allow_extra=True, doc="NC profile number -> tool family profile"),
     "corner_responses": Field(list, item=str, default=[],
                               doc="the head's corner responses, at most one per scan step: the one of a "
                                   "scan's step is applied to its stock removal"),
+    "history": Table({
+        "url": Field(str, default="", doc="SQLAlchemy URL of the scan history (postgresql+psycopg://...); "
+                                          "empty: the SQLite file history.sqlite in data_dir"),
+    }, required=False),
+    "retention": Table({
+        "recordings_days": Field(float, default=0.0, min=0, unit="d",
+                                 doc="delete recordings older than this after each scan; 0: no age limit"),
+        "recordings_max_gb": Field(float, default=0.0, min=0, unit="GB",
+                                   doc="delete the oldest recordings while they take more; 0: no size limit"),
+        "reserve_gb": Field(float, default=1.0, min=0, unit="GB",
+                            doc="a scan does not start unless the disk keeps this free beyond its recording"),
+    }, required=False),
+    "web": Table({
+        "enabled": Field(bool, default=True, doc="serve the web pages (scanhead serve)"),
+        "host": Field(str, default="127.0.0.1", doc="address the pages are served on (loopback unless named)"),
+        "port": Field(int, default=8080, min=0, max=65535, doc="TCP port; 0: any free port"),
+        "credentials": Field(str, default="", doc="service users file (scanhead web-user), relative to the "
+                                                  "profiles folder; empty: the service pages are closed"),
+        "session_min": Field(float, default=30.0, gt=0, max=24 * 60, unit="min",
+                             doc="a service login lasts this long"),
+        "login_attempts_per_min": Field(int, default=5, min=1, max=1000,
+                                        doc="failed logins allowed per client address and minute"),
+    }, required=False),
     "sim": Table({
         "tool": Field(str, doc="twin tool preset or file"),
         "rig": Field(str, doc="twin rig preset"),
@@ -50,6 +75,7 @@ _SCHEMA = Table({
     }, required=False),
 })
 
+_OPTIONAL_WITH_DEFAULTS = ("history", "retention", "web")
 _CAMERA = Table({"device": Field(str), "trigger_bit": Field(int, min=0, max=7)})
 
 
@@ -73,6 +99,12 @@ class StationConfig:
         return next((file for file, response in self.corner_responses
                      if response.not_for_scan(step_deg=step_deg) is None), None)
 
+    @property
+    def history_url(self) -> str:
+        """The history's database URL: the station's, else SQLite in the data folder."""
+        url = self.raw["history"]["url"]
+        return url or f"sqlite:///{Path(self.raw['scan']['data_dir']).absolute() / 'history.sqlite'}"
+
     def family_for(self, profile_number: int) -> Path | None:
         """The tool-family profile the NC selects by number; None if the station has none."""
         rel = self.raw["families"].get(str(profile_number))
@@ -94,6 +126,8 @@ def load_station(path: str | Path) -> StationConfig:
     for number, rel in raw["families"].items():
         if not (number.isascii() and number.isdigit()) or not 1 <= int(number) <= 65535 or not isinstance(rel, str):
             raise SchemaError(str(path), f"families.{number}", "keys are profile numbers 1..65535, values paths")
+    for name in _OPTIONAL_WITH_DEFAULTS:  # absent: every key's default
+        raw[name] = _SCHEMA.fields[name].check(raw.get(name, {}), str(path), name)
     config = StationConfig(path, raw)
     return replace(config, corner_responses=_corner_responses(config))
 
