@@ -19,6 +19,9 @@ rsync -a --delete --exclude .venv --exclude .git --exclude out "$src/" "$prefix/
 # Profiles: first install copies the shipped ones; later installs never overwrite
 # what the service engineer changed on site.
 [ -d /etc/scanhead/profiles ] || cp -a "$prefix/src/profiles" /etc/scanhead/profiles
+# The web pages' service users (scanhead web-user --station grinder USER, as root): hashes only, readable by
+# the service's group, never by other users
+[ -f /etc/scanhead/web-users.toml ] || install -m 0640 -o root -g scanhead /dev/null /etc/scanhead/web-users.toml
 
 install -m 0644 "$src/deploy/udev/90-scanhead.rules" /etc/udev/rules.d/
 udevadm control --reload-rules && udevadm trigger || true

@@ -17,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -217,6 +218,7 @@ class Station:
         # plots and cloud beside the result, for the web pages (scanhead analyze --plots/--ply's code)
         outputs = {"plots_dir": stem.with_suffix(".plots"), "ply_path": stem.with_suffix(".ply")} \
             if self.write_plots else {}
+        stem.parent.mkdir(parents=True, exist_ok=True)
         try:
             result = await asyncio.to_thread(self._analyse_folder, None, sections=fam.data["sections"]["z_mm"],
                                              **outputs,
@@ -240,7 +242,9 @@ class Station:
     def _write_result(self, record: ScanRecord, doc: dict, suffix: str = "") -> None:
         out = self.data_dir / "results" / f"{record.folder.name}{suffix}.json"  # named after the scan, recorded or not
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(json_safe(doc), indent=1))
+        tmp = out.with_name(out.name + ".tmp")
+        tmp.write_text(json.dumps(json_safe(doc), indent=1))
+        os.replace(tmp, out)  # a full disk leaves a stray .tmp, never half a result
         self.result_path = out
         log.info("%s written: %s", "refusal" if suffix else "result", out)
 

@@ -67,6 +67,8 @@ _SCHEMA = Table({
                              doc="a service login lasts this long"),
         "login_attempts_per_min": Field(int, default=5, min=1, max=1000,
                                         doc="failed logins allowed per client address and minute"),
+        "behind_tls": Field(bool, default=False, doc="served through a TLS proxy (deploy/nginx): the session "
+                                                     "cookie is sent over HTTPS only"),
     }, required=False),
     "sim": Table({
         "tool": Field(str, doc="twin tool preset or file"),

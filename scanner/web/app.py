@@ -403,7 +403,7 @@ def create_app(service, clock=time.time) -> Starlette:
         Mount("/static", StaticFiles(directory=str(HERE / "static")), name="static"),
     ]
     middleware = [Middleware(SessionMiddleware, secret_key=new_token(), session_cookie="scanhead_session",
-                             max_age=int(session_s), same_site="strict")]
+                             max_age=int(session_s), same_site="strict", https_only=web["behind_tls"])]
     app = Starlette(routes=routes, middleware=middleware, exception_handlers={HTTPException: not_found})
     app.state.live = live
     app.state.detach = lambda: logging.getLogger().removeHandler(ring)

@@ -84,7 +84,12 @@ class Users:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.path.with_name(self.path.name + ".tmp")
         tmp.write_text(text, encoding="utf-8")
-        os.chmod(tmp, 0o600)
+        if self.path.exists():  # keep who may read it (deploy/install.sh: root, group scanhead, 0640)
+            st = self.path.stat()
+            os.chown(tmp, st.st_uid, st.st_gid)
+            os.chmod(tmp, st.st_mode & 0o7777)
+        else:
+            os.chmod(tmp, 0o600)
         os.replace(tmp, self.path)
 
 

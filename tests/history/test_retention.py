@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 import os
 import shutil
-import socket
 import time
 
 import pytest
@@ -62,18 +61,13 @@ def test_free_space_check_counts_the_recording_and_the_reserve(tmp_path):
         check_free_space(tmp_path, 0, RetentionPolicy(reserve_gb=(free + 10**9) / 1e9))
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_a_scan_the_disk_cannot_hold_faults_with_the_disk_code_before_the_axis_moves(tmp_path, request):
     from machine_interface.nc.sim_nc import SimulatedNc
     from scanner.controller.service import running_service
     from scanner.controller.sim_machine import SimulatedMachine
     from scanner.controller.station_config import load_station
     from scanner.history import History
+    from scanner.web.background import free_port
 
     cfg = load_station("sim")
     cfg.raw["scan"]["data_dir"] = str(tmp_path / "data")
@@ -83,7 +77,7 @@ def test_a_scan_the_disk_cannot_hold_faults_with_the_disk_code_before_the_axis_m
 
     async def run():
         with SimulatedMachine(cfg, render_workers=1) as world:
-            async with running_service(cfg, world, nc_port=_free_port()) as service:
+            async with running_service(cfg, world, nc_port=free_port()) as service:
                 async with SimulatedNc("127.0.0.1", service.nc.config.port) as nc:
                     before_deg = world.drive.true_position_deg
                     await nc.command("start", profile_number=1)

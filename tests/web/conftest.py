@@ -1,19 +1,14 @@
 """``scanhead serve``'s pages on the simulated station, served by the real uvicorn server on 127.0.0.1.
 
 The service (NC link, controller, twin devices) and the web server run in one
-event loop in a background thread, as ``scanhead serve`` runs them; the tests
-are the browsers (httpx, Chromium) and the NC (SimulatedNc over Modbus TCP).
+event loop in a background thread (ServedInThread), as ``scanhead serve`` runs
+them; the tests are the browsers (httpx, Chromium) and the NC (SimulatedNc).
 Results shown are small synthetic result files with their history rows: no
 scan is rendered for them.
 """
 from __future__ import annotations
 
-import asyncio
 import json
-import logging
-import socket
-import threading
-import time
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
@@ -23,6 +18,7 @@ import pytest
 from scanner.controller.station_config import load_station
 from tests.controller.test_service_e2e import FAMILY
 from scanner.web.auth import Users
+from scanner.web.background import ServedInThread
 
 USER, PASSWORD = "service", "correct horse battery"
 TOOL = "T-4711"
@@ -47,62 +43,6 @@ def result_doc(diameter_mm: float, wear_mm: float) -> dict:
                                 "chipped_zones_mm": [[44.0, 46.0]] if i else []} for i in range(2)]},
             "warnings": ["tooth 1: the clearance face is short at z 45 mm: its angle is less certain"],
             "analysis": {"step_deg": 1.0, "turn_deg": 359.0, "noise_mm": 0.002}}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Served:
-    """The running service and its pages; ``clock_skew_s`` moves the pages' wall clock (session expiry)."""
-
-    def __init__(self, cfg):
-        self.cfg = cfg
-        self.clock_skew_s = 0.0
-        self.ready = threading.Event()
-        self.error: BaseException | None = None
-        self.thread = threading.Thread(target=self._thread, name="served", daemon=True)
-
-    def _thread(self) -> None:
-        try:
-            asyncio.run(self._main())
-        except BaseException as exc:  # shown by start()
-            self.error = exc
-            self.ready.set()
-
-    async def _main(self) -> None:
-        from scanner.controller.service import running_service
-        from scanner.controller.sim_machine import SimulatedMachine
-        from scanner.web import running_web
-
-        self.loop = asyncio.get_running_loop()
-        self.stop = asyncio.Event()
-        with SimulatedMachine(self.cfg, render_workers=1) as world:
-            async with running_service(self.cfg, world, nc_port=free_port()) as service:
-                async with running_web(service, port=0, clock=lambda: time.time() + self.clock_skew_s) as web:
-                    self.world, self.service, self.url = world, service, web.url
-                    self.ready.set()
-                    await self.stop.wait()
-
-    def start(self) -> "Served":
-        self._root_level = logging.getLogger().level
-        logging.getLogger().setLevel(logging.INFO)  # as scanhead serve logs (the log page shows INFO)
-        self.thread.start()
-        self.ready.wait(120)
-        if self.error is not None:
-            raise self.error
-        return self
-
-    def call(self, coro, timeout_s: float = 60.0):
-        """Run ``coro`` in the service's loop (the NC twin talks from there, like any other client)."""
-        return asyncio.run_coroutine_threadsafe(coro, self.loop).result(timeout_s)
-
-    def close(self) -> None:
-        self.loop.call_soon_threadsafe(self.stop.set)
-        self.thread.join(30)
-        logging.getLogger().setLevel(self._root_level)
 
 
 def seed_results(cfg, history) -> list[str]:
@@ -153,10 +93,18 @@ def served(tmp_path_factory):
     cfg.raw["web"]["credentials"] = str(tmp / "users.toml")
     cfg.raw["web"]["login_attempts_per_min"] = 3
     Users(tmp / "users.toml").set(USER, PASSWORD)
-    s = Served(cfg).start()
+    s = ServedInThread(cfg).start()
     s.names = seed_results(cfg, s.service.history)
     yield s
     s.close()
+
+
+@pytest.fixture(autouse=True)
+def a_minute_later(served):
+    """Each test starts a minute after the last one's failed logins (the rate limit counts per address and
+    every test client is 127.0.0.1)."""
+    yield
+    served.clock_skew_s += 61.0
 
 
 @pytest.fixture

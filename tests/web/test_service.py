@@ -50,7 +50,7 @@ def test_a_wrong_password_or_user_is_refused_alike(client):
 
 def test_a_post_without_the_sessions_csrf_token_is_refused(served, client):
     assert client.post("/login", data={"user": USER, "password": PASSWORD}).status_code == 403
-    login(client)
+    assert login(client).url.path == "/service"
     r = client.post("/service/profiles/validate", data={"path": "families/demo-4f-d12.toml", "csrf": "forged"})
     assert r.status_code == 403
 
@@ -63,15 +63,12 @@ def test_a_session_expires_after_session_min(served, client):
 
 
 def test_failed_logins_are_rate_limited_per_address(served, client):
-    try:
-        for _ in range(served.cfg.raw["web"]["login_attempts_per_min"]):
-            assert login(client, password="guess").status_code == 401
-        r = login(client)  # even the right password waits now
-        assert r.status_code == 429 and int(r.headers["retry-after"]) > 0
-        served.clock_skew_s += 61  # a minute later it may try again
-        assert login(client).status_code == 200
-    finally:
-        served.clock_skew_s += 61
+    for _ in range(served.cfg.raw["web"]["login_attempts_per_min"]):
+        assert login(client, password="guess").status_code == 401
+    r = login(client)  # even the right password waits now
+    assert r.status_code == 429 and int(r.headers["retry-after"]) > 0
+    served.clock_skew_s += 61  # a minute later it may try again
+    assert login(client).status_code == 200
 
 
 def test_validate_and_flash_a_profile_into_the_head(served, client):
