@@ -1,9 +1,8 @@
 """The history's one table: a row per scan, written when the scan ends (done, fault or aborted)."""
 from __future__ import annotations
 
-from datetime import datetime
+from datetime import datetime, timezone
 
-from datetime import timezone
 
 from sqlalchemy import DateTime, Float, Integer, String, Text
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column

@@ -11,7 +11,6 @@ import logging
 import time
 from datetime import datetime, timezone
 from importlib.metadata import version
-from pathlib import Path
 from typing import Any
 
 from scanner.history import History

@@ -91,7 +91,8 @@ def device_report(service, bus: BusCounter | None, busy: bool) -> dict:
         try:
             s = st.head.status()
             head.update(interlock_open=s.interlock_open, laser_on=s.laser_on, temperature_c=s.temperature_c,
-                        laser_hours=s.laser_hours, last_fault=str(s.last_fault), uptime_s=s.uptime_s,
+                        laser_hours=s.laser_hours, uptime_s=s.uptime_s,
+                        last_fault=getattr(s.last_fault, "name", str(s.last_fault)).lower(),
                         triggers=s.triggers)
         except Exception as exc:  # shown, not raised: the page is how the engineer finds out
             head["error"] = f"{type(exc).__name__}: {exc}"

@@ -8,6 +8,7 @@
     $("words").textContent = s.words;
     $("fill").style.width = s.progress_pct + "%";
     $("progress").textContent = s.progress_pct + " %";
+    $("seq").textContent = "scan " + s.scan_seq;
     $("step").textContent = s.step ? `step ${s.step} of ${s.steps}, ${s.theta_deg}°` : "";
     $("fault").hidden = !s.fault;
     $("fault-what").textContent = s.fault_what;
