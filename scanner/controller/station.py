@@ -18,6 +18,7 @@ import asyncio
 import json
 import logging
 import os
+import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -174,7 +175,7 @@ class Station:
         background = {c: f for c, f in (await self._watching_axis(
             self._exposure(exposure_us, power, laser=False))).items() if f is not None}
         if record:
-            writer.set_background(background)
+            self._recording(writer.set_background, background)
 
         def extract(i: int, theta: float, frames: dict) -> tuple[list, dict]:
             timing = {"extract": 0.0, "triangulate": 0.0}
@@ -195,14 +196,14 @@ class Station:
                                     f"{', '.join(sorted(set(frames) - set(got)))}")
                 pending.append(pool.submit(extract, i, measured, got))
                 if record:
-                    await self._watching_axis(asyncio.to_thread(writer.add_step, measured, got))
+                    await self._watching_axis(asyncio.to_thread(self._recording, writer.add_step, measured, got))
                 while pending and pending[0].done():  # keep memory to the frames still being extracted
                     acc.add(*pending.pop(0).result())
                 await progress(100.0 * (i + 1) / len(thetas))
             for fut in pending:
                 acc.add(*await asyncio.wrap_future(fut))
         if record:
-            writer.close()
+            self._recording(writer.close)
             self._recorded_bytes_per_step = folder_bytes(folder) / (len(thetas) + 1)
         if missed > len(thetas):  # more than half the frames of a two-camera head
             raise ScanFailure("camera", f"{missed} of {len(thetas) * len(self.cameras)} frames missing")
@@ -247,6 +248,17 @@ class Station:
         os.replace(tmp, out)  # a full disk leaves a stray .tmp, never half a result
         self.result_path = out
         log.info("%s written: %s", "refusal" if suffix else "result", out)
+
+    def _recording(self, write, *args):
+        """A write of the recording; one that fails on a full disk is the NC's ``disk`` fault (frames written
+        so far stay, the folder gets no scan.json), any other failure stays ``internal``."""
+        try:
+            return write(*args)
+        except OSError as exc:
+            free = shutil.disk_usage(self.data_dir).free
+            if free < self.recording_bytes(1):  # not even one more step fits
+                raise ScanFailure("disk", f"the data disk is full ({free / 1e6:.1f} MB free): {exc}") from exc
+            raise
 
     async def make_safe(self) -> None:
         """Laser off, then the axis stopped; never raises (it runs on every failure)."""

@@ -177,13 +177,21 @@ def create_app(service, clock=time.time) -> Starlette:
     async def state_json(request: Request):
         return JSONResponse(live.snapshot())
 
+    frames_png: dict[tuple, bytes] = {}
+
     async def frame(request: Request):
         cam = request.path_params["camera"]
         step = service.station.live
         if step is None or cam not in step.frames:
             raise HTTPException(404, "no frame of this camera yet")
-        line = next((ln for ln in step.lines if ln.camera == cam), None)
-        png = await asyncio.to_thread(frame_png, step.frames[cam], None if line is None else line.uv_px)
+        key = (service.controller.scan_seq, step.index, cam)
+        png = frames_png.get(key)
+        if png is None:  # encoded once per step and camera, however many browsers watch (9 ms a 2560x1920 frame)
+            line = next((ln for ln in step.lines if ln.camera == cam), None)
+            png = await asyncio.to_thread(frame_png, step.frames[cam], None if line is None else line.uv_px)
+            if len(frames_png) >= 2 * len(step.frames):  # this step's and the last one's
+                frames_png.clear()
+            frames_png[key] = png
         return Response(png, media_type="image/png", headers={"Cache-Control": "no-store"})
 
     def _result_file(name: str, suffix: str = ".json") -> Path:

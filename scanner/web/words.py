@@ -33,7 +33,7 @@ FAULT_WORDS = {
     "publish": ("The result does not fit the NC's registers.", "Call service."),
     "untrusted": ("The scan cannot be trusted (reflections, dirt, coolant, or not this family's tool).",
                   "Clean and dry the tool, then scan again. If it repeats, call service."),
-    "disk": ("The scanner's data disk is full: the scan was not started.",
+    "disk": ("The scanner's data disk is full: the scan was stopped or not started.",
              "Call service to free space (old recordings); then reset and scan again."),
 }
 
