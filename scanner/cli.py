@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "scanner.twin.cli",           # sim
     "firmware_host.cli",          # profile, firmware
     "firmware_host.cameras.cli",  # camera
+    "scanner.web.cli",            # web-user
 )
 
 
