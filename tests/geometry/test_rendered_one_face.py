@@ -7,16 +7,22 @@ was taken at the outermost measured point, which the line extraction's trimmed
 line ends leave 85 um back along the land: edge angles 1.1-1.4 deg early, edge
 distances 9-14 um short, clearances 0.6-1.4 deg small (docs/geometry.md,
 "One-face edges").
+
+Rendering the scan takes about 1.5 min on an idle 2-core PC: SCANHEAD_SLOW=1 only (the one-face rule itself is
+checked on analytic clouds in test_analytic.py, the rendered classes by bench/bench_classes.py).
 """
 from __future__ import annotations
 
 import json
+import os
 
 import pytest
 
 from scanner.tool_model import load_tool
 from scanner.twin import load_rig
 from scanner.twin.scan import render_scan
+
+pytestmark = pytest.mark.skipif(not os.environ.get("SCANHEAD_SLOW"), reason="renders a scan (minutes): SCANHEAD_SLOW=1")
 
 
 @pytest.fixture(scope="module")
