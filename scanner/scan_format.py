@@ -8,9 +8,13 @@ but pixels are decoded only when :meth:`Scan.frame` asks for them.
 Every refusal is a :class:`ScanFormatError` whose message is one line naming
 the file, the key and the problem.
 
-Project extension (optional, other tools need not write it): a top-level
+Project extensions (optional, other tools need not write them): a top-level
 ``"background": {"cam0": "cam0/background.png", ...}`` object names laser-off
-frames used for background subtraction.
+frames used for background subtraction; a cropped frame's entry may carry the
+whole frame's statistics, ``"level_dn"``, ``"noise_dn"`` and
+``"saturated_share"`` (background subtracted, from every 16th pixel: what the
+line search of the whole frame judged by), so that the crop gives the line the
+whole frame gave.
 """
 from __future__ import annotations
 
@@ -20,7 +24,7 @@ import os
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Iterator, Mapping, NamedTuple
 
 import cv2
 import deflate
@@ -30,7 +34,7 @@ from scanner.calibration import CalibrationError, Camera, HeadCalibration, Laser
 from scanner.result_format import read_json
 from scanner.toml_schema import one_line, short_repr
 
-__all__ = ["FORMAT", "ScanFormatError", "Step", "Scan", "open_scan", "ScanWriter"]
+__all__ = ["FORMAT", "ScanFormatError", "Step", "Scan", "RecordedCrop", "CROP_STATS", "open_scan", "ScanWriter"]
 
 FORMAT = "regrind-scan/1"
 _PNG_SIG = b"\x89PNG\r\n\x1a\n"
@@ -44,6 +48,19 @@ class ScanFormatError(ValueError):
         super().__init__(f"{file}: {one_line(key)}: {one_line(problem)}")
 
 
+# the whole frame's statistics a cropped frame's entry may carry (project extension)
+CROP_STATS = ("level_dn", "noise_dn", "saturated_share")
+
+
+class RecordedCrop(NamedTuple):
+    """A frame recorded as a crop: its pixels, where they start in the whole frame (u0, v0), and the
+    whole frame's statistics (:data:`CROP_STATS` -> value; None when the scan does not carry them)."""
+
+    pixels: np.ndarray
+    origin: tuple[int, int]
+    stats: dict[str, float] | None
+
+
 @dataclass(frozen=True)
 class Step:
     """One axis position: the axis reading and the frame path per camera."""
@@ -52,6 +69,7 @@ class Step:
     theta_deg: float
     frames: dict[str, str]  # camera name -> path relative to the scan folder
     origins: dict[str, tuple[int, int]] = field(default_factory=dict)  # camera -> (u0, v0) of a cropped frame
+    crop_stats: dict[str, dict[str, float]] = field(default_factory=dict)  # camera -> CROP_STATS of its crop
 
 
 @dataclass
@@ -81,6 +99,19 @@ class Scan:
             return None
         return self._read(rel, f"steps[{step}].frames.{camera}", camera, st.origins.get(camera))
 
+    def frame_window(self, step: int, camera: str) -> np.ndarray | RecordedCrop | None:
+        """What was recorded of ``camera`` at step ``step``: the whole image, a :class:`RecordedCrop`,
+        or None if missing (the line search reads crops as they are: see ``extract_line``)."""
+        st = self.steps[step]
+        rel = st.frames.get(camera)
+        if rel is None:
+            return None
+        key = f"steps[{step}].frames.{camera}"
+        origin = st.origins.get(camera)
+        if origin is None:
+            return self._read(rel, key, camera)
+        return RecordedCrop(self._read(rel, key, camera, origin, place=False), origin, st.crop_stats.get(camera))
+
     def background_frame(self, camera: str) -> np.ndarray | None:
         """The laser-off frame of ``camera`` if the scan has one."""
         rel = self.background.get(camera)
@@ -92,8 +123,10 @@ class Scan:
             for cam in st.frames:
                 yield st, cam, self.frame(st.index, cam)
 
-    def _read(self, rel: str, key: str, camera: str, origin: tuple[int, int] | None = None) -> np.ndarray:
-        """The frame at ``rel``, full size: a crop recorded at ``origin`` is placed on a black frame."""
+    def _read(self, rel: str, key: str, camera: str, origin: tuple[int, int] | None = None,
+              place: bool = True) -> np.ndarray:
+        """The frame at ``rel``, full size: a crop recorded at ``origin`` is placed on a black frame
+        (``place=False``: the crop as recorded)."""
         path = self.folder / rel
         try:
             data = path.read_bytes()
@@ -109,7 +142,7 @@ class Scan:
         if img is None:
             raise ScanFormatError(path, key, "frame cannot be decoded as PNG")
         _check_image(img, size, path, key, origin)
-        if origin is None:
+        if origin is None or not place:
             return img
         full = np.zeros((size[1], size[0]), img.dtype)  # outside the crop: no laser light worth keeping
         u0, v0 = origin
@@ -237,17 +270,28 @@ def _relative_path(folder: Path, rel: Any, key: str, file: Path) -> str:
     return rel
 
 
-def _frame_entry(entry: Any, key: str, file: Path) -> tuple[Any, tuple[int, int] | None]:
-    """A step's frame: a path, or a crop ``{"file": path, "origin": [u0, v0]}``; (path, origin or None)."""
+def _frame_entry(entry: Any, key: str, file: Path) -> tuple[Any, tuple[int, int] | None, dict[str, float] | None]:
+    """A step's frame: a path, or a crop ``{"file": path, "origin": [u0, v0]}`` (with, optionally, the
+    whole frame's :data:`CROP_STATS`, all or none); (path, origin or None, statistics or None)."""
     if not isinstance(entry, dict):
-        return entry, None
+        return entry, None, None
     if "file" not in entry:
         raise ScanFormatError(file, f"{key}.file", "missing (a cropped frame is {\"file\": path, \"origin\": [u0, v0]})")
     origin = entry.get("origin")
     if (not isinstance(origin, list) or len(origin) != 2
             or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in origin)):
         raise ScanFormatError(file, f"{key}.origin", f"must be [u0, v0], integers >= 0, got {short_repr(origin)}")
-    return entry["file"], (origin[0], origin[1])
+    given = [k for k in CROP_STATS if k in entry]
+    if given and len(given) < len(CROP_STATS):
+        missing = [k for k in CROP_STATS if k not in entry]
+        raise ScanFormatError(file, f"{key}.{missing[0]}", f"missing (a crop's frame statistics are all of "
+                                                            f"{', '.join(CROP_STATS)} or none)")
+    for k in given:
+        v = entry[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+            raise ScanFormatError(file, f"{key}.{k}", f"must be a number >= 0, got {short_repr(v)}")
+    stats = {k: float(entry[k]) for k in CROP_STATS} if given else None
+    return entry["file"], (origin[0], origin[1]), stats
 
 
 def open_scan(folder: str | Path, check_frames: bool = True) -> Scan:
@@ -293,15 +337,17 @@ def open_scan(folder: str | Path, check_frames: bool = True) -> Scan:
         frames = st["frames"]
         if not isinstance(frames, dict):
             raise ScanFormatError(file, f"{key}.frames", "must be an object camera -> path")
-        paths, origins = {}, {}
+        paths, origins, crop_stats = {}, {}, {}
         for cam, entry in frames.items():
             if cam not in calib.cameras:
                 raise ScanFormatError(file, f"{key}.frames.{cam}", "names a camera not in 'cameras'")
-            rel, origin = _frame_entry(entry, f"{key}.frames.{cam}", file)
+            rel, origin, stats = _frame_entry(entry, f"{key}.frames.{cam}", file)
             paths[cam] = _relative_path(folder, rel, f"{key}.frames.{cam}" + (".file" if origin else ""), file)
             if origin is not None:
                 origins[cam] = origin
-        steps.append(Step(i, float(theta), paths, origins))
+            if stats is not None:
+                crop_stats[cam] = stats
+        steps.append(Step(i, float(theta), paths, origins, crop_stats))
 
     background = doc.get("background", {})
     if not isinstance(background, dict) or any(c not in calib.cameras for c in background):
@@ -343,19 +389,28 @@ class ScanWriter:
         for cam in calibration.cameras:
             (self.folder / cam).mkdir(exist_ok=True)
 
-    def _write(self, rel: str, img: np.ndarray, camera: str) -> None:
-        _check_image(img, self.calibration.cameras[camera].size_px, self.folder / rel, camera)
-        if not cv2.imwrite(str(self.folder / rel), img, self._png):
+    def _write(self, rel: str, img: np.ndarray, camera: str, origin: tuple[int, int] | None = None) -> None:
+        _check_image(img, self.calibration.cameras[camera].size_px, self.folder / rel, camera, origin)
+        if not cv2.imwrite(str(self.folder / rel), np.ascontiguousarray(img), self._png):
             raise OSError(f"{self.folder / rel}: cannot write frame")
 
-    def add_step(self, theta_deg: float, frames: Mapping[str, np.ndarray]) -> int:
-        """Write one step's frames (a camera may be absent: a missed trigger)."""
+    def add_step(self, theta_deg: float, frames: Mapping[str, np.ndarray | RecordedCrop]) -> int:
+        """Write one step's frames (a camera may be absent: a missed trigger).
+
+        A frame is the whole image or a :class:`RecordedCrop` (its pixels written
+        as they are, with the ``origin`` form and its statistics, if any).
+        """
         i = len(self._steps)
-        rels = {}
+        rels: dict[str, Any] = {}
         for cam, img in frames.items():
             rel = f"{cam}/{i:05d}.png"
-            self._write(rel, img, cam)
-            rels[cam] = rel
+            if isinstance(img, RecordedCrop):
+                self._write(rel, img.pixels, cam, img.origin)
+                rels[cam] = {"file": rel, "origin": [int(img.origin[0]), int(img.origin[1])],
+                             **{k: float(img.stats[k]) for k in CROP_STATS if img.stats is not None}}
+            else:
+                self._write(rel, img, cam)
+                rels[cam] = rel
         self._steps.append({"theta_deg": float(theta_deg), "frames": rels})
         return i
 

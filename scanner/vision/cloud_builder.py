@@ -24,16 +24,20 @@ import numpy as np
 
 from scanner.calibration import HeadCalibration
 from scanner.cloud import LaserLine, OrganisedCloud
-from scanner.scan_format import Scan
-from scanner.vision.extract import LINE_END_TRIM_PX, extract_line
+from scanner.scan_format import RecordedCrop, Scan
+from scanner.vision.extract import LINE_END_TRIM_PX, band_around, extract_line
+from scanner.vision.line import LineCentres
+from scanner.vision.preprocess import FrameStats
 from scanner.vision.fusion import FusionCounts, fuse_lines, order_along_sheet
 from scanner.vision.params import VisionParams
 from scanner.vision.stray import StrayParams, reject_stray
 from scanner.vision.triangulation import triangulate_line
 
-__all__ = ["CloudAccumulator", "build_cloud", "keep_frame_memory", "process_step", "step_lines"]
+__all__ = ["CloudAccumulator", "build_cloud", "keep_frame_memory", "process_step", "process_steps", "recorded_form", "step_lines"]
 
 _log = logging.getLogger(__name__)
+
+_TASK_STEPS = 4  # consecutive steps per pool task
 
 # glibc mallopt parameters and the values frame-by-frame work wants (a 2560x1920 frame is 5 MB;
 # one frame's temporaries peak at a few tens of MB)
@@ -64,15 +68,22 @@ def keep_frame_memory() -> bool:
     return not refused
 
 
-def step_lines(step: int, theta_deg: float, frames: Mapping[str, np.ndarray | None], calibration: HeadCalibration,
-               params: VisionParams, backgrounds: Mapping[str, np.ndarray | None] | None = None,
-               timing: dict[str, float] | None = None) -> list[LaserLine]:
+def step_lines(step: int, theta_deg: float, frames: Mapping[str, np.ndarray | RecordedCrop | None],
+               calibration: HeadCalibration, params: VisionParams,
+               backgrounds: Mapping[str, np.ndarray | None] | None = None, timing: dict[str, float] | None = None,
+               previous: Mapping[str, LaserLine] | None = None,
+               searches: dict[str, LineCentres] | None = None) -> list[LaserLine]:
     """Per-camera lines (ordered along the sheet) of one axis position from frames in memory.
 
-    ``frames`` maps camera name to image (absent or None: a missed trigger);
-    every camera of ``calibration`` gets a line, empty ones with the reason.
-    The live scan calls this as frames arrive; :func:`build_cloud` for
-    recorded scans. ``timing`` (if given) accumulates extract/triangulate seconds.
+    ``frames`` maps camera name to the whole image, or a :class:`RecordedCrop`
+    (absent or None: a missed trigger); every camera of ``calibration`` gets a
+    line, empty ones with the reason. The live scan calls this as frames
+    arrive; :func:`build_cloud` for recorded scans. ``timing`` (if given)
+    accumulates extract/triangulate seconds. ``previous``: the step before's
+    lines (camera -> line); a whole frame is searched first in the band of
+    ``params.band_px`` around that camera's line (``extract_line``).
+    ``searches`` (if given) gets camera -> the extracted centres (where they
+    were searched, the band and its frame statistics: what recording a crop needs).
     """
     backgrounds = backgrounds or {}
     lines = []
@@ -82,8 +93,18 @@ def step_lines(step: int, theta_deg: float, frames: Mapping[str, np.ndarray | No
             lines.append(LaserLine.empty(step, theta_deg, cam_name, "frame missing"))
             continue
         t0 = time.perf_counter()
-        centres = extract_line(img, params=params, background=backgrounds.get(cam_name), size_px=camera.size_px)
+        bg = backgrounds.get(cam_name)
+        if isinstance(img, RecordedCrop):
+            stats = None if img.stats is None else FrameStats(**img.stats)
+            centres = extract_line(img.pixels, params=params, background=bg, size_px=camera.size_px,
+                                   origin=img.origin, stats=stats)
+        else:
+            prev = (previous or {}).get(cam_name)
+            band = band_around(prev.uv_px, camera.size_px, params.band_px) if prev is not None and params.band_px else None
+            centres = extract_line(img, params=params, background=bg, size_px=camera.size_px, band=band)
         t1 = time.perf_counter()
+        if searches is not None:
+            searches[cam_name] = centres
         xyz = triangulate_line(centres.uv_px, camera, calibration.laser, theta_deg)
         good = np.isfinite(xyz).all(axis=1)
         xyz, uv, w = xyz[good], centres.uv_px[good], centres.weight[good]
@@ -93,19 +114,46 @@ def step_lines(step: int, theta_deg: float, frames: Mapping[str, np.ndarray | No
         if timing is not None:
             timing["extract"] += t1 - t0
             timing["triangulate"] += time.perf_counter() - t1
+            timing[f"searched_{centres.searched}"] = timing.get(f"searched_{centres.searched}", 0) + 1
     return lines
 
 
-def process_step(scan: Scan, step_index: int, params: VisionParams,
-                 backgrounds: dict[str, np.ndarray | None]) -> tuple[list[LaserLine], dict[str, float]]:
-    """Per-camera lines of one recorded step and the seconds spent per stage (read, extract, triangulate)."""
+def recorded_form(image: np.ndarray, centres: LineCentres) -> np.ndarray | RecordedCrop:
+    """What to record of a live frame whose line ``centres`` came from: the band searched, as a
+    crop with the whole frame's statistics (read back, it gives the same line), or the whole
+    frame when the whole frame was searched."""
+    if centres.searched != "band":
+        return image
+    st = centres.stats
+    return RecordedCrop(centres.window.of(image), centres.window.origin,
+                        {"level_dn": st.level_dn, "noise_dn": st.noise_dn, "saturated_share": st.saturated_share})
+
+
+def process_step(scan: Scan, step_index: int, params: VisionParams, backgrounds: dict[str, np.ndarray | None],
+                 previous: Mapping[str, LaserLine] | None = None) -> tuple[list[LaserLine], dict[str, float]]:
+    """Per-camera lines of one recorded step and the seconds spent per stage (read, extract, triangulate).
+
+    ``previous``: the lines of step ``step_index - 1`` (camera -> line), when known: its bands.
+    """
     step = scan.steps[step_index]
     timing = {"read": 0.0, "extract": 0.0, "triangulate": 0.0}
     t0 = time.perf_counter()
-    frames = {cam: scan.frame(step.index, cam) for cam in step.frames}
+    frames = {cam: scan.frame_window(step.index, cam) for cam in step.frames}
     timing["read"] = time.perf_counter() - t0
-    lines = step_lines(step.index, step.theta_deg, frames, scan.calibration, params, backgrounds, timing)
+    lines = step_lines(step.index, step.theta_deg, frames, scan.calibration, params, backgrounds, timing, previous)
     return lines, timing
+
+
+def process_steps(scan: Scan, first: int, stop: int, params: VisionParams, backgrounds: dict[str, np.ndarray | None],
+                  previous: Mapping[str, LaserLine] | None = None) -> list[tuple[list[LaserLine], dict[str, float]]]:
+    """:func:`process_step` over the consecutive steps ``first .. stop - 1``, each searched in the bands
+    of the one before (``previous``: the lines of step ``first - 1``, if known)."""
+    out = []
+    for i in range(first, stop):
+        lines, timing = process_step(scan, i, params, backgrounds, previous)
+        previous = {ln.camera: ln for ln in lines}
+        out.append((lines, timing))
+    return out
 
 
 # Per-worker state of the process pool (set once by the initializer, read by every task of that
@@ -119,8 +167,13 @@ def _init_worker(scan: Scan, params: VisionParams) -> None:
     _WORKER.update(scan=scan, params=params, backgrounds=_backgrounds(scan))
 
 
-def _worker_step(step_index: int):
-    return process_step(_WORKER["scan"], step_index, _WORKER["params"], _WORKER["backgrounds"])
+def _worker_steps(first_stop: tuple[int, int]):
+    first, stop = first_stop
+    last = _WORKER.get("last")  # this worker's previous task may have ended just before this one
+    previous = last[1] if last is not None and last[0] == first - 1 else None
+    out = process_steps(_WORKER["scan"], first, stop, _WORKER["params"], _WORKER["backgrounds"], previous)
+    _WORKER["last"] = (stop - 1, {ln.camera: ln for ln in out[-1][0]})
+    return out
 
 
 def _backgrounds(scan: Scan) -> dict[str, np.ndarray | None]:
@@ -146,11 +199,15 @@ class CloudAccumulator:
         self.points: Counter = Counter()
         self.frames = 0
         self.missing = 0
+        self.searched: Counter = Counter()  # frames by where their line was searched (extract_line)
 
     def add(self, lines: list[LaserLine], timing: dict[str, float]) -> None:
-        """One step's per-camera lines."""
+        """One step's per-camera lines (``timing``: seconds per stage, and ``searched_*`` frame counts)."""
         for k, v in timing.items():
-            self.timing[k] += v
+            if k.startswith("searched_"):
+                self.searched[k[len("searched_"):]] += int(v)
+            else:
+                self.timing[k] = self.timing.get(k, 0.0) + v
         self.per_camera.extend(lines)
         for ln in lines:
             self.points[ln.camera] += len(ln)
@@ -179,6 +236,7 @@ class CloudAccumulator:
         stats = {"frames": self.frames, "missing_frames": self.missing,
                  "empty_lines": dict(self.empty), "points": dict(self.points), "stray": stray.as_dict(),
                  "fusion": {"averaged": counts.averaged, "single": counts.single, "disagreed": counts.disagreed},
+                 "searched": dict(self.searched),
                  "method": self.params.method, "line_end_trim_px": LINE_END_TRIM_PX[self.params.method],
                  "timing_s": timing}
         return OrganisedCloud(list(fused.values()), per_camera, stats)
@@ -202,19 +260,23 @@ def build_cloud(scan: Scan, params: VisionParams | None = None, progress: Callab
     acc = CloudAccumulator(params, stray)
 
     def consume(results) -> None:
-        for done, (lines, t) in enumerate(results, 1):
-            acc.add(lines, t)
-            if progress:
-                progress(done, n)
+        done = 0
+        for task in results:
+            for lines, t in task:
+                acc.add(lines, t)
+                done += 1
+                if progress:
+                    progress(done, n)
 
     if params.workers > 1 and n > 1:
         ctx = multiprocessing.get_context("spawn")  # safe whatever threads the caller runs
         with ProcessPoolExecutor(params.workers, mp_context=ctx, initializer=_init_worker,
                                  initargs=(scan, params)) as pool:
-            # small tasks (2 steps, ~80 ms): the last one decides when the pool is done
-            consume(pool.map(_worker_step, range(n), chunksize=2))
+            # tasks of consecutive steps: all but a task's first are searched in the band of the step
+            # before; small (~60 ms), since the last one decides when the pool is done
+            tasks = [(i, min(i + _TASK_STEPS, n)) for i in range(0, n, _TASK_STEPS)]
+            consume(pool.map(_worker_steps, tasks))
     else:
         keep_frame_memory()
-        backgrounds = _backgrounds(scan)
-        consume(process_step(scan, i, params, backgrounds) for i in range(n))
+        consume([process_steps(scan, 0, n, params, _backgrounds(scan))])
     return acc.cloud()

@@ -2,10 +2,31 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-__all__ = ["LineCentres", "order_along_line"]
+__all__ = ["LineCentres", "Window", "order_along_line"]
+
+
+@dataclass(frozen=True)
+class Window:
+    """A rectangle of a camera's frame, ``[u0, u1) x [v0, v1)`` in full-frame pixels."""
+
+    u0: int
+    v0: int
+    u1: int
+    v1: int
+
+    @property
+    def origin(self) -> tuple[int, int]:
+        return self.u0, self.v0
+
+    def of(self, image: np.ndarray) -> np.ndarray:
+        return image[self.v0:self.v1, self.u0:self.u1]
+
+    def area_px(self) -> int:
+        return (self.u1 - self.u0) * (self.v1 - self.v0)
 
 
 @dataclass
@@ -14,12 +35,19 @@ class LineCentres:
 
     ``uv_px`` (N, 2) (column, row), ordered along the line; ``weight`` (N,)
     quality in [0, 1]; ``reason`` says why the line is empty (never set on a
-    non-empty line).
+    non-empty line); ``searched``: where (``extract_line``): the whole
+    ``"frame"``, a ``"band"`` of it, or a recorded ``"window"``; ``window``
+    the band or window (None: the whole frame) and ``stats`` the whole frame's
+    level and noise used there (``FrameStats``): what a recorded crop of that
+    window needs to give this line again.
     """
 
     uv_px: np.ndarray
     weight: np.ndarray
     reason: str = ""
+    searched: str = "frame"
+    window: Window | None = None
+    stats: Any = None
 
     @classmethod
     def empty(cls, reason: str) -> "LineCentres":

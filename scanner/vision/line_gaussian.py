@@ -37,7 +37,7 @@ from scanner.vision.line import LineCentres, order_along_line
 from scanner.vision.params import VisionParams
 from scanner.vision.preprocess import Frame
 
-__all__ = ["END_TRIM_PX", "extract_gaussian"]
+__all__ = ["END_TRIM_PX", "REACHES_EDGE", "extract_gaussian"]
 
 _SCALE = 4        # two pyrDown levels
 _FINE = np.arange(-_SCALE // 2, _SCALE // 2)  # full-res rows/cols one coarse pixel stands for
@@ -48,15 +48,23 @@ END_TRIM_PX = 2.0  # a centre needs lit line this far on both sides along the li
 _SAME_LINE_PX = 3.0   # centres closer than this across the scan direction are the same line
 _CONFLICT_RATIO = 1.3
 _DOUBLE_PEAK_KEEP = 0.5   # fraction of the peak above which the side towards a second peak is fitted
+REACHES_EDGE = "line reaches the edge of the searched window"
 
 
-def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
-    """Line centres of a prepared frame (see the module docstring for the method)."""
+def extract_gaussian(frame: Frame, params: VisionParams, guard_px: tuple[int, int, int, int] | None = None) -> LineCentres:
+    """Line centres of a prepared frame (see the module docstring for the method).
+
+    ``guard_px`` (left, top, right, bottom): the window's margins in which a
+    line seed means the line may go on outside the window (a searched band):
+    the result is then empty with the reason :data:`REACHES_EDGE`.
+    """
     if frame.problem:
         return LineCentres.empty(frame.problem)
-    seeds = _coarse_seeds(frame, params)
+    seeds = _coarse_seeds(frame, params, guard_px)
     if seeds is None:
         return LineCentres.empty("no line: nothing above the noise threshold")
+    if isinstance(seeds, str):
+        return LineCentres.empty(seeds)
     bu, bv, nu, nv, steep, chain, piece, bright, dup = seeds
     hw = params.half_window_px
     # close to the pixel axis: read the profile straight along the row/column (exact pixel values)
@@ -84,7 +92,7 @@ def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
     return LineCentres(uv[order], weight[order])
 
 
-def _coarse_seeds(frame: Frame, params: VisionParams):
+def _coarse_seeds(frame: Frame, params: VisionParams, guard_px=None):
     c = cv2.pyrDown(cv2.pyrDown(frame.image))   # frame dtype: the full-frame masks stay 8/16 bit
     level = float(np.median(c[::4, ::4]))
     # white noise through two pyrDowns keeps 0.1236 of its sigma (measured); the coarse frame is
@@ -125,6 +133,11 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     sel = np.concatenate([np.flatnonzero(take_row), np.flatnonzero(take_col)])
     if len(sel) == 0:
         return None
+    if guard_px is not None:
+        gl, gt, gr, gb = (-(-g // _SCALE) for g in guard_px)  # coarse pixels, rounded outwards
+        vs, us = vi[sel], ui[sel]
+        if ((us < gl) | (vs < gt) | (us >= c.shape[1] - gr) | (vs >= c.shape[0] - gb)).any():
+            return REACHES_EDGE
     steep = np.r_[np.ones(take_row.sum(), bool), np.zeros(take_col.sum(), bool)]
     # near the diagonal a pixel can be taken both ways: both link the chains, the row one is output
     dup = np.r_[np.zeros(take_row.sum(), bool), take_row[take_col]]
@@ -140,8 +153,11 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     rep = len(_FINE)
     k = _FINE[None, :].astype(np.float64)
     slope = np.where(steep, tu / np.where(steep, tv, 1.0), tv / np.where(steep, 1.0, tu))[:, None]
-    cross0 = (np.where(steep, ui, vi) + sub)[:, None] * _SCALE
-    along = np.where(steep, vi, ui)[:, None] * _SCALE + k
+    # full-frame positions: a window's coarse pixel (i, j) is the frame's (i + v0/4, j + u0/4); with
+    # the origin a multiple of 4 the sums are exact, so a window gives the whole frame's numbers
+    ou, ov = frame.origin[0] / _SCALE, frame.origin[1] / _SCALE
+    cross0 = (np.where(steep, ui + ou, vi + ov) + sub)[:, None] * _SCALE
+    along = np.where(steep, vi + ov, ui + ou)[:, None] * _SCALE + k
     cross = cross0 + k * slope
     st = np.repeat(steep, rep)
     base_u = np.where(st, cross.ravel(), along.ravel())
@@ -215,9 +231,12 @@ def _components(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
             label = root
 
 
-def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray):
-    """Bilinear samples of ``img`` at float positions, the max of the 4 source pixels, and inside."""
+def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray, origin: tuple[int, int] = (0, 0)):
+    """Bilinear samples of ``img`` at float full-frame positions, the max of the 4 source pixels,
+    and inside (``img`` is the window of the frame starting at ``origin``)."""
     h, w = img.shape
+    if origin != (0, 0):  # an integer off a float position: exact, the same fractions as the whole frame's
+        x, y = x - origin[0], y - origin[1]
     x0, y0 = np.floor(x), np.floor(y)
     inside = (x0 >= 0) & (y0 >= 0) & (x0 < w - 1) & (y0 < h - 1)
     fx, fy = (x - x0).astype(np.float32), (y - y0).astype(np.float32)
@@ -248,9 +267,9 @@ def _profiles(frame: Frame, bu, bv, nu, nv, hw: int):
     s = np.arange(-hw, hw + 1, dtype=np.float64)
     X = bu[:, None] + s * nu[:, None]
     Y = bv[:, None] + s * nv[:, None]
-    P, cmax, inside = _bilinear(frame.image, X, Y)
+    P, cmax, inside = _bilinear(frame.image, X, Y, frame.origin)
     if frame.raw is not frame.image:  # saturation is the raw frame's: a second look only if it clips at all
-        cmax = _bilinear(frame.raw, X, Y)[1] if frame.clipped else np.zeros_like(cmax)
+        cmax = _bilinear(frame.raw, X, Y, frame.origin)[1] if frame.clipped else np.zeros_like(cmax)
     # local background: the darker end of the profile (ambient light and vignetting vary over a frame)
     ends = np.minimum(P[:, :3].mean(axis=1), P[:, -3:].mean(axis=1))
     return P - ends[:, None], cmax >= frame.saturated, inside
@@ -343,7 +362,7 @@ def _line_continues(frame: Frame, uv, tangent, peak) -> np.ndarray:
     lit = np.ones(len(uv), bool)
     for sign in (-1.0, 1.0):
         val, _, inside = _bilinear(frame.image, p[:, 0] + sign * END_TRIM_PX * tangent[:, 0],
-                                   p[:, 1] + sign * END_TRIM_PX * tangent[:, 1])
+                                   p[:, 1] + sign * END_TRIM_PX * tangent[:, 1], frame.origin)
         lit &= inside & (val - frame.level_dn >= 0.5 * peak)
     return ok & lit
 

@@ -55,7 +55,7 @@ def extract_thinning(frame: Frame, params: VisionParams) -> LineCentres:
     vv, uu = np.nonzero(long_enough[lab])
     if len(vv) == 0:
         return LineCentres.empty(f"no line: only pieces shorter than {params.min_chain_px} px")
-    uv = np.column_stack([uu, vv]).astype(np.float64)
+    uv = np.column_stack([uu, vv]).astype(np.float64) + frame.origin  # full-frame positions
     # quality from the contrast of each skeleton pixel: the method has no fit to judge by
     snr = (frame.image[vv, uu].astype(np.float64) - frame.level_dn) / max(frame.noise_dn, 0.5)
     weight = np.clip(snr ** 2 / (snr ** 2 + 100.0), 0.0, 1.0)

@@ -38,6 +38,7 @@ class VisionParams:
     fuse_tol_mm: float = 0.03           # two cameras disagreeing by more than this: neither point is kept
     fuse_cover_mm: float = 0.05         # along-sheet (z) distance within which the other camera "sees" a point
     workers: int = 2                    # processes decoding and extracting frames (1 = in-process)
+    band_px: int = 96                   # search first within this of the previous step's line (0: whole frame)
 
     def replace(self, **changes: Any) -> "VisionParams":
         return VisionParams(**{**asdict(self), **changes})
@@ -60,6 +61,8 @@ VISION_SCHEMA = Table({
     "fuse_tol_mm": Field(float, required=False, default=_D.fuse_tol_mm, gt=0),
     "fuse_cover_mm": Field(float, required=False, default=_D.fuse_cover_mm, gt=0),
     "workers": Field(int, required=False, default=_D.workers, min=1, max=8),
+    # 0, or wider than the band's guard (conflict_px + half_window_px + 8): else every band falls back
+    "band_px": Field(int, required=False, default=_D.band_px, min=0, max=2000),
 }, doc="[vision] table of a scan profile")
 
 
@@ -70,6 +73,10 @@ def vision_params(data: Mapping[str, Any] | None = None, source: str = "<vision>
     if not lo < hi:
         raise SchemaError(source, "sigma_px_range", f"must be [low, high] with low < high, got {[lo, hi]}")
     d["sigma_px_range"] = (lo, hi)
+    guard = d["conflict_px"] + d["half_window_px"] + 8
+    if 0 < d["band_px"] <= guard:
+        raise SchemaError(source, "band_px", f"must be 0 or more than conflict_px + half_window_px + 8 = {guard:g} "
+                                             f"(the band's guard), got {d['band_px']}")
     return VisionParams(**{f.name: d[f.name] for f in fields(VisionParams)})
 
 

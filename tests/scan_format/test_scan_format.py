@@ -249,6 +249,9 @@ def test_cropped_frames_are_read_full_size(tmp_path: Path) -> None:
     ({"file": "a/crop.png"}, ("steps[0].frames.c.origin",)),
     ({"origin": [0, 0]}, ("steps[0].frames.c.file", "missing")),
     ({"file": "../crop.png", "origin": [0, 0]}, ("steps[0].frames.c.file", "relative")),
+    ({"file": "a/crop.png", "origin": [0, 0], "level_dn": 3.0}, ("steps[0].frames.c.noise_dn", "all of")),
+    ({"file": "a/crop.png", "origin": [0, 0], "level_dn": 3.0, "noise_dn": -1, "saturated_share": 0},
+     ("steps[0].frames.c.noise_dn", ">= 0")),
 ])
 def test_bad_crops_are_refused(tmp_path: Path, entry: dict, fragments: tuple) -> None:
     (tmp_path / "a").mkdir()
@@ -257,3 +260,16 @@ def test_bad_crops_are_refused(tmp_path: Path, entry: dict, fragments: tuple) ->
            "cameras": {"c": CAL.cameras["cam0"].to_dict()}, "steps": [{"theta_deg": 0, "frames": {"c": entry}}]}
     (tmp_path / "scan.json").write_text(json.dumps(doc))
     refused(tmp_path, *fragments)
+
+
+def test_a_crop_too_small_to_hold_a_line_is_an_empty_line_not_an_error(tmp_path: Path) -> None:
+    """Another tool's 6x4 crop: the analysis reads it and reports why it has no line."""
+    from scanner.vision import VisionParams, build_cloud
+    (tmp_path / "a").mkdir()
+    cv2.imwrite(str(tmp_path / "a" / "crop.png"), np.full((4, 6), 200, np.uint8))
+    doc = {"format": "regrind-scan/1", "laser": {"plane": [0, 1, 0, 0]},
+           "cameras": {"c": CAL.cameras["cam0"].to_dict()},
+           "steps": [{"theta_deg": 0, "frames": {"c": {"file": "a/crop.png", "origin": [10, 10]}}}]}
+    (tmp_path / "scan.json").write_text(json.dumps(doc))
+    cloud = build_cloud(open_scan(tmp_path), VisionParams(workers=1))
+    assert [ln.reason for ln in cloud.per_camera] == ["no line: the crop (6x4 px) is too small to hold one"]

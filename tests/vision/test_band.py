@@ -1,0 +1,148 @@
+"""Band-limited line search and cropped recordings: the whole frame's line, number for number.
+
+A twin scan of consecutive 2-degree steps (``head_1280``): each frame searched
+in the band around the step before's line gives exactly the whole frame's
+search; a line outside the band, or running out of it, sends the search to
+the whole frame; a streak far from the line stays outside. Recorded as crops
+of those bands (with the whole frame's statistics), the scan analyses to the
+same cloud, also mixed with whole frames.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from scanner.scan_format import RecordedCrop, ScanWriter, open_scan
+from scanner.tool_model import load_tool
+from scanner.twin import load_rig
+from scanner.twin.scan import render_scan
+from scanner.vision import (CloudAccumulator, VisionParams, Window, band_around, build_cloud, extract_line,
+                            recorded_form, step_lines)
+
+STEPS = 5
+
+
+@pytest.fixture(scope="module")
+def scan(tmp_path_factory):
+    out = tmp_path_factory.mktemp("band") / "scan"
+    render_scan(load_tool("endmill_4f_12"), load_rig("head_1280"), out, step_deg=2.0, turns=STEPS * 2.0 / 360,
+                seed=4, workers=2)
+    return open_scan(out)
+
+
+def _same(a, b) -> bool:
+    return a.reason == b.reason and np.array_equal(a.uv_px, b.uv_px) and np.array_equal(a.weight, b.weight)
+
+
+def _lines_equal(c1, c2) -> None:
+    assert len(c1.per_camera) == len(c2.per_camera)
+    for a, b in zip(c1.per_camera, c2.per_camera):
+        assert (a.step, a.camera, a.reason) == (b.step, b.camera, b.reason)
+        assert np.array_equal(a.xyz_mm, b.xyz_mm) and np.array_equal(a.uv_px, b.uv_px)
+        assert np.array_equal(a.weight, b.weight)
+
+
+def test_the_band_around_the_step_befores_line_gives_the_whole_frames_line(scan):
+    cam = "cam0"
+    size = scan.cameras[cam].size_px
+    bg = scan.background_frame(cam)
+    prev = extract_line(scan.frame(0, cam), background=bg, size_px=size)
+    for i in range(1, STEPS):
+        img = scan.frame(i, cam)
+        full = extract_line(img, background=bg, size_px=size)
+        band = band_around(prev.uv_px, size, VisionParams().band_px)
+        got = extract_line(img, background=bg, size_px=size, band=band)
+        assert got.searched == "band" and band.area_px() < 0.5 * img.size
+        assert len(full) > 300 and _same(got, full)
+        prev = got
+
+
+def test_a_line_outside_the_band_or_running_out_of_it_is_searched_in_the_whole_frame(scan):
+    cam = "cam1"
+    size = scan.cameras[cam].size_px
+    img, bg = scan.frame(2, cam), scan.background_frame(cam)
+    full = extract_line(img, background=bg, size_px=size)
+    u, v = full.uv_px[:, 0], full.uv_px[:, 1]
+    far = Window(0, 0, 128, 128) if u.min() > 300 else Window(size[0] - 128, 0, size[0], 128)
+    middle = int(np.median(v)) // 16 * 16     # the band's lower edge cuts the line
+    cut = Window(int(u.min()) // 16 * 16 - 96, 0, min(size[0], int(u.max()) // 16 * 16 + 112), middle)
+    for band in (far, cut):
+        got = extract_line(img, background=bg, size_px=size, band=band)
+        assert got.searched == "frame" and _same(got, full)
+
+
+def test_a_streak_far_from_the_line_does_not_come_back_through_the_band(scan):
+    cam = "cam0"
+    size = scan.cameras[cam].size_px
+    bg = scan.background_frame(cam)
+    line = extract_line(scan.frame(1, cam), background=bg, size_px=size)
+    img = scan.frame(2, cam).copy()
+    # a stray streak (a reflection off the holder) 300 px beside the line, as bright as the line
+    col = int(line.uv_px[:, 0].max()) + 300 if line.uv_px[:, 0].max() + 320 < size[0] else int(line.uv_px[:, 0].min()) - 300
+    rows = slice(100, size[1] - 100)
+    img[rows, col - 2:col + 3] = np.maximum(img[rows, col - 2:col + 3], np.array([40, 140, 255, 140, 40], np.uint8))
+    full = extract_line(img, background=bg, size_px=size)
+    band = band_around(line.uv_px, size, VisionParams().band_px)
+    got = extract_line(img, background=bg, size_px=size, band=band)
+    assert np.sum(np.abs(full.uv_px[:, 0] - col) < 3) > 0.5 * (rows.stop - rows.start)  # the full search sees it
+    assert got.searched == "band" and not np.any(np.abs(got.uv_px[:, 0] - col) < 50)
+    # and the line itself is the whole frame's: the streak far away changes none of its points
+    inside = (full.uv_px[:, 0] >= band.u0) & (full.uv_px[:, 0] < band.u1)
+    assert np.array_equal(np.sort(got.uv_px[:, 1]), np.sort(full.uv_px[inside, 1]))
+
+
+def test_the_cloud_from_bands_is_the_cloud_from_whole_frames(scan):
+    banded = build_cloud(scan, VisionParams(workers=1))
+    whole = build_cloud(scan, VisionParams(workers=1, band_px=0))
+    _lines_equal(banded, whole)
+    n = STEPS * len(scan.cameras)
+    assert banded.stats["searched"] == {"frame": len(scan.cameras), "band": n - len(scan.cameras)}
+    assert whole.stats["searched"] == {"frame": n}
+
+
+def _record_live(scan, folder, params, whole_every: int = 0):
+    """What the station records: each frame as the band its line was found in (whole frames where the
+    whole frame was searched, and every ``whole_every``-th step on request); the live cloud."""
+    backgrounds = {c: scan.background_frame(c) for c in scan.cameras}
+    live, previous = CloudAccumulator(params), None
+    with ScanWriter(folder, scan.calibration) as w:
+        w.set_background(backgrounds)
+        for i, st in enumerate(scan.steps):
+            frames = {c: scan.frame(i, c) for c in st.frames}
+            searches: dict = {}
+            lines = step_lines(i, st.theta_deg, frames, scan.calibration, params, backgrounds, None, previous,
+                               searches)
+            whole = whole_every and i % whole_every == 1
+            w.add_step(st.theta_deg, {c: f if whole else recorded_form(f, searches[c]) for c, f in frames.items()})
+            live.add(lines, {})
+            previous = {ln.camera: ln for ln in lines}
+    return live.cloud()
+
+
+def test_a_recording_cropped_to_the_bands_analyses_to_the_live_lines(scan, tmp_path):
+    params = VisionParams(workers=1)
+    live = _record_live(scan, tmp_path / "crops", params)
+    doc = json.loads((tmp_path / "crops" / "scan.json").read_text())
+    crops = [e for st in doc["steps"] for e in st["frames"].values() if isinstance(e, dict)]
+    assert len(crops) == (STEPS - 1) * len(scan.cameras)
+    assert all(set(e) == {"file", "origin", "level_dn", "noise_dn", "saturated_share"} for e in crops)
+    size = lambda f: sum(p.stat().st_size for p in f.glob("cam*/0000[1-9].png"))  # noqa: E731 (steps after the first)
+    render = scan.folder
+    assert size(tmp_path / "crops") < 0.3 * size(render)
+    cropped = open_scan(tmp_path / "crops")
+    assert isinstance(cropped.frame_window(1, "cam0"), RecordedCrop)
+    assert cropped.frame(1, "cam0").shape == scan.frame(1, "cam0").shape   # placed on a black frame on request
+    for workers in (1, 2):
+        _lines_equal(build_cloud(cropped, VisionParams(workers=workers)), live)
+    _lines_equal(live, build_cloud(scan, params))
+
+
+def test_crops_and_whole_frames_mixed_in_one_recording(scan, tmp_path):
+    params = VisionParams(workers=1)
+    live = _record_live(scan, tmp_path / "mixed", params, whole_every=2)
+    doc = json.loads((tmp_path / "mixed" / "scan.json").read_text())
+    kinds = [isinstance(e, dict) for st in doc["steps"] for e in st["frames"].values()]
+    assert any(kinds) and not all(kinds)
+    _lines_equal(build_cloud(open_scan(tmp_path / "mixed"), params), live)
