@@ -9,8 +9,12 @@ Per step: move the axis, arm the cameras, expose (the head lights the laser
 only for the exposure), collect the frames. Each step's laser lines are
 extracted in a worker thread while the axis moves on, so when the last frame
 arrives only geometry and wear are left. Frames also go to disk as a
-``regrind-scan/1`` folder as they arrive (``record_frames``), so a scan is
-never lost and ``scanhead analyze`` can redo its analysis with the same code.
+``regrind-scan/1`` folder as they are extracted (``record_frames``), so a scan
+is never lost and ``scanhead analyze`` can redo its analysis with the same
+code: by default each frame as the crop of the band its line was found in
+(with the whole frame's statistics, so it gives the same line again), the
+whole frame where the whole frame was searched, and every frame whole with
+``record_full_frames``; the laser-off background always whole.
 """
 from __future__ import annotations
 
@@ -34,7 +38,8 @@ from scanner.cloud import OrganisedCloud
 from scanner.result_format import json_safe
 from scanner.scan_format import ScanWriter
 from scanner.trust import ScanNotTrusted
-from scanner.vision import CloudAccumulator, VisionParams, keep_frame_memory, step_lines, vision_params
+from scanner.vision import (CloudAccumulator, VisionParams, keep_frame_memory, recorded_form, step_lines,
+                            vision_params)
 
 log = logging.getLogger(__name__)
 
@@ -130,9 +135,20 @@ class Station:
         if record:
             writer.set_background(background)
 
+        full_frames = self.config.raw["scan"]["record_full_frames"]
+        previous: dict = {}  # camera -> the step before's line: the band its next frame is searched in first
+
         def extract(i: int, theta: float, frames: dict) -> tuple[list, dict]:
+            # one thread, steps in order: the step before's lines are in when this one starts
             timing = {"extract": 0.0, "triangulate": 0.0}
-            return step_lines(i, theta, frames, self.calibration, vision, background, timing), timing
+            searches: dict = {}
+            lines = step_lines(i, theta, frames, self.calibration, vision, background, timing, previous, searches)
+            previous.clear()
+            previous.update({ln.camera: ln for ln in lines})
+            if record:  # by default the band each line was found in (it gives the same line again)
+                writer.add_step(theta, frames if full_frames else
+                                {c: recorded_form(f, searches[c]) for c, f in frames.items()})
+            return lines, timing
 
         acc = CloudAccumulator(vision)
         pending = []
@@ -147,8 +163,6 @@ class Station:
                     warnings.append(f"step {i} (theta {measured:.3f} deg): no frame from "
                                     f"{', '.join(sorted(set(frames) - set(got)))}")
                 pending.append(pool.submit(extract, i, measured, got))
-                if record:
-                    await self._watching_axis(asyncio.to_thread(writer.add_step, measured, got))
                 while pending and pending[0].done():  # keep memory to the frames still being extracted
                     acc.add(*pending.pop(0).result())
                 await progress(100.0 * (i + 1) / len(thetas))

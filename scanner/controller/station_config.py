@@ -38,6 +38,8 @@ _SCHEMA = Table({
         "frame_timeout_s": Field(float, gt=0, max=60),
         "data_dir": Field(str, doc="where scans and results are kept (relative: to the working directory)"),
         "record_frames": Field(bool, default=True, doc="keep raw frames as a regrind-scan/1 folder"),
+        "record_full_frames": Field(bool, default=False,
+                                    doc="record whole frames, not the crop of the band each line was found in"),
     }),
     "families": Table({}, allow_extra=True, doc="NC profile number -> tool family profile"),
     "corner_responses": Field(list, item=str, default=[],
