@@ -32,3 +32,11 @@ def test_vision_table_of_a_profile_file(tmp_path):
     path.write_text("[vision]\nworkers = 0\n")
     with pytest.raises(SchemaError, match="scan.toml: vision.workers: must be >= 1|workers: must be >= 1"):
         load_vision_params(path)
+
+
+def test_a_band_inside_its_own_guard_is_refused():
+    """A band no wider than its guard would send every frame to the whole-frame search."""
+    assert vision_params({"band_px": 0}).band_px == 0
+    assert vision_params({"band_px": 49}).band_px == 49
+    with pytest.raises(SchemaError, match=r"band_px.*conflict_px \+ half_window_px \+ 8 = 48"):
+        vision_params({"band_px": 48})
