@@ -30,45 +30,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from scanner.scan_format import ScanWriter, open_scan
+from bench_vision import timed  # bench/ is the script's folder: on sys.path
+from scanner.scan_format import open_scan
 from scanner.tool_model import load_tool
 from scanner.twin import load_rig
 from scanner.twin.scan import render_scan
 from scanner.vision import (CloudAccumulator, VisionParams, band_around, build_cloud, extract_line, keep_frame_memory,
-                            recorded_form, step_lines, triangulate_line)
+                            record_cropped, step_lines, triangulate_line)
 
 FULL_STEPS, CAMERAS = 360, 2
-
-
-def cpu_wall(fn, repeat):
-    cpu, wall = [], []
-    for _ in range(repeat):
-        c0, w0 = time.process_time(), time.perf_counter()
-        fn()
-        cpu.append(time.process_time() - c0)
-        wall.append(time.perf_counter() - w0)
-    return statistics.median(cpu) * 1e3, statistics.median(wall) * 1e3
-
-
-def children_cpu():
-    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return ru.ru_utime + ru.ru_stime
-
-
-def record_live(scan, folder, params):
-    """The station's recording: each frame as recorded_form of its live search; the live cloud."""
-    backgrounds = {c: scan.background_frame(c) for c in scan.cameras}
-    acc, previous = CloudAccumulator(params), None
-    with ScanWriter(folder, scan.calibration) as w:
-        w.set_background(backgrounds)
-        for i, st in enumerate(scan.steps):
-            frames = {c: scan.frame(i, c) for c in st.frames}
-            searches: dict = {}
-            lines = step_lines(i, st.theta_deg, frames, scan.calibration, params, backgrounds, None, previous, searches)
-            w.add_step(st.theta_deg, {c: recorded_form(f, searches[c]) for c, f in frames.items()})
-            acc.add(lines, {})
-            previous = {ln.camera: ln for ln in lines}
-    return acc
 
 
 def frame_costs(scan, repeat):
@@ -87,7 +57,7 @@ def frame_costs(scan, repeat):
             def run():
                 lc = extract_line(img, background=bg, size_px=camera.size_px, band=b)
                 triangulate_line(lc.uv_px, camera, laser, 0.0)
-            rows[kind].append(cpu_wall(run, repeat))
+            rows[kind].append(timed(run, repeat))
     out = {}
     for kind, vals in rows.items():
         out[kind] = statistics.median(v[0] for v in vals)
@@ -223,7 +193,7 @@ def main(argv=None) -> int:
                       "<= 2 ms"))
 
         print("\n== 2. scanhead analyze's vision: whole and cropped recording ==")
-        live = record_live(full, tmp / "crops", VisionParams(workers=1))
+        live = record_cropped(full, tmp / "crops", VisionParams(workers=1))
         crops = open_scan(tmp / "crops")
         start = pool_start()
         print(f"  2-worker pool start: {start:.2f} s (counted once in the scaled figures)")
@@ -236,7 +206,7 @@ def main(argv=None) -> int:
               f"~ {dec_scaled:.1f} s")
         c_full, w_full, cpu_full, s_full = analysis(full, "whole frames", start)
         c_crop, w_crop, cpu_crop, s_crop = analysis(crops, "cropped     ", start)
-        same = all(np.array_equal(a.uv_px, b.uv_px) for a, b in zip(c_crop.per_camera, live.cloud().per_camera))
+        same = all(np.array_equal(a.uv_px, b.uv_px) for a, b in zip(c_crop.per_camera, live.per_camera))
         print(f"  cropped recording's lines == the live lines: {same}")
         table.append(("analyze vision, cropped recording, wall (scaled)", f"{s_crop:.1f} s", "<= 2 s"))
         table.append(("analyze vision, whole PNGs, wall (scaled) / decoding alone",

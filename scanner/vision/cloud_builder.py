@@ -17,6 +17,7 @@ import os
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 from typing import Callable, Mapping
 
 import cv2
@@ -24,7 +25,7 @@ import numpy as np
 
 from scanner.calibration import HeadCalibration
 from scanner.cloud import LaserLine, OrganisedCloud
-from scanner.scan_format import RecordedCrop, Scan
+from scanner.scan_format import RecordedCrop, Scan, ScanWriter
 from scanner.vision.extract import LINE_END_TRIM_PX, band_around, extract_line
 from scanner.vision.line import LineCentres
 from scanner.vision.preprocess import FrameStats
@@ -33,7 +34,8 @@ from scanner.vision.params import VisionParams
 from scanner.vision.stray import StrayParams, reject_stray
 from scanner.vision.triangulation import triangulate_line
 
-__all__ = ["CloudAccumulator", "build_cloud", "keep_frame_memory", "process_step", "process_steps", "recorded_form", "step_lines"]
+__all__ = ["CloudAccumulator", "build_cloud", "keep_frame_memory", "process_step", "process_steps", "record_cropped", "recorded_form",
+           "step_lines"]
 
 _log = logging.getLogger(__name__)
 
@@ -127,6 +129,31 @@ def recorded_form(image: np.ndarray, centres: LineCentres) -> np.ndarray | Recor
     st = centres.stats
     return RecordedCrop(centres.window.of(image), centres.window.origin,
                         {"level_dn": st.level_dn, "noise_dn": st.noise_dn, "saturated_share": st.saturated_share})
+
+
+def record_cropped(scan: Scan, folder: str | Path, params: VisionParams,
+                   whole: Callable[[int], bool] = lambda step: False) -> OrganisedCloud:
+    """Record ``scan`` again in ``folder`` as the station records a live scan, and return its live cloud.
+
+    Steps in order, each frame searched in the band of the step before's line
+    and written as :func:`recorded_form` of that search (whole where the whole
+    frame was searched, and at the steps where ``whole(step)``), the
+    backgrounds whole. Turns a recording of whole frames into a cropped one.
+    """
+    backgrounds = _backgrounds(scan)
+    acc, previous = CloudAccumulator(params), None
+    with ScanWriter(folder, scan.calibration, tool_id=scan.tool_id) as writer:
+        writer.set_background({c: f for c, f in backgrounds.items() if f is not None})
+        for st in scan.steps:
+            frames = {c: scan.frame(st.index, c) for c in st.frames}
+            searches: dict[str, LineCentres] = {}
+            lines = step_lines(st.index, st.theta_deg, frames, scan.calibration, params, backgrounds, None, previous,
+                               searches)
+            writer.add_step(st.theta_deg, frames if whole(st.index) else
+                            {c: recorded_form(f, searches[c]) for c, f in frames.items()})
+            acc.add(lines, {})
+            previous = {ln.camera: ln for ln in lines}
+    return acc.cloud()
 
 
 def process_step(scan: Scan, step_index: int, params: VisionParams, backgrounds: dict[str, np.ndarray | None],

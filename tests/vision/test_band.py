@@ -14,12 +14,11 @@ import json
 import numpy as np
 import pytest
 
-from scanner.scan_format import RecordedCrop, ScanWriter, open_scan
+from scanner.scan_format import RecordedCrop, open_scan
 from scanner.tool_model import load_tool
 from scanner.twin import load_rig
 from scanner.twin.scan import render_scan
-from scanner.vision import (CloudAccumulator, VisionParams, Window, band_around, build_cloud, extract_line,
-                            recorded_form, step_lines)
+from scanner.vision import VisionParams, Window, band_around, build_cloud, extract_line, record_cropped
 
 STEPS = 5
 
@@ -103,22 +102,8 @@ def test_the_cloud_from_bands_is_the_cloud_from_whole_frames(scan):
 
 
 def _record_live(scan, folder, params, whole_every: int = 0):
-    """What the station records: each frame as the band its line was found in (whole frames where the
-    whole frame was searched, and every ``whole_every``-th step on request); the live cloud."""
-    backgrounds = {c: scan.background_frame(c) for c in scan.cameras}
-    live, previous = CloudAccumulator(params), None
-    with ScanWriter(folder, scan.calibration) as w:
-        w.set_background(backgrounds)
-        for i, st in enumerate(scan.steps):
-            frames = {c: scan.frame(i, c) for c in st.frames}
-            searches: dict = {}
-            lines = step_lines(i, st.theta_deg, frames, scan.calibration, params, backgrounds, None, previous,
-                               searches)
-            whole = whole_every and i % whole_every == 1
-            w.add_step(st.theta_deg, {c: f if whole else recorded_form(f, searches[c]) for c, f in frames.items()})
-            live.add(lines, {})
-            previous = {ln.camera: ln for ln in lines}
-    return live.cloud()
+    """What the station records (every ``whole_every``-th step whole, on request); the live cloud."""
+    return record_cropped(scan, folder, params, lambda i: bool(whole_every) and i % whole_every == 1)
 
 
 def test_a_recording_cropped_to_the_bands_analyses_to_the_live_lines(scan, tmp_path):
