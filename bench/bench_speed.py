@@ -130,8 +130,8 @@ def live_tail(step_deg: float, tmp: Path):
     w2, c2 = time.perf_counter(), time.process_time()
     import json
     truth_z = [sec["z_mm"] for sec in json.loads((folder / "truth.json").read_text())["sections"]]
-    doc = analyse_scan(None, sections=truth_z, reference=profiles_dir() / "families" / "endmill-4f-d12.toml",
-                       vision_params=params, cloud=cloud)
+    doc = analyse_scan(None, sections=truth_z, reference=profiles_dir() / "families" / "demo-4f-d12.toml",
+                       vision_params=params, cloud=cloud)  # as the station does: with the family as the reference
     w3, c3 = time.perf_counter(), time.process_time()
     n = len(scan.steps)
     print(f"  head_1280, {n} steps of {step_deg:g} deg: last step's lines {1e3 * (w1 - w0):.0f} ms wall "
@@ -176,7 +176,8 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=6, help="steps of the 2560x1920 scan (1 deg apart)")
     ap.add_argument("--repeat", type=int, default=9, help="repeats per frame in section 1")
     ap.add_argument("--tail-step-deg", type=float, default=0.0,
-                    help="also time the live tail on a head_1280 scan of this step (e.g. 6; ~1-2 min to render)")
+                    help="also time the live tail on a head_1280 scan of this step (e.g. 4, the e2e scan's; "
+                         "~3 min to render)")
     args = ap.parse_args(argv)
     table = []
     with tempfile.TemporaryDirectory() as tmp:

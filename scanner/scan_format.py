@@ -13,8 +13,9 @@ Project extensions (optional, other tools need not write them): a top-level
 frames used for background subtraction; a cropped frame's entry may carry the
 whole frame's statistics, ``"level_dn"``, ``"noise_dn"`` and
 ``"saturated_share"`` (background subtracted, from every 16th pixel: what the
-line search of the whole frame judged by), so that the crop gives the line the
-whole frame gave.
+line search of the whole frame judged by), and ``"reduced_level_dn"`` (the
+level of the line search's 4x-reduced frame), so that the crop gives the line
+the whole frame gave.
 """
 from __future__ import annotations
 
@@ -49,7 +50,7 @@ class ScanFormatError(ValueError):
 
 
 # the whole frame's statistics a cropped frame's entry may carry (project extension)
-CROP_STATS = ("level_dn", "noise_dn", "saturated_share")
+CROP_STATS = ("level_dn", "noise_dn", "saturated_share", "reduced_level_dn")
 
 
 class RecordedCrop(NamedTuple):

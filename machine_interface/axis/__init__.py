@@ -5,7 +5,7 @@ The controller uses the small :class:`Axis` interface; :func:`open_axis` gives a
 on the channel of a running :class:`SimulatedDrive`. Same class, same code
 path. See ``docs/axis.md``.
 """
-from .canopen_axis import Axis, AxisStatus, CanopenAxis, open_axis
+from .canopen_axis import Axis, AxisStatus, CanopenAxis, ProbeLatch, open_axis
 from .errors import (AxisError, AxisFaulted, BootTimeout, BusError, ConfigurationError,
                      DriveFault, EnableFailed, FollowingError, HeartbeatLost, HomingFailed,
                      HomingTimeout, ModeNotConfirmed, MoveAborted, NotHomed, TargetNotReached)
@@ -13,7 +13,7 @@ from .profile import DriveProfile, default_profile_path, load_drive_profile
 from .sim import FAULTS, MoveRecord, SimulatedDrive
 
 __all__ = [
-    "Axis", "AxisStatus", "CanopenAxis", "open_axis",
+    "Axis", "AxisStatus", "CanopenAxis", "ProbeLatch", "open_axis",
     "AxisError", "AxisFaulted", "BootTimeout", "BusError", "ConfigurationError", "DriveFault",
     "EnableFailed", "FollowingError", "HeartbeatLost", "HomingFailed", "HomingTimeout",
     "ModeNotConfirmed", "MoveAborted", "NotHomed", "TargetNotReached",

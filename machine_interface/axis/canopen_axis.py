@@ -44,7 +44,7 @@ from .profile import DriveProfile
 from .units import DriveUnits, UnitsError, resolve_units
 from ..silence import SilenceClock
 
-__all__ = ["Axis", "CanopenAxis", "open_axis", "AxisStatus"]
+__all__ = ["Axis", "CanopenAxis", "open_axis", "AxisStatus", "ProbeLatch"]
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +90,25 @@ class AxisStatus(NamedTuple):
     statusword: int
     mode: int
     position_counts: int
+
+
+class ProbeLatch(NamedTuple):
+    """One rising edge of touch probe input 1 as the drive latched it.
+
+    ``position_deg``: the position actual value at the edge; ``count``: the
+    drive's edge counter (0x60D5, 16 bit); ``missed``: edges the drive counted
+    before this one whose latches never reached us (a lost PDO, or two edges
+    closer than the drive sends its latches).
+    """
+
+    count: int
+    position_deg: float
+    missed: int
+
+
+# 0x60B8: probe 1 enabled (bit 0), continuous (bit 1), source probe input 1 (bits 2-3 = 00), rising edge (bit 4)
+_PROBE_CONTINUOUS_RISING = 0x0013
+_PROBE_STORED_RISING = 0x0002  # 0x60B9 bit 1
 
 
 class _BusWatch(can.Listener):
@@ -153,6 +172,8 @@ class CanopenAxis:
         self._hb_armed = False
         self._hb_operational = False
         self._master_heartbeat = None  # our heartbeat, which the drive watches (0x1016)
+        self._probe_count: int | None = None  # the drive's edge counter at the last latch (None: not armed)
+        self._latches: list[ProbeLatch] = []
 
         self.node.nmt.add_heartbeat_callback(self._on_heartbeat)
         self.node.emcy.add_callback(self._on_emcy)
@@ -288,6 +309,47 @@ class CanopenAxis:
                 raise TargetNotReached(f"drive reports target reached at {measured:.4f} deg, "
                                        f"outside twice the window around {theta_deg:.4f} deg")
             return measured
+
+    def arm_touch_probe(self) -> None:
+        """Latch the position at every rising edge of touch probe input 1, from now on.
+
+        For scanning on the fly: the head's trigger output is wired to the
+        drive's probe input 1 (``deploy/``), so each frame's angle is where the
+        axis was when the cameras were triggered, not when the status was read.
+        Maps TPDO2 to 0x60B9 (status), 0x60BA (latched position) and 0x60D5
+        (edge counter), event-driven (the drive sends it at each latch), and
+        sets 0x60B8 to continuous rising-edge latching. Latches arrive in
+        :meth:`touch_probe_latches`. A drive without the touch probe refuses
+        with :class:`ConfigurationError`. A :meth:`reset` disarms it.
+        """
+        node = self.node
+        self._sdo_write(0x60B8, 0, 0)  # off first: the stored bits clear, a new counting starts
+        latches = node.tpdo[2]
+        latches.clear()
+        for index in (0x60B9, 0x60BA, 0x60D5):
+            latches.add_variable(index)
+        latches.cob_id = latches.predefined_cob_id
+        latches.trans_type, latches.event_timer = 255, None  # on change only: each latch once
+        latches.enabled = True
+        latches.callbacks.clear()
+        self._save_pdos("drive refused TPDO2 for the touch probe", latches.save)
+        count = self._sdo_read(0x60D5)
+        with self._cond:
+            self._probe_count, self._latches = count, []
+        latches.add_callback(self._on_probe)
+        self._sdo_write(0x60B8, 0, _PROBE_CONTINUOUS_RISING)
+
+    def touch_probe_latches(self) -> list[ProbeLatch]:
+        """The latches arrived since the last call, in edge order (empty when none or not armed)."""
+        with self._cond:
+            out, self._latches = self._latches, []
+        return out
+
+    def disarm_touch_probe(self) -> None:
+        """Stop latching (0x60B8 = 0); latches not yet taken stay in :meth:`touch_probe_latches`."""
+        self._sdo_write(0x60B8, 0, 0)
+        with self._cond:
+            self._probe_count = None
 
     def stop(self) -> None:
         """Quick stop (the drive ramps down, then disables); a running move raises MoveAborted.
@@ -448,11 +510,7 @@ class CanopenAxis:
         status.inhibit_time = round(p.status_inhibit_time_ms * 10) if event and p.status_inhibit_time_ms else None
         status.enabled = mode != "poll"
         try:
-            self._sdo_transfer(status.save)
-        except _SDO_ERRORS as exc:
-            raise ConfigurationError(f"drive refused TPDO1's transmission: {_sdo_text(exc)}") from None
-        except can.CanError as exc:
-            raise BusError(f"CAN send failed: {exc}") from None
+            self._save_pdos("drive refused TPDO1's transmission", status.save)
         finally:
             status.enabled = True  # our side: the library's helpers find the status in TPDO1 in every mode
         if mode == "poll":
@@ -535,19 +593,14 @@ class CanopenAxis:
                 pdo_map.cob_id = pdo_map.predefined_cob_id
                 pdo_map.trans_type = None  # the drive's own for the PDOs we leave off
                 pdo_map.callbacks.clear()  # re-mapping after reset() must not stack callbacks
+        self._probe_count = None  # the touch probe's TPDO2 is off again: arm_touch_probe anew
         layout = ((node.rpdo[1], (0x6040, 0x6060, 0x607A)), (node.tpdo[1], (0x6041, 0x6061, 0x6064)))
         for pdo_map, objects in layout:
             for index in objects:
                 pdo_map.add_variable(index)
         node.rpdo[1].enabled, node.rpdo[1].trans_type = True, 255  # acted on at once (no SYNC)
         status = node.tpdo[1]  # mapped while off; its transmission is _start_status's
-        try:
-            self._sdo_transfer(node.rpdo.save)
-            self._sdo_transfer(node.tpdo.save)
-        except _SDO_ERRORS as exc:
-            raise ConfigurationError(f"drive refused the PDO mapping: {_sdo_text(exc)}") from None
-        except can.CanError as exc:
-            raise BusError(f"CAN send failed: {exc}") from None
+        self._save_pdos("drive refused the PDO mapping", node.rpdo.save, node.tpdo.save)
         # The library sees a periodic TPDO (timer, SYNC or our poll): its helpers then
         # wait for the next status instead of reading by SDO.
         status.period = p.status_event_timer_ms / 1000.0
@@ -577,6 +630,19 @@ class CanopenAxis:
             code = self._last_emcy
             cls = FollowingError if code == _EMCY_FOLLOWING_ERROR else DriveFault
             self._trip(cls(f"drive in {name} (statusword 0x{st.statusword:04X})", code))
+
+    def _on_probe(self, pdo_map) -> None:
+        """TPDO2: a latch, unless it repeats the last one (same counter) or holds no stored edge."""
+        status, count = pdo_map[0x60B9].raw, pdo_map[0x60D5].raw
+        with self._cond:
+            if self._probe_count is None or not status & _PROBE_STORED_RISING or self.units is None:
+                return
+            new = (count - self._probe_count) & 0xFFFF
+            if new == 0:
+                return
+            self._probe_count = count
+            self._latches.append(ProbeLatch(count, self.units.to_deg(pdo_map[0x60BA].raw), new - 1))
+            self._cond.notify_all()
 
     def _on_emcy(self, entry) -> None:
         # An EMCY reports an error condition, not whether the drive stopped for it: many drives send
@@ -807,6 +873,16 @@ class CanopenAxis:
                         f"{exc} ({p.sdo_retries + 1} tries of {p.sdo_timeout_s} s)") from None
                 log.warning("SDO try %d of %d: %s", attempt + 1, p.sdo_retries + 1, exc)
                 time.sleep(p.sdo_timeout_s)
+
+    def _save_pdos(self, refused: str, *saves) -> None:
+        """PDO configuration written (each of ``saves``, a library save); an abort is ``refused``."""
+        try:
+            for save in saves:
+                self._sdo_transfer(save)
+        except _SDO_ERRORS as exc:
+            raise ConfigurationError(f"{refused}: {_sdo_text(exc)}") from None
+        except can.CanError as exc:
+            raise BusError(f"CAN send failed: {exc}") from None
 
     def _sdo_read(self, index: int, sub: int = 0):
         obj = self.node.sdo[index]

@@ -64,7 +64,7 @@ _ERROR_REGISTER = {0x2: 0x03, 0x4: 0x09, 0x8: 0x21}  # by the code's first digit
 FAULTS = ("fault_mid_move", "fault_now", "heartbeat_lost", "refuse_enable",
           "mode_not_confirmed", "no_index", "stall", "encoder_jump", "slow_settle", "sdo_abort",
           "stale_homing_attained", "late_target_reached_clear", "emcy_warning", "sdo_drop", "sdo_late",
-          "rpdo_in_cycle", "tpdo_event_timer", "tpdo_types")
+          "rpdo_in_cycle", "tpdo_event_timer", "tpdo_types", "probe_pdo_lost")
 
 
 def _ratio(pair) -> float:
@@ -275,6 +275,8 @@ class SimulatedDrive:
           counted from the twin's start) get no answer, as if lost on a loaded bus.
         - ``sdo_late(delay_s=0.4, count=inf)``: the first ``count`` SDO requests are answered
           ``delay_s`` late (a drive busy with something else).
+        - ``probe_pdo_lost(count=1)``: the next ``count`` touch probe latches are stored and counted
+          but their TPDO never reaches the bus (lost frames).
         - ``sdo_abort(index, code=0x06090030, access="write")``: every SDO ``access`` ("read" or
           "write") of object ``index`` is aborted with the CiA 301 abort ``code`` (a drive that
           does not have, or does not accept, that object or value).
@@ -409,7 +411,11 @@ class SimulatedDrive:
         if 0x1800 <= index <= 0x1803:
             self._tpdo_parameter_refused(subindex, od.decode_raw(data))
         with self._lock:
-            if index == 0x6040:
+            if 0x1800 <= index <= 0x1803 or 0x1A00 <= index <= 0x1A03:
+                self._pdo_config_changed = True  # a TPDO re-mapped in OPERATIONAL applies from its next event
+            if index == 0x60B8:
+                self._probe_function(od.decode_raw(data))
+            elif index == 0x6040:
                 value = od.decode_raw(data)
                 if self._in_pdo:
                     self._cw_pending = value  # after the whole PDO is stored
@@ -460,21 +466,29 @@ class SimulatedDrive:
             return round((self._pd - self._enc()) / self._k)
         if index == 0x603F:
             return self._error_code
+        if index in self._probe:
+            return self._probe[index]
         if index == 0x1001:
             return self._error_register
         return None
 
-    def _transmit(self, now: float | None = None, force: bool = False) -> None:
-        """Send each event-driven TPDO on ``force`` (a status change) or when its timer is due."""
+    def _transmit(self, now: float | None = None, force: bool = False, probe: bool = False) -> None:
+        """Send each event-driven TPDO on ``force`` (a status change) or when its timer is due;
+        one mapping a touch probe's latched position only on ``probe`` (a new latch: its change)."""
         if self.network.bus is None or self.node.nmt.state != "OPERATIONAL":
             return
         now = time.monotonic() if now is None else now
+        if self._pdo_config_changed:
+            self._pdo_config_changed = False
+            self.node.tpdo.read()
         for no, tpdo in self.node.tpdo.map.items():
             if not tpdo.enabled or tpdo.trans_type not in (254, 255):
                 continue
+            if any(var.index in (0x60BA, 0x60BB) for var in tpdo) != probe:
+                continue
             timer_s = self._event_timer_s(no, tpdo)
             due = timer_s > 0 and now - self._tpdo_sent.get(no, -math.inf) >= timer_s
-            if not (force or due):
+            if not (force or due or probe):
                 continue
             self._send_tpdo(tpdo)
             self._tpdo_sent[no] = now
@@ -490,6 +504,45 @@ class SimulatedDrive:
             if tpdo.enabled and tpdo.trans_type in (254, 255) and self._event_timer_s(no, tpdo):
                 due = min(due, self._tpdo_sent.get(no, now) + self._event_timer_s(no, tpdo))
         return due
+
+    # ------------------------------------------------------------------ touch probe 1
+    def probe_input(self, level: bool) -> None:
+        """The level of the drive's touch probe input 1 (wired to the head's trigger output).
+
+        With 0x60B8 bit 0 (enable) and its source probe input 1 (bits 2-3 = 00),
+        a rising edge with bit 4 latches the position actual value at that
+        instant into 0x60BA, sets 0x60B9 bit 1 and counts in 0x60D5; a falling
+        edge with bit 5 latches into 0x60BB and sets bit 2. In first-event mode
+        (bit 1 = 0) an edge is latched only while its stored bit is clear; in
+        continuous mode (bit 1 = 1) every edge is. Each latch is sent at once in
+        the TPDOs that map 0x60BA or 0x60BB.
+        """
+        with self._lock:
+            rising = level and not self._probe_level
+            falling = self._probe_level and not level
+            self._probe_level = level
+            fn, st = self._probe[0x60B8], self._probe[0x60B9]
+            if not fn & 0x0001 or fn & 0x000C or not (rising or falling):
+                return
+            edge_bit, stored_bit, target = (0x0010, 0x0002, 0x60BA) if rising else (0x0020, 0x0004, 0x60BB)
+            if not fn & edge_bit or (st & stored_bit and not fn & 0x0002):
+                return
+            now = time.monotonic()
+            self._advance(now)  # the shaft where it is at the edge, not at the last control cycle
+            self._probe[target] = round((self._enc() + self._rng.gauss(0.0, self._noise)) / self._k)
+            self._probe[0x60B9] = st | stored_bit
+            if rising:
+                self._probe[0x60D5] = (self._probe[0x60D5] + 1) & 0xFFFF
+            lost = self._faults.get("probe_pdo_lost")
+            if lost is not None and lost.setdefault("count", 1) > 0:
+                lost["count"] -= 1
+                return
+            self._transmit(now, probe=True)
+
+    def _probe_function(self, fn: int) -> None:
+        """0x60B8 written: enabling (bit 0 rising) or re-writing clears the stored values' bits."""
+        self._probe[0x60B8] = fn
+        self._probe[0x60B9] = 0x0001 if fn & 0x0001 else 0
 
     # ------------------------------------------------------------------ CiA 402 state machine
     def _power_up_state(self) -> None:
@@ -514,6 +567,10 @@ class SimulatedDrive:
         self._tr_clear_due: float | None = None
         self._block: tuple[float, float] | None = None  # (physical counts, direction) of a stall
         self._fault_at: tuple[float, str, dict] | None = None
+        # touch probe 1 (0x60B8 function, 0x60B9 status, 0x60BA/0x60BB latched positions, 0x60D5 count)
+        self._probe = {0x60B8: 0, 0x60B9: 0, 0x60BA: 0, 0x60BB: 0, 0x60D5: 0}
+        self._probe_level = False
+        self._pdo_config_changed = False
 
     def _statusword(self) -> int:
         return _SW[self._state] | _SW_REMOTE | self._bits

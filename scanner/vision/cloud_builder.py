@@ -26,7 +26,7 @@ import numpy as np
 from scanner.calibration import HeadCalibration
 from scanner.cloud import LaserLine, OrganisedCloud
 from scanner.scan_format import RecordedCrop, Scan, ScanWriter
-from scanner.vision.extract import LINE_END_TRIM_PX, band_around, extract_line
+from scanner.vision.extract import LINE_END_TRIM_PX, band_around, crop_of, extract_line
 from scanner.vision.line import LineCentres
 from scanner.vision.preprocess import FrameStats
 from scanner.vision.fusion import FusionCounts, fuse_lines, order_along_sheet
@@ -121,14 +121,16 @@ def step_lines(step: int, theta_deg: float, frames: Mapping[str, np.ndarray | Re
 
 
 def recorded_form(image: np.ndarray, centres: LineCentres) -> np.ndarray | RecordedCrop:
-    """What to record of a live frame whose line ``centres`` came from: the band searched, as a
-    crop with the whole frame's statistics (read back, it gives the same line), or the whole
+    """What to record of a live frame whose line ``centres`` came from: a crop around the line's
+    seeds in the band searched, with the whole frame's statistics and the band's reduced level
+    (read back, it gives the same line: :func:`~scanner.vision.extract.crop_of`), or the whole
     frame when the whole frame was searched."""
     if centres.searched != "band":
         return image
-    st = centres.stats
-    return RecordedCrop(centres.window.of(image), centres.window.origin,
-                        {"level_dn": st.level_dn, "noise_dn": st.noise_dn, "saturated_share": st.saturated_share})
+    st, crop = centres.stats, crop_of(centres)
+    return RecordedCrop(crop.of(image), crop.origin, {"level_dn": st.level_dn, "noise_dn": st.noise_dn,
+                                                      "saturated_share": st.saturated_share,
+                                                      "reduced_level_dn": st.reduced_level_dn})
 
 
 def record_cropped(scan: Scan, folder: str | Path, params: VisionParams,

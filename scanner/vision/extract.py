@@ -3,13 +3,15 @@ from __future__ import annotations
 
 import numpy as np
 
+import dataclasses
+
 from scanner.vision.line import LineCentres, Window
 from scanner.vision.line_gaussian import END_TRIM_PX, REACHES_EDGE, extract_gaussian
 from scanner.vision.line_thinning import extract_thinning
 from scanner.vision.params import VisionError, VisionParams
 from scanner.vision.preprocess import FrameStats, frame_stats, prepare_frame
 
-__all__ = ["extract_line", "Window", "band_around", "METHODS", "LINE_END_TRIM_PX", "BAND_ALIGN_PX"]
+__all__ = ["extract_line", "Window", "band_around", "crop_of", "METHODS", "LINE_END_TRIM_PX", "BAND_ALIGN_PX"]
 
 METHODS = {"gaussian": extract_gaussian, "thinning": extract_thinning}
 # How much of a line's lit length each method loses at the line's ends (px along the line; None: not
@@ -22,6 +24,24 @@ BAND_ALIGN_PX = 16
 # beyond the 4x reduction's reach, a window's pixels are the whole frame's (two 5-tap pyrDowns)
 _PYRAMID_REACH_PX = 8
 _MIN_WINDOW_PX = 32  # prepare_frame's smallest frame
+# a recorded crop's seeds keep this far from its edges (within: its reduced frame is not the whole
+# frame's: the pyramid's reach and the 3x3 reduced neighbourhood); the station's crops hold none there
+_CROP_RING_PX = _PYRAMID_REACH_PX + 4
+_CROP_MARGIN_PX = 8  # beyond the seeds' profiles (reach): seeds keep > _CROP_RING_PX from the crop's edges
+
+
+def _aligned(lo_u: float, lo_v: float, hi_u: float, hi_v: float, limit: Window) -> Window:
+    a = BAND_ALIGN_PX
+    return Window(int(max(np.floor(lo_u / a) * a, limit.u0)), int(max(np.floor(lo_v / a) * a, limit.v0)),
+                  int(min(np.ceil(hi_u / a) * a, limit.u1)), int(min(np.ceil(hi_v / a) * a, limit.v1)))
+
+
+def crop_of(centres: LineCentres) -> Window:
+    """What to record of a line found in a band: the band around the line's seeds (``reach``) by
+    ``_CROP_MARGIN_PX``, on the 16 px grid. Searched as a recorded crop with the band's statistics
+    (``centres.stats``), it gives ``centres`` again: the same seeds, none near its edges."""
+    r, m = centres.reach, _CROP_MARGIN_PX
+    return _aligned(r.u0 - m, r.v0 - m, r.u1 + m, r.v1 + m, centres.window)
 
 
 def band_around(uv_px: np.ndarray, size_px: tuple[int, int], margin_px: int) -> Window | None:
@@ -91,7 +111,14 @@ def extract_line(image: np.ndarray, method: str | None = None, params: VisionPar
             return tiny
         win = Window(origin[0], origin[1], origin[0] + img.shape[1], origin[1] + img.shape[0])
         bg = None if background is None else _window_of(np.asarray(background), img, win)
-        centres = METHODS[name](prepare_frame(img, params, bg, size_px, origin, stats), params)
+        frame = prepare_frame(img, params, bg, size_px, origin, stats)
+        if name == "gaussian":
+            w, h = size_px or (win.u1, win.v1)
+            ring = tuple(_CROP_RING_PX if inner else 0
+                         for inner in (win.u0 > 0, win.v0 > 0, win.u1 < w, win.v1 < h))
+            centres = extract_gaussian(frame, params, ring_px=ring)
+        else:
+            centres = METHODS[name](frame, params)
         centres.searched, centres.window, centres.stats = "window", win, stats
         return centres
     if band is not None and name == "gaussian" and band.area_px() < img.size:
@@ -100,7 +127,8 @@ def extract_line(image: np.ndarray, method: str | None = None, params: VisionPar
         frame = prepare_frame(band.of(img), params, bg, size_px, band.origin, stats)
         centres = extract_gaussian(frame, params, _guard_px(band, size_px or img.shape[::-1], params))
         if len(centres):
-            centres.searched, centres.window, centres.stats = "band", band, stats
+            centres.searched, centres.window = "band", band
+            centres.stats = dataclasses.replace(stats, reduced_level_dn=centres.reduced_level_dn)
             return centres
     centres = METHODS[name](prepare_frame(img, params, background, size_px), params)
     centres.searched = "frame"

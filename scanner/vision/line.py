@@ -38,8 +38,10 @@ class LineCentres:
     non-empty line); ``searched``: where (``extract_line``): the whole
     ``"frame"``, a ``"band"`` of it, or a recorded ``"window"``; ``window``
     the band or window (None: the whole frame) and ``stats`` the whole frame's
-    level and noise used there (``FrameStats``): what a recorded crop of that
-    window needs to give this line again.
+    level and noise used there (``FrameStats``, with the reduced frame's level
+    of a band): what a recorded crop of that window needs to give this line
+    again; ``reach`` the rectangle of every line seed of the search (their
+    profiles included; None without seeds).
     """
 
     uv_px: np.ndarray
@@ -48,6 +50,8 @@ class LineCentres:
     searched: str = "frame"
     window: Window | None = None
     stats: Any = None
+    reach: Window | None = None
+    reduced_level_dn: float | None = None
 
     @classmethod
     def empty(cls, reason: str) -> "LineCentres":

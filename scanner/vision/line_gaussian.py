@@ -33,7 +33,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from scanner.vision.line import LineCentres, order_along_line
+from scanner.vision.line import LineCentres, Window, order_along_line
 from scanner.vision.params import VisionParams
 from scanner.vision.preprocess import Frame
 
@@ -51,22 +51,30 @@ _DOUBLE_PEAK_KEEP = 0.5   # fraction of the peak above which the side towards a 
 REACHES_EDGE = "line reaches the edge of the searched window"
 
 
-def extract_gaussian(frame: Frame, params: VisionParams, guard_px: tuple[int, int, int, int] | None = None) -> LineCentres:
+def extract_gaussian(frame: Frame, params: VisionParams, guard_px: tuple[int, int, int, int] | None = None,
+                     ring_px: tuple[int, int, int, int] | None = None) -> LineCentres:
     """Line centres of a prepared frame (see the module docstring for the method).
 
     ``guard_px`` (left, top, right, bottom): the window's margins in which a
     line seed means the line may go on outside the window (a searched band):
     the result is then empty with the reason :data:`REACHES_EDGE`.
+    ``ring_px``: margins whose seeds are dropped (a recorded crop: its reduced
+    frame there is not the whole frame's). The result's ``reach`` is the
+    rectangle of the seeds' profiles and ``stats`` (when the frame's level is
+    measured here) carries the reduced frame's level.
     """
     if frame.problem:
         return LineCentres.empty(frame.problem)
-    seeds = _coarse_seeds(frame, params, guard_px)
+    seeds = _coarse_seeds(frame, params, guard_px, ring_px)
     if seeds is None:
         return LineCentres.empty("no line: nothing above the noise threshold")
     if isinstance(seeds, str):
         return LineCentres.empty(seeds)
-    bu, bv, nu, nv, steep, chain, piece, bright, dup = seeds
+    bu, bv, nu, nv, steep, chain, piece, bright, dup, level = seeds
     hw = params.half_window_px
+    out = (int(np.floor(bu.min())) - hw - 2, int(np.floor(bv.min())) - hw - 2,
+           int(np.ceil(bu.max())) + hw + 3, int(np.ceil(bv.max())) + hw + 3)
+    reach = Window(*out)
     # close to the pixel axis: read the profile straight along the row/column (exact pixel values)
     tangent = np.column_stack([nv, -nu])
     snap = np.where(steep, np.abs(nu), np.abs(nv)) >= np.cos(np.radians(params.resample_above_deg))
@@ -81,20 +89,26 @@ def extract_gaussian(frame: Frame, params: VisionParams, guard_px: tuple[int, in
     uv, amp, weight, ok = _fit_profiles(frame, params, P, sat, inside, bu, bv, nu, nv)
     ok &= _line_continues(frame, uv, tangent, P.max(axis=1))
     if not ok.any():
-        return LineCentres.empty("no line: no profile across the bright pixels is a peak")
+        return _with(LineCentres.empty("no line: no profile across the bright pixels is a peak"), reach, level)
     uv, weight, steep, chain, piece, bright, dup = (a[ok] for a in (uv, weight, steep, chain, piece, bright, dup))
     keep = _continuity(uv, bright, steep, chain, piece, params)
     if not keep.any():
-        return LineCentres.empty(f"no line: only pieces shorter than {params.min_chain_px} px or jumping")
+        return _with(LineCentres.empty(f"no line: only pieces shorter than {params.min_chain_px} px or jumping"),
+                     reach, level)
     keep &= ~dup
     uv, weight = uv[keep], weight[keep]
     order = order_along_line(uv)
-    return LineCentres(uv[order], weight[order])
+    return _with(LineCentres(uv[order], weight[order]), reach, level)
 
 
-def _coarse_seeds(frame: Frame, params: VisionParams, guard_px=None):
+def _with(centres: LineCentres, reach: Window, reduced_level_dn: float) -> LineCentres:
+    centres.reach, centres.reduced_level_dn = reach, reduced_level_dn
+    return centres
+
+
+def _coarse_seeds(frame: Frame, params: VisionParams, guard_px=None, ring_px=None):
     c = cv2.pyrDown(cv2.pyrDown(frame.image))   # frame dtype: the full-frame masks stay 8/16 bit
-    level = float(np.median(c[::4, ::4]))
+    level = float(np.median(c[::4, ::4])) if frame.reduced_level_dn is None else frame.reduced_level_dn
     # white noise through two pyrDowns keeps 0.1236 of its sigma (measured); the coarse frame is
     # quantised again (1/12 DN^2): estimating it from the coarse pixels would see mostly quantisation
     noise = float(np.hypot(_PYR2_NOISE_GAIN * frame.noise_dn, np.sqrt(1 / 12)))
@@ -141,6 +155,13 @@ def _coarse_seeds(frame: Frame, params: VisionParams, guard_px=None):
     steep = np.r_[np.ones(take_row.sum(), bool), np.zeros(take_col.sum(), bool)]
     # near the diagonal a pixel can be taken both ways: both link the chains, the row one is output
     dup = np.r_[np.zeros(take_row.sum(), bool), take_row[take_col]]
+    if ring_px is not None:
+        rl, rt, rr, rb = (-(-g // _SCALE) for g in ring_px)
+        vs, us = vi[sel], ui[sel]
+        m = (us >= rl) & (vs >= rt) & (us < c.shape[1] - rr) & (vs < c.shape[0] - rb)
+        sel, steep, dup = sel[m], steep[m], dup[m]
+        if len(sel) == 0:
+            return None
     vi, ui, tu, tv = vi[sel], ui[sel], tu[sel], tv[sel]
     l_, r_, u_, d_, cc = left[sel], right[sel], up[sel], down[sel], cc[sel]
     a, b = np.where(steep, l_, u_), np.where(steep, r_, d_)
@@ -165,7 +186,7 @@ def _coarse_seeds(frame: Frame, params: VisionParams, guard_px=None):
     nu, nv = np.repeat(-tv, rep), np.repeat(tu, rep)
     bright = np.repeat(cc - level, rep)  # smoothed brightness of the line there (for conflicts)
     return (base_u, base_v, nu, nv, st, np.repeat(chain, rep), np.repeat(piece, rep), bright,
-            np.repeat(dup, rep))
+            np.repeat(dup, rep), level)
 
 
 def _label_pieces(shape, vi, ui, steep):

@@ -30,6 +30,8 @@ class Frame:
     ``clipped``: some raw pixel is at the clip level (else no sample can be saturated).
     ``origin`` (u0, v0): where ``image`` starts in the camera's full frame (a window of it:
     the band searched, or a recorded crop); the line methods return full-frame positions.
+    ``reduced_level_dn``: the background level of the Gaussian method's reduced frame, when
+    known (a recorded crop of a band: the band's); None: the method measures it.
     """
 
     image: np.ndarray
@@ -41,6 +43,7 @@ class Frame:
     problem: str
     clipped: bool
     origin: tuple[int, int] = (0, 0)
+    reduced_level_dn: float | None = None
 
 
 @dataclass(frozen=True)
@@ -49,11 +52,14 @@ class FrameStats:
 
     ``level_dn`` and ``noise_dn`` as in :class:`Frame` (background subtracted),
     ``saturated_share``: the share of saturated raw pixels (every 16th).
+    ``reduced_level_dn``: the Gaussian method's reduced-frame level where the
+    line was searched (a band's; None: not known, measured by the method).
     """
 
     level_dn: float
     noise_dn: float
     saturated_share: float
+    reduced_level_dn: float | None = None
 
 
 def _check_frame(img: np.ndarray) -> None:
@@ -127,6 +133,7 @@ def prepare_frame(image: np.ndarray, params: VisionParams, background: np.ndarra
         washed_out = float(np.mean(img[::_NOISE_STRIDE, ::_NOISE_STRIDE] >= sat))
     else:
         level, noise, washed_out = stats.level_dn, stats.noise_dn, stats.saturated_share
+    reduced_level = None if stats is None else stats.reduced_level_dn
     problem = ""
     peak = float(work.max())
     clipped = (peak if work is img else float(img.max())) >= sat
@@ -135,7 +142,7 @@ def prepare_frame(image: np.ndarray, params: VisionParams, background: np.ndarra
     elif peak - level < params.min_contrast * full:
         problem = (f"no line: frame has no contrast (background {level:.0f}, max {peak:.0f} of {full:.0f})"
                    if peak > params.min_contrast * full else f"no line: frame is dark (max {peak:.0f} of {full:.0f})")
-    return Frame(work, img, full, sat, level, noise, problem, clipped, (int(u0), int(v0)))
+    return Frame(work, img, full, sat, level, noise, problem, clipped, (int(u0), int(v0)), reduced_level)
 
 
 def background_stats(image: np.ndarray, stride: int = _NOISE_STRIDE) -> tuple[float, float]:

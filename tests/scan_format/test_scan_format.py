@@ -250,7 +250,8 @@ def test_cropped_frames_are_read_full_size(tmp_path: Path) -> None:
     ({"origin": [0, 0]}, ("steps[0].frames.c.file", "missing")),
     ({"file": "../crop.png", "origin": [0, 0]}, ("steps[0].frames.c.file", "relative")),
     ({"file": "a/crop.png", "origin": [0, 0], "level_dn": 3.0}, ("steps[0].frames.c.noise_dn", "all of")),
-    ({"file": "a/crop.png", "origin": [0, 0], "level_dn": 3.0, "noise_dn": -1, "saturated_share": 0},
+    ({"file": "a/crop.png", "origin": [0, 0], "level_dn": 3.0, "noise_dn": -1, "saturated_share": 0,
+      "reduced_level_dn": 3.0},
      ("steps[0].frames.c.noise_dn", ">= 0")),
 ])
 def test_bad_crops_are_refused(tmp_path: Path, entry: dict, fragments: tuple) -> None:

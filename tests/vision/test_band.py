@@ -112,10 +112,10 @@ def test_a_recording_cropped_to_the_bands_analyses_to_the_live_lines(scan, tmp_p
     doc = json.loads((tmp_path / "crops" / "scan.json").read_text())
     crops = [e for st in doc["steps"] for e in st["frames"].values() if isinstance(e, dict)]
     assert len(crops) == (STEPS - 1) * len(scan.cameras)
-    assert all(set(e) == {"file", "origin", "level_dn", "noise_dn", "saturated_share"} for e in crops)
+    assert all(set(e) == {"file", "origin", "level_dn", "noise_dn", "saturated_share", "reduced_level_dn"} for e in crops)
     size = lambda f: sum(p.stat().st_size for p in f.glob("cam*/0000[1-9].png"))  # noqa: E731 (steps after the first)
     render = scan.folder
-    assert size(tmp_path / "crops") < 0.3 * size(render)
+    assert size(tmp_path / "crops") < 0.15 * size(render)   # the crops around the line seeds, not the bands
     cropped = open_scan(tmp_path / "crops")
     assert isinstance(cropped.frame_window(1, "cam0"), RecordedCrop)
     assert cropped.frame(1, "cam0").shape == scan.frame(1, "cam0").shape   # placed on a black frame on request
