@@ -15,7 +15,7 @@ machine inflates wall time.
 4. a step-and-shoot step's parts: the axis move through the real driver on the drive twin, settle,
    exposure, frame transfer (computed for the link), our overhead (extraction, overlapped).
 
-    .venv/bin/python bench/bench_speed.py [--steps 6] [--tail-step-deg 0] [--repeat 9]
+    .venv/bin/python bench/bench_speed.py [--steps 6] [--repeat 9] [--tail-step-deg 4 [--tail-scan DIR]]
 """
 from __future__ import annotations
 
@@ -106,13 +106,14 @@ def pool_start():
     return time.perf_counter() - w0
 
 
-def live_tail(step_deg: float, tmp: Path):
+def live_tail(step_deg: float, tmp: Path, folder: Path | None = None):
     """Section 3: the live path's tail on a head_1280 scan (the lines are extracted as frames come)."""
     from scanner.analysis import analyse_scan
     from scanner.paths import profiles_dir
     from scanner.vision import process_steps
     tool, rig = load_tool("endmill_4f_12"), load_rig("head_1280")
-    folder = render_scan(tool, rig, tmp / "tail", step_deg=step_deg, seed=2, workers=2)
+    if folder is None or not (folder / "scan.json").exists():
+        folder = render_scan(tool, rig, folder or tmp / "tail", step_deg=step_deg, seed=2, workers=2)
     scan = open_scan(folder)
     params = VisionParams(workers=1)
     bgs = {c: scan.background_frame(c) for c in scan.cameras}
@@ -178,6 +179,7 @@ def main(argv=None) -> int:
     ap.add_argument("--tail-step-deg", type=float, default=0.0,
                     help="also time the live tail on a head_1280 scan of this step (e.g. 4, the e2e scan's; "
                          "~3 min to render)")
+    ap.add_argument("--tail-scan", type=Path, help="the tail's scan folder: rendered there if missing, else reused")
     args = ap.parse_args(argv)
     table = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -228,7 +230,7 @@ def main(argv=None) -> int:
 
         if args.tail_step_deg > 0:
             print("\n== 3. the live tail: from the last frame to the result ==")
-            tail = live_tail(args.tail_step_deg, tmp)
+            tail = live_tail(args.tail_step_deg, tmp, args.tail_scan)
             table.append(("live tail after the last frame (scaled)", f"{tail:.1f} s", "<= 1 s"))
 
         print("\n== 4. a step-and-shoot step, 1 deg ==")

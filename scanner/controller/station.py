@@ -172,7 +172,8 @@ class Station:
             writer.close()
         if missed > len(thetas):  # more than half the frames of a two-camera head
             raise ScanFailure("camera", f"{missed} of {len(thetas) * len(self.cameras)} frames missing")
-        rec = ScanRecord(folder, family, vision, acc.cloud(), len(thetas), missed, time.monotonic() - t0, warnings)
+        cloud = await asyncio.to_thread(acc.cloud)  # stray rejection and fusion: ~1 s the NC link must not wait for
+        rec = ScanRecord(folder, family, vision, cloud, len(thetas), missed, time.monotonic() - t0, warnings)
         self.last_record = rec
         log.info("scan done: %d steps, %d frames missed, %.1f s%s", rec.steps, missed, rec.seconds,
                  f", recorded in {folder}" if record else "")
