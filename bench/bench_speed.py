@@ -87,7 +87,7 @@ def analysis(scan, label, pool_start_s):
     print(f"  {label}: build_cloud, {n} steps in one process: {1e3 * wall / n:.0f} ms wall, {1e3 * cpu / n:.0f} ms CPU "
           f"per step; searched {cloud.stats['searched']}; {FULL_STEPS} steps on 2 workers ~ {scaled:.1f} s wall "
           f"({pool_start_s + cpu / n * FULL_STEPS / 2:.1f} s from CPU)")
-    return cloud, wall, cpu, scaled
+    return cloud, pool_start_s + cpu / n * FULL_STEPS / 2, cpu / n, scaled
 
 
 def folder_bytes(folder: Path, background: bool) -> int:
@@ -207,13 +207,15 @@ def main(argv=None) -> int:
         print(f"  decoding alone, one core: whole {dec_full:.2f} s wall ({dec_full_cpu:.2f} CPU), crops {dec_crop:.3f} s "
               f"({dec_crop_cpu:.3f} CPU) for {n * CAMERAS} frames; whole scaled to {FULL_STEPS} steps on 2 cores "
               f"~ {dec_scaled:.1f} s")
-        c_full, w_full, cpu_full, s_full = analysis(full, "whole frames", start)
-        c_crop, w_crop, cpu_crop, s_crop = analysis(crops, "cropped     ", start)
+        c_full, from_cpu_full, cpu_full, s_full = analysis(full, "whole frames", start)
+        c_crop, from_cpu_crop, cpu_crop, s_crop = analysis(crops, "cropped     ", start)
         same = all(np.array_equal(a.uv_px, b.uv_px) for a, b in zip(c_crop.per_camera, live.per_camera))
         print(f"  cropped recording's lines == the live lines: {same}")
-        table.append(("analyze vision, cropped recording, wall (scaled)", f"{s_crop:.1f} s", "<= 2 s"))
-        table.append(("analyze vision, whole PNGs, wall (scaled) / decoding alone",
-                      f"{s_full:.1f} s / {dec_scaled + start:.1f} s = {s_full / (dec_scaled + start):.2f}x", "<= 1.3x"))
+        table.append(("analyze vision, cropped recording, 360 steps: wall / from CPU", f"{s_crop:.1f} / {from_cpu_crop:.1f} s",
+                      "<= 2 s"))
+        dec_cpu_step = dec_full_cpu / n
+        table.append(("analyze vision, whole PNGs / decoding alone, per step CPU",
+                      f"{1e3 * cpu_full:.0f} / {1e3 * dec_cpu_step:.0f} ms = {cpu_full / dec_cpu_step:.2f}x", "<= 1.3x"))
         b_full, b_crop = folder_bytes(folder, False), folder_bytes(tmp / "crops", False)
         bg = folder_bytes(folder, True)
         first = sum((folder / full.steps[0].frames[c]).stat().st_size for c in full.cameras)
