@@ -52,7 +52,7 @@ def frame_costs(scan, repeat):
     for i in range(1, len(scan.steps)):
         img = scan.frame(i, cam)
         prev = extract_line(scan.frame(i - 1, cam), background=bg, size_px=camera.size_px)
-        band = band_around(prev.uv_px, camera.size_px, VisionParams().band_px)
+        band = band_around(prev.uv_px, camera.size_px, 96)   # the band's margin docs/vision.md measures
         for kind, b in (("frame", None), ("band", band)):
             def run():
                 lc = extract_line(img, background=bg, size_px=camera.size_px, band=b)
@@ -218,10 +218,9 @@ def main(argv=None) -> int:
                       f"{1e3 * cpu_full:.0f} / {1e3 * dec_cpu_step:.0f} ms = {cpu_full / dec_cpu_step:.2f}x", "<= 1.3x"))
         b_full, b_crop = folder_bytes(folder, False), folder_bytes(tmp / "crops", False)
         bg = folder_bytes(folder, True)
-        first = sum((folder / full.steps[0].frames[c]).stat().st_size for c in full.cameras)
-        # scaled: the first step whole in both, the rest per step; the backgrounds once
-        per_full, per_crop = (b_full - first) / (n - 1), (b_crop - first) / (n - 1)
-        r_scaled = (first + per_crop * (FULL_STEPS - 1) + bg) / (first + per_full * (FULL_STEPS - 1) + bg)
+        # every step cropped (the first too: crops come from any Gaussian search); the backgrounds once
+        per_full, per_crop = b_full / n, b_crop / n
+        r_scaled = (per_crop * FULL_STEPS + bg) / (per_full * FULL_STEPS + bg)
         print(f"  frames on disk: whole {b_full / 1e6:.1f} MB, cropped {b_crop / 1e6:.2f} MB ({n} steps, backgrounds "
               f"{bg / 1e6:.1f} MB apart); per step whole {per_full / 1e6:.2f} MB, cropped {per_crop / 1e6:.3f} MB; "
               f"{FULL_STEPS} steps: {100 * r_scaled:.1f} %")

@@ -147,7 +147,7 @@ class Station:
             previous.update({ln.camera: ln for ln in lines})
             if record:  # by default the band each line was found in (it gives the same line again)
                 writer.add_step(theta, frames if full_frames else
-                                {c: recorded_form(f, searches[c]) for c, f in frames.items()})
+                                {c: recorded_form(f, searches[c], vision, background.get(c)) for c, f in frames.items()})
             return lines, timing
 
         acc = CloudAccumulator(vision)

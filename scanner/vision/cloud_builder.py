@@ -28,7 +28,7 @@ from scanner.cloud import LaserLine, OrganisedCloud
 from scanner.scan_format import RecordedCrop, Scan, ScanWriter
 from scanner.vision.extract import LINE_END_TRIM_PX, band_around, crop_of, extract_line
 from scanner.vision.line import LineCentres
-from scanner.vision.preprocess import FrameStats
+from scanner.vision.preprocess import FrameStats, frame_stats
 from scanner.vision.fusion import FusionCounts, fuse_lines, order_along_sheet
 from scanner.vision.params import VisionParams
 from scanner.vision.stray import StrayParams, reject_stray
@@ -120,17 +120,19 @@ def step_lines(step: int, theta_deg: float, frames: Mapping[str, np.ndarray | Re
     return lines
 
 
-def recorded_form(image: np.ndarray, centres: LineCentres) -> np.ndarray | RecordedCrop:
-    """What to record of a live frame whose line ``centres`` came from: a crop around the line's
-    seeds in the band searched, with the whole frame's statistics and the band's reduced level
-    (read back, it gives the same line: :func:`~scanner.vision.extract.crop_of`), or the whole
-    frame when the whole frame was searched."""
-    if centres.searched != "band":
-        return image
-    st, crop = centres.stats, crop_of(centres)
+def recorded_form(image: np.ndarray, centres: LineCentres, params: VisionParams,
+                  background: np.ndarray | None = None) -> np.ndarray | RecordedCrop:
+    """What to record of a live frame whose line ``centres`` came from: a crop around the Gaussian
+    method's line seeds within what was searched (the whole frame or a band), with the whole
+    frame's statistics and the search's reduced level (read back, it gives the same line:
+    :func:`~scanner.vision.extract.crop_of`); the whole frame where there were no seeds."""
+    if centres.reach is None or centres.searched == "window":
+        return image  # no Gaussian seeds (no line, thinning) or already a crop: as it came
+    st = centres.stats or frame_stats(image, params, background)
+    crop = crop_of(centres, image.shape[::-1])
     return RecordedCrop(crop.of(image), crop.origin, {"level_dn": st.level_dn, "noise_dn": st.noise_dn,
                                                       "saturated_share": st.saturated_share,
-                                                      "reduced_level_dn": st.reduced_level_dn})
+                                                      "reduced_level_dn": centres.reduced_level_dn})
 
 
 def record_cropped(scan: Scan, folder: str | Path, params: VisionParams,
@@ -152,7 +154,7 @@ def record_cropped(scan: Scan, folder: str | Path, params: VisionParams,
             lines = step_lines(st.index, st.theta_deg, frames, scan.calibration, params, backgrounds, None, previous,
                                searches)
             writer.add_step(st.theta_deg, frames if whole(st.index) else
-                            {c: recorded_form(f, searches[c]) for c, f in frames.items()})
+                            {c: recorded_form(f, searches[c], params, backgrounds.get(c)) for c, f in frames.items()})
             acc.add(lines, {})
             previous = {ln.camera: ln for ln in lines}
     return acc.cloud()

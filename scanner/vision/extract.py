@@ -36,12 +36,13 @@ def _aligned(lo_u: float, lo_v: float, hi_u: float, hi_v: float, limit: Window) 
                   int(min(np.ceil(hi_u / a) * a, limit.u1)), int(min(np.ceil(hi_v / a) * a, limit.v1)))
 
 
-def crop_of(centres: LineCentres) -> Window:
-    """What to record of a line found in a band: the band around the line's seeds (``reach``) by
-    ``_CROP_MARGIN_PX``, on the 16 px grid. Searched as a recorded crop with the band's statistics
-    (``centres.stats``), it gives ``centres`` again: the same seeds, none near its edges."""
+def crop_of(centres: LineCentres, size_px: tuple[int, int]) -> Window:
+    """What to record of a frame whose line the Gaussian method found: the part around every line
+    seed of the search (``reach``) by ``_CROP_MARGIN_PX``, on the 16 px grid, within the window
+    searched (the band, or the whole frame of ``size_px``). Searched as a recorded crop with the
+    search's statistics, it gives ``centres`` again: the same seeds, none near its edges."""
     r, m = centres.reach, _CROP_MARGIN_PX
-    return _aligned(r.u0 - m, r.v0 - m, r.u1 + m, r.v1 + m, centres.window)
+    return _aligned(r.u0 - m, r.v0 - m, r.u1 + m, r.v1 + m, centres.window or Window(0, 0, *size_px))
 
 
 def band_around(uv_px: np.ndarray, size_px: tuple[int, int], margin_px: int) -> Window | None:

@@ -38,7 +38,7 @@ class VisionParams:
     fuse_tol_mm: float = 0.03           # two cameras disagreeing by more than this: neither point is kept
     fuse_cover_mm: float = 0.05         # along-sheet (z) distance within which the other camera "sees" a point
     workers: int = 2                    # processes decoding and extracting frames (1 = in-process)
-    band_px: int = 96                   # search first within this of the previous step's line (0: whole frame)
+    band_px: int = 0                    # > 0: search first within this of the step before's line (docs/vision.md)
 
     def replace(self, **changes: Any) -> "VisionParams":
         return VisionParams(**{**asdict(self), **changes})

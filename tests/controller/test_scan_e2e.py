@@ -61,11 +61,9 @@ def test_complete_scan_from_start_to_acknowledged_result(tmp_path: Path):
     scan = open_scan(record.folder)
     assert len(scan.steps) == 90 and set(scan.background) == {"cam0", "cam1"}
     assert all(set(st.frames) == {"cam0", "cam1"} for st in scan.steps)
-    # recorded as the crops of the bands the lines were found in (whole where the whole frame was
-    # searched: at least each camera's first frame), the backgrounds whole
+    # recorded as crops around the lines' seeds (whole where a frame had none), the backgrounds whole
     cropped = sum(len(st.origins) for st in scan.steps)
-    assert 2 * len(scan.steps) - 10 <= cropped < 2 * len(scan.steps)
-    assert record.cloud.stats["searched"]["band"] == cropped
+    assert cropped >= 2 * len(scan.steps) - 10
 
     # what the NC read is what the result file says (float32 registers)
     result = json.loads(next((tmp_path / "data" / "results").glob("*.json")).read_text())

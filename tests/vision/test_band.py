@@ -21,6 +21,7 @@ from scanner.twin.scan import render_scan
 from scanner.vision import VisionParams, Window, band_around, build_cloud, extract_line, record_cropped
 
 STEPS = 5
+BAND_PX = 96  # the band's margin (off by default: docs/vision.md)
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +52,7 @@ def test_the_band_around_the_step_befores_line_gives_the_whole_frames_line(scan)
     for i in range(1, STEPS):
         img = scan.frame(i, cam)
         full = extract_line(img, background=bg, size_px=size)
-        band = band_around(prev.uv_px, size, VisionParams().band_px)
+        band = band_around(prev.uv_px, size, BAND_PX)
         got = extract_line(img, background=bg, size_px=size, band=band)
         assert got.searched == "band" and band.area_px() < 0.5 * img.size
         assert len(full) > 300 and _same(got, full)
@@ -83,7 +84,7 @@ def test_a_streak_far_from_the_line_does_not_come_back_through_the_band(scan):
     rows = slice(100, size[1] - 100)
     img[rows, col - 2:col + 3] = np.maximum(img[rows, col - 2:col + 3], np.array([40, 140, 255, 140, 40], np.uint8))
     full = extract_line(img, background=bg, size_px=size)
-    band = band_around(line.uv_px, size, VisionParams().band_px)
+    band = band_around(line.uv_px, size, BAND_PX)
     got = extract_line(img, background=bg, size_px=size, band=band)
     assert np.sum(np.abs(full.uv_px[:, 0] - col) < 3) > 0.5 * (rows.stop - rows.start)  # the full search sees it
     assert got.searched == "band" and not np.any(np.abs(got.uv_px[:, 0] - col) < 50)
@@ -93,8 +94,8 @@ def test_a_streak_far_from_the_line_does_not_come_back_through_the_band(scan):
 
 
 def test_the_cloud_from_bands_is_the_cloud_from_whole_frames(scan):
-    banded = build_cloud(scan, VisionParams(workers=1))
-    whole = build_cloud(scan, VisionParams(workers=1, band_px=0))
+    banded = build_cloud(scan, VisionParams(workers=1, band_px=BAND_PX))
+    whole = build_cloud(scan, VisionParams(workers=1))
     _lines_equal(banded, whole)
     n = STEPS * len(scan.cameras)
     assert banded.stats["searched"] == {"frame": len(scan.cameras), "band": n - len(scan.cameras)}
@@ -106,12 +107,13 @@ def _record_live(scan, folder, params, whole_every: int = 0):
     return record_cropped(scan, folder, params, lambda i: bool(whole_every) and i % whole_every == 1)
 
 
-def test_a_recording_cropped_to_the_bands_analyses_to_the_live_lines(scan, tmp_path):
-    params = VisionParams(workers=1)
+@pytest.mark.parametrize("band_px", [0, BAND_PX])
+def test_a_cropped_recording_analyses_to_the_live_lines(scan, tmp_path, band_px):
+    params = VisionParams(workers=1, band_px=band_px)
     live = _record_live(scan, tmp_path / "crops", params)
     doc = json.loads((tmp_path / "crops" / "scan.json").read_text())
     crops = [e for st in doc["steps"] for e in st["frames"].values() if isinstance(e, dict)]
-    assert len(crops) == (STEPS - 1) * len(scan.cameras)
+    assert len(crops) == STEPS * len(scan.cameras)
     assert all(set(e) == {"file", "origin", "level_dn", "noise_dn", "saturated_share", "reduced_level_dn"} for e in crops)
     size = lambda f: sum(p.stat().st_size for p in f.glob("cam*/0000[1-9].png"))  # noqa: E731 (steps after the first)
     render = scan.folder
@@ -120,12 +122,12 @@ def test_a_recording_cropped_to_the_bands_analyses_to_the_live_lines(scan, tmp_p
     assert isinstance(cropped.frame_window(1, "cam0"), RecordedCrop)
     assert cropped.frame(1, "cam0").shape == scan.frame(1, "cam0").shape   # placed on a black frame on request
     for workers in (1, 2):
-        _lines_equal(build_cloud(cropped, VisionParams(workers=workers)), live)
-    _lines_equal(live, build_cloud(scan, params))
+        _lines_equal(build_cloud(cropped, VisionParams(workers=workers, band_px=band_px)), live)
+    _lines_equal(live, build_cloud(scan, VisionParams(workers=1)))
 
 
 def test_crops_and_whole_frames_mixed_in_one_recording(scan, tmp_path):
-    params = VisionParams(workers=1)
+    params = VisionParams(workers=1, band_px=BAND_PX)
     live = _record_live(scan, tmp_path / "mixed", params, whole_every=2)
     doc = json.loads((tmp_path / "mixed" / "scan.json").read_text())
     kinds = [isinstance(e, dict) for st in doc["steps"] for e in st["frames"].values()]

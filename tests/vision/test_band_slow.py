@@ -28,7 +28,7 @@ pytestmark = pytest.mark.skipif(not os.environ.get("SCANHEAD_SLOW"), reason="ren
 def _clouds(tmp_path, rig: str, seed: int):
     folder = render_scan(load_tool("endmill_4f_12"), load_rig(rig), tmp_path / rig, step_deg=4.0, seed=seed, workers=2)
     scan = open_scan(folder)
-    return folder, build_cloud(scan, VisionParams(workers=2)), build_cloud(scan, VisionParams(workers=2, band_px=0))
+    return folder, build_cloud(scan, VisionParams(workers=2, band_px=96)), build_cloud(scan, VisionParams(workers=2))
 
 
 def _same_lines(a, b) -> None:
@@ -42,7 +42,8 @@ def _same_lines(a, b) -> None:
 
 def test_a_clean_scan_gives_the_same_lines_and_result(tmp_path):
     folder, band, whole = _clouds(tmp_path, "head_1280", 2)
-    assert band.stats["searched"]["band"] > 0.9 * band.stats["frames"]
+    # each pool task (4 consecutive steps) starts with the whole frame: about 3 of 4 frames in a band
+    assert band.stats["searched"]["band"] > 0.7 * band.stats["frames"]
     _same_lines(band, whole)
     z = [s["z_mm"] for s in json.loads((folder / "truth.json").read_text())["sections"]]
     family = profiles_dir() / "families" / "demo-4f-d12.toml"
