@@ -40,6 +40,8 @@ _SCHEMA = Table({
         "record_frames": Field(bool, default=True, doc="keep raw frames as a regrind-scan/1 folder"),
         "plots": Field(bool, default=True, doc="write the result's plots (PNG) and point cloud (PLY) beside it, "
                                               "for the web pages"),
+        "record_full_frames": Field(bool, default=False,
+                                    doc="record whole frames, not the crop of the band each line was found in"),
     }),
     "families": Table({}, allow_extra=True, doc="NC profile number -> tool family profile"),
     "corner_responses": Field(list, item=str, default=[],

@@ -33,11 +33,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from scanner.vision.line import LineCentres, order_along_line
+from scanner.vision.line import LineCentres, Window, order_along_line
 from scanner.vision.params import VisionParams
 from scanner.vision.preprocess import Frame
 
-__all__ = ["END_TRIM_PX", "extract_gaussian"]
+__all__ = ["END_TRIM_PX", "REACHES_EDGE", "extract_gaussian"]
 
 _SCALE = 4        # two pyrDown levels
 _FINE = np.arange(-_SCALE // 2, _SCALE // 2)  # full-res rows/cols one coarse pixel stands for
@@ -48,17 +48,33 @@ END_TRIM_PX = 2.0  # a centre needs lit line this far on both sides along the li
 _SAME_LINE_PX = 3.0   # centres closer than this across the scan direction are the same line
 _CONFLICT_RATIO = 1.3
 _DOUBLE_PEAK_KEEP = 0.5   # fraction of the peak above which the side towards a second peak is fitted
+REACHES_EDGE = "line reaches the edge of the searched window"
 
 
-def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
-    """Line centres of a prepared frame (see the module docstring for the method)."""
+def extract_gaussian(frame: Frame, params: VisionParams, guard_px: tuple[int, int, int, int] | None = None,
+                     ring_px: tuple[int, int, int, int] | None = None) -> LineCentres:
+    """Line centres of a prepared frame (see the module docstring for the method).
+
+    ``guard_px`` (left, top, right, bottom): the window's margins in which a
+    line seed means the line may go on outside the window (a searched band):
+    the result is then empty with the reason :data:`REACHES_EDGE`.
+    ``ring_px``: margins whose seeds are dropped (a recorded crop: its reduced
+    frame there is not the whole frame's). The result's ``reach`` is the
+    rectangle of the seeds' profiles and ``stats`` (when the frame's level is
+    measured here) carries the reduced frame's level.
+    """
     if frame.problem:
         return LineCentres.empty(frame.problem)
-    seeds = _coarse_seeds(frame, params)
+    seeds = _coarse_seeds(frame, params, guard_px, ring_px)
     if seeds is None:
         return LineCentres.empty("no line: nothing above the noise threshold")
-    bu, bv, nu, nv, steep, chain, piece, bright, dup = seeds
+    if isinstance(seeds, str):
+        return LineCentres.empty(seeds)
+    bu, bv, nu, nv, steep, chain, piece, bright, dup, level = seeds
     hw = params.half_window_px
+    out = (int(np.floor(bu.min())) - hw - 2, int(np.floor(bv.min())) - hw - 2,
+           int(np.ceil(bu.max())) + hw + 3, int(np.ceil(bv.max())) + hw + 3)
+    reach = Window(*out)
     # close to the pixel axis: read the profile straight along the row/column (exact pixel values)
     tangent = np.column_stack([nv, -nu])
     snap = np.where(steep, np.abs(nu), np.abs(nv)) >= np.cos(np.radians(params.resample_above_deg))
@@ -73,20 +89,26 @@ def extract_gaussian(frame: Frame, params: VisionParams) -> LineCentres:
     uv, amp, weight, ok = _fit_profiles(frame, params, P, sat, inside, bu, bv, nu, nv)
     ok &= _line_continues(frame, uv, tangent, P.max(axis=1))
     if not ok.any():
-        return LineCentres.empty("no line: no profile across the bright pixels is a peak")
+        return _with(LineCentres.empty("no line: no profile across the bright pixels is a peak"), reach, level)
     uv, weight, steep, chain, piece, bright, dup = (a[ok] for a in (uv, weight, steep, chain, piece, bright, dup))
     keep = _continuity(uv, bright, steep, chain, piece, params)
     if not keep.any():
-        return LineCentres.empty(f"no line: only pieces shorter than {params.min_chain_px} px or jumping")
+        return _with(LineCentres.empty(f"no line: only pieces shorter than {params.min_chain_px} px or jumping"),
+                     reach, level)
     keep &= ~dup
     uv, weight = uv[keep], weight[keep]
     order = order_along_line(uv)
-    return LineCentres(uv[order], weight[order])
+    return _with(LineCentres(uv[order], weight[order]), reach, level)
 
 
-def _coarse_seeds(frame: Frame, params: VisionParams):
+def _with(centres: LineCentres, reach: Window, reduced_level_dn: float) -> LineCentres:
+    centres.reach, centres.reduced_level_dn = reach, reduced_level_dn
+    return centres
+
+
+def _coarse_seeds(frame: Frame, params: VisionParams, guard_px=None, ring_px=None):
     c = cv2.pyrDown(cv2.pyrDown(frame.image))   # frame dtype: the full-frame masks stay 8/16 bit
-    level = float(np.median(c[::4, ::4]))
+    level = float(np.median(c[::4, ::4])) if frame.reduced_level_dn is None else frame.reduced_level_dn
     # white noise through two pyrDowns keeps 0.1236 of its sigma (measured); the coarse frame is
     # quantised again (1/12 DN^2): estimating it from the coarse pixels would see mostly quantisation
     noise = float(np.hypot(_PYR2_NOISE_GAIN * frame.noise_dn, np.sqrt(1 / 12)))
@@ -125,9 +147,21 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     sel = np.concatenate([np.flatnonzero(take_row), np.flatnonzero(take_col)])
     if len(sel) == 0:
         return None
+    if guard_px is not None:
+        gl, gt, gr, gb = (-(-g // _SCALE) for g in guard_px)  # coarse pixels, rounded outwards
+        vs, us = vi[sel], ui[sel]
+        if ((us < gl) | (vs < gt) | (us >= c.shape[1] - gr) | (vs >= c.shape[0] - gb)).any():
+            return REACHES_EDGE
     steep = np.r_[np.ones(take_row.sum(), bool), np.zeros(take_col.sum(), bool)]
     # near the diagonal a pixel can be taken both ways: both link the chains, the row one is output
     dup = np.r_[np.zeros(take_row.sum(), bool), take_row[take_col]]
+    if ring_px is not None:
+        rl, rt, rr, rb = (-(-g // _SCALE) for g in ring_px)
+        vs, us = vi[sel], ui[sel]
+        m = (us >= rl) & (vs >= rt) & (us < c.shape[1] - rr) & (vs < c.shape[0] - rb)
+        sel, steep, dup = sel[m], steep[m], dup[m]
+        if len(sel) == 0:
+            return None
     vi, ui, tu, tv = vi[sel], ui[sel], tu[sel], tv[sel]
     l_, r_, u_, d_, cc = left[sel], right[sel], up[sel], down[sel], cc[sel]
     a, b = np.where(steep, l_, u_), np.where(steep, r_, d_)
@@ -140,8 +174,11 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     rep = len(_FINE)
     k = _FINE[None, :].astype(np.float64)
     slope = np.where(steep, tu / np.where(steep, tv, 1.0), tv / np.where(steep, 1.0, tu))[:, None]
-    cross0 = (np.where(steep, ui, vi) + sub)[:, None] * _SCALE
-    along = np.where(steep, vi, ui)[:, None] * _SCALE + k
+    # full-frame positions: a window's coarse pixel (i, j) is the frame's (i + v0/4, j + u0/4); with
+    # the origin a multiple of 4 the sums are exact, so a window gives the whole frame's numbers
+    ou, ov = frame.origin[0] / _SCALE, frame.origin[1] / _SCALE
+    cross0 = (np.where(steep, ui + ou, vi + ov) + sub)[:, None] * _SCALE
+    along = np.where(steep, vi + ov, ui + ou)[:, None] * _SCALE + k
     cross = cross0 + k * slope
     st = np.repeat(steep, rep)
     base_u = np.where(st, cross.ravel(), along.ravel())
@@ -149,7 +186,7 @@ def _coarse_seeds(frame: Frame, params: VisionParams):
     nu, nv = np.repeat(-tv, rep), np.repeat(tu, rep)
     bright = np.repeat(cc - level, rep)  # smoothed brightness of the line there (for conflicts)
     return (base_u, base_v, nu, nv, st, np.repeat(chain, rep), np.repeat(piece, rep), bright,
-            np.repeat(dup, rep))
+            np.repeat(dup, rep), level)
 
 
 def _label_pieces(shape, vi, ui, steep):
@@ -215,9 +252,12 @@ def _components(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
             label = root
 
 
-def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray):
-    """Bilinear samples of ``img`` at float positions, the max of the 4 source pixels, and inside."""
+def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray, origin: tuple[int, int] = (0, 0)):
+    """Bilinear samples of ``img`` at float full-frame positions, the max of the 4 source pixels,
+    and inside (``img`` is the window of the frame starting at ``origin``)."""
     h, w = img.shape
+    if origin != (0, 0):  # an integer off a float position: exact, the same fractions as the whole frame's
+        x, y = x - origin[0], y - origin[1]
     x0, y0 = np.floor(x), np.floor(y)
     inside = (x0 >= 0) & (y0 >= 0) & (x0 < w - 1) & (y0 < h - 1)
     fx, fy = (x - x0).astype(np.float32), (y - y0).astype(np.float32)
@@ -248,9 +288,9 @@ def _profiles(frame: Frame, bu, bv, nu, nv, hw: int):
     s = np.arange(-hw, hw + 1, dtype=np.float64)
     X = bu[:, None] + s * nu[:, None]
     Y = bv[:, None] + s * nv[:, None]
-    P, cmax, inside = _bilinear(frame.image, X, Y)
+    P, cmax, inside = _bilinear(frame.image, X, Y, frame.origin)
     if frame.raw is not frame.image:  # saturation is the raw frame's: a second look only if it clips at all
-        cmax = _bilinear(frame.raw, X, Y)[1] if frame.clipped else np.zeros_like(cmax)
+        cmax = _bilinear(frame.raw, X, Y, frame.origin)[1] if frame.clipped else np.zeros_like(cmax)
     # local background: the darker end of the profile (ambient light and vignetting vary over a frame)
     ends = np.minimum(P[:, :3].mean(axis=1), P[:, -3:].mean(axis=1))
     return P - ends[:, None], cmax >= frame.saturated, inside
@@ -343,7 +383,7 @@ def _line_continues(frame: Frame, uv, tangent, peak) -> np.ndarray:
     lit = np.ones(len(uv), bool)
     for sign in (-1.0, 1.0):
         val, _, inside = _bilinear(frame.image, p[:, 0] + sign * END_TRIM_PX * tangent[:, 0],
-                                   p[:, 1] + sign * END_TRIM_PX * tangent[:, 1])
+                                   p[:, 1] + sign * END_TRIM_PX * tangent[:, 1], frame.origin)
         lit &= inside & (val - frame.level_dn >= 0.5 * peak)
     return ok & lit
 
