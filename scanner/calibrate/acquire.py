@@ -31,7 +31,7 @@ async def record_capture(station, out: Path, target_doc: dict, target_origin_z_m
     sizes = {name: station.calibration.cameras[name].size_px for name in station.cameras}
     writer = CaptureWriter(out, target_doc, sizes, target_origin_z_mm, intrinsics)
     try:
-        await station.home(None)
+        await station.home_axis()
         for k in range(free_views):
             present(k)
             writer.add_free(await station._exposure(exposure_us, power_pct, laser=False, illuminate=True))

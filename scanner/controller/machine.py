@@ -148,8 +148,9 @@ class ScanController:
         log.error("scan %d failed in %s: %s", self.scan_seq, self.state, self.error_message)
 
     async def _report(self, *_: Any) -> None:
-        self.history.append((time.monotonic(), self.state))
-        await self.status.set_status(self.state, self.error_code, self.progress_pct, self.scan_seq)
+        state = self.state
+        await self.status.set_status(state, self.error_code, self.progress_pct, self.scan_seq)
+        self.history.append((time.monotonic(), state))  # after the report: wait_for counts on it
         self._notify()
 
     def _notify(self) -> None:
@@ -226,9 +227,12 @@ class ScanController:
         await self.work.make_safe()
 
     async def wait_for(self, *states: str, timeout_s: float = 60.0) -> str:
-        """Wait until the machine is in one of ``states`` (for callers and tests)."""
+        """Wait until the machine is in one of ``states`` and has reported it (for callers and tests).
+
+        The state changes before its entry callback reports it to the status sink; a caller that saw
+        the state alone could read the sink before the report (seen on a loaded PC: 'done' missing)."""
         deadline = time.monotonic() + timeout_s
-        while self.state not in states:
+        while self.state not in states or (self.history and self.history[-1][1] != self.state):
             if time.monotonic() > deadline:
                 raise TimeoutError(f"controller still {self.state} after {timeout_s} s, wanted {states}")
             await asyncio.sleep(0.01)

@@ -128,6 +128,10 @@ class Station:
         stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
         self.scan_name, self.result_path, self.live = f"{stamp}-{request.profile_number}", None, None
         self._check_disk(request)  # before anything moves
+        await self.home_axis()
+
+    async def home_axis(self) -> None:
+        """Home the rotary axis (a scan's first state; a calibration capture's first step too)."""
         await self._device("axis", self.axis.home)
 
     def recording_bytes(self, steps: int) -> int:

@@ -42,8 +42,9 @@ class EdgeParams:
     max_gap_mm: float = 0.2            # a wider corner zone than this: the faces are not resolved at the edge
     min_face_points: int = 4           # fewer points on a face: the face is not observable
     min_face_span_mm: float = 0.06     # face points must spread at least this far along the face
-    misfit_noise_ratio: float = 4.0    # a face's scatter up to this many times the points' noise is theirs (clean
-                                       # faces on the twin suite: 1.1-3x); beyond it, the excess is a misfit
+    misfit_noise_ratio: float = 10.0   # a face's scatter up to this many times the points' noise is not a misfit:
+                                       # clean faces 1.1-3x, a partial turn's rough helix rate smears a rake face to
+                                       # 6-9.5x (0.35 deg off); faces with another face's or height's points 12-23x
     spline_degree: int = 1             # faces of a ground tool are planes; a cubic's end tangent is ~4x noisier
     iterations: int = 4
     straightness_sigmas: float = 4.0   # a bend must improve the fit by this many standard deviations
@@ -640,14 +641,15 @@ def _finish(index, q, edge, side, window, start, sigma0, params, reasons, lines=
     # points do not reach the outermost point. A land too short to measure its angle there may be
     # the chamfer's leg or its tail: it does not place the edge (short-lands twin: 0.1 mm off).
     worn_rake = "r" in faces and corner is not None and start.get("r", gap) - gap > params.min_face_span_mm
-    if worn_rake and "c" in faces and "c" in vague:
-        del faces["c"]
+    # (Its direction is still kept for the wear analysis, which weighs it against the tooth's other sections.)
+    land_unmeasured = worn_rake and ("c" not in faces or "c" in vague)
+    if land_unmeasured and "c" in faces:
         reasons.append("clearance face next to a worn corner too short to tell from the wear: not used "
                        "to place the edge")
     edge_spread = None
-    if "c" in faces and "r" in faces:
+    if "c" in faces and "r" in faces and not land_unmeasured:
         edge = _intersect_faces(faces["c"], faces["r"], edge)
-    elif worn_rake and len(faces) == 1:
+    elif land_unmeasured:
         # The sharp edge lies on the rake face extended across the worn zone, and outside the
         # outermost point by the land's drop from the edge to it (unseen: between none and that
         # distance times the steepest land's slope).

@@ -94,7 +94,7 @@ def edge_u_mm(tf: ToothFit, bin_mm: float, params: UncertaintyParams) -> tuple[f
         return None
     er = tf.edge_xy_mm / np.linalg.norm(tf.edge_xy_mm)
     et = np.array([-er[1], er[0]])
-    if tf.rake is not None and tf.clearance is not None:
+    if tf.rake is not None and tf.clearance is not None and tf.edge_spread_mm is None:  # the faces' intersection
         shifts = []
         for face, other in ((tf.clearance, tf.rake), (tf.rake, tf.clearance)):
             n = np.array([-face.direction[1], face.direction[0]])
@@ -102,7 +102,7 @@ def edge_u_mm(tf: ToothFit, bin_mm: float, params: UncertaintyParams) -> tuple[f
             shifts.append(_offset_u_mm(face, bin_mm) / max(cos, 0.05) * other.direction)
     else:
         # one face: the edge lies on it, beyond its last point by up to the stripe's cut-off
-        face = tf.clearance if tf.clearance is not None else tf.rake
+        face = tf.rake if tf.rake is not None else tf.clearance
         along = tf.edge_spread_mm if tf.edge_spread_mm is not None else params.one_face_along_mm
         shifts = [along * face.direction]
     floor2 = params.length_floor_mm ** 2 + params.calibration_mm ** 2
