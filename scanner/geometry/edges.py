@@ -42,9 +42,9 @@ class EdgeParams:
     max_gap_mm: float = 0.2            # a wider corner zone than this: the faces are not resolved at the edge
     min_face_points: int = 4           # fewer points on a face: the face is not observable
     min_face_span_mm: float = 0.06     # face points must spread at least this far along the face
-    misfit_noise_ratio: float = 10.0   # a face's scatter up to this many times the points' noise is not a misfit:
-                                       # clean faces 1.1-3x, a partial turn's rough helix rate smears a rake face to
-                                       # 6-9.5x (0.35 deg off); faces with another face's or height's points 12-23x
+    misfit_noise_ratio: float = 4.0    # a face's scatter up to this many times the points' noise is theirs: clean
+                                       # faces 1.1-3x; a partial turn's rough helix rate smears a rake face to 6-9.5x
+                                       # (0.35 deg off), other faces' or heights' points 10-24x (up to 4.7 deg off)
     spline_degree: int = 1             # faces of a ground tool are planes; a cubic's end tangent is ~4x noisier
     iterations: int = 4
     straightness_sigmas: float = 4.0   # a bend must improve the fit by this many standard deviations

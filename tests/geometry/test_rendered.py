@@ -51,8 +51,11 @@ def test_analyze_a_rendered_scan(scan, tmp_path, capsys, scanhead_analyze):
         for k, tol in (("rake_deg", 0.5), ("clearance_deg", 0.5), ("wedge_deg", 0.7)):
             if s["z_mm"] == 35.0:  # 0.6 mm inside the heights where the tooth is seen: gathered from one side
                 assert t[k] is None, k
+            elif t[k] is None:  # a face smeared by the rough rate beyond its points' noise: too scattered
+                assert any(f"z={s['z_mm']:g} mm, tooth 0: " in w and "too short or scattered" in w
+                           for w in doc["warnings"]), k
             else:
-                assert t[k] == pytest.approx(v[k], abs=tol), k
+                assert t[k] == pytest.approx(v[k], abs=min(tol, 2 * t[f"{k}_u"] + 0.1)), k
         assert t["n_rake_points"] > 20 and t["n_clearance_points"] > 20
     assert doc["teeth"][0]["helix_deg"] == pytest.approx(tool.helix_deg, abs=0.5)
     assert sorted(p.name for p in plots.iterdir()) == ["cloud.png", "edges_unrolled.png", "section_0035.000.png",

@@ -7,11 +7,15 @@ um). Its noise seed is neither the calibration artefacts' nor ``bench_wear.py``'
 fitted, the 80/40 one reads its rake leg about 10 um short in every section, which puts
 its min_removal pair beyond the 20 um floor; through the response every depth is within
 the floor (``docs/wear.md``, "Calibrating the corner response").
+
+The 2560x1920 render makes it the default run's longest test: SCANHEAD_SLOW=1 only (the response itself is
+checked on analytic corners in test_corner_response.py; the rendered worn twin in test_rendered_worn.py).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -27,6 +31,9 @@ from tests.wear.conftest import rendered_fits
 Z_MM = [40.0, 50.0, 54.0]
 FLOOR_MM = 0.02
 RESPONSES = Path(__file__).parents[2] / "profiles" / "corner_response"
+
+pytestmark = pytest.mark.skipif(not os.environ.get("SCANHEAD_SLOW"), reason="renders a 2560x1920 scan (minutes): "
+                                                                           "SCANHEAD_SLOW=1")
 
 
 @pytest.fixture(scope="module")
