@@ -221,6 +221,8 @@ class Station:
                 await progress(100.0 * (i + 1) / len(thetas))
             for fut in pending:
                 acc.add(*await asyncio.wrap_future(fut))
+            # the last steps' lines came in after their progress was reported: the live view shows them now
+            await progress(100.0)
         if record:
             self._recording(writer.close)
             self._recorded_bytes_per_step = folder_bytes(folder) / (len(thetas) + 1)
