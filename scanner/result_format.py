@@ -144,6 +144,22 @@ def _parse_int(text: str) -> int:
     return int(text)
 
 
+def read_folder_json(folder: str | Path, name: str, error: type, what: str) -> tuple[Path, Path, dict]:
+    """``(folder, file, document)`` of a format kept as ``folder/name`` (``folder`` may name the file itself):
+    the JSON object read with :func:`read_json`; a missing file or a non-object is ``error``, saying what
+    the folder was expected to be (``what``, e.g. "a scan folder")."""
+    folder = Path(folder)
+    if folder.name == name:
+        folder = folder.parent
+    file = folder / name
+    if not file.exists():
+        raise error(file, "<file>", f"{name} not found (is this {what}?)")
+    doc = read_json(file, error)
+    if not isinstance(doc, dict):
+        raise error(file, "<top>", "must be a JSON object")
+    return folder, file, doc
+
+
 def read_json(path: Path, error: type) -> Any:
     """Parse the JSON file ``path``; every failure is ``error(path, key, problem)`` (a format's own error).
 

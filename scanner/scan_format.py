@@ -32,7 +32,7 @@ import deflate
 import numpy as np
 
 from scanner.calibration import CalibrationError, Camera, HeadCalibration, LaserPlane
-from scanner.result_format import read_json
+from scanner.result_format import read_folder_json
 from scanner.toml_schema import one_line, short_repr
 
 __all__ = ["FORMAT", "ScanFormatError", "Step", "Scan", "RecordedCrop", "CROP_STATS", "open_scan", "ScanWriter"]
@@ -297,15 +297,7 @@ def _frame_entry(entry: Any, key: str, file: Path) -> tuple[Any, tuple[int, int]
 
 def open_scan(folder: str | Path, check_frames: bool = True) -> Scan:
     """Open and validate a ``regrind-scan/1`` folder (or its ``scan.json``)."""
-    folder = Path(folder)
-    if folder.name == "scan.json":
-        folder = folder.parent
-    file = folder / "scan.json"
-    if not file.exists():
-        raise ScanFormatError(file, "<file>", "scan.json not found (is this a scan folder?)")
-    doc = read_json(file, ScanFormatError)
-    if not isinstance(doc, dict):
-        raise ScanFormatError(file, "<top>", "must be a JSON object")
+    folder, file, doc = read_folder_json(folder, "scan.json", ScanFormatError, "a scan folder")
     _finite_everywhere(doc, file)
     for k in ("format", "laser", "cameras", "steps"):
         if k not in doc:

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from scanner.calibrate.target import Target, target_from_doc
-from scanner.result_format import read_json
+from scanner.result_format import read_folder_json
 from scanner.toml_schema import one_line, short_repr
 
 __all__ = ["FORMAT", "CaptureFormatError", "AxisStep", "Capture", "open_capture", "CaptureWriter"]
@@ -110,15 +110,7 @@ def _number(v: Any, key: str, file: Path) -> float:
 
 def open_capture(folder: str | Path) -> Capture:
     """Open and validate a ``regrind-calib/1`` folder (or its ``capture.json``)."""
-    folder = Path(folder)
-    if folder.name == "capture.json":
-        folder = folder.parent
-    file = folder / "capture.json"
-    if not file.exists():
-        raise CaptureFormatError(file, "<file>", "capture.json not found (is this a calibration capture?)")
-    doc = read_json(file, CaptureFormatError)
-    if not isinstance(doc, dict):
-        raise CaptureFormatError(file, "<top>", "must be a JSON object")
+    folder, file, doc = read_folder_json(folder, "capture.json", CaptureFormatError, "a calibration capture")
     for k in ("format", "target", "cameras", "free", "axis"):
         if k not in doc:
             raise CaptureFormatError(file, k, "missing")
